@@ -1,0 +1,45 @@
+"""The mtjsim command line: fmu build, the default demo, exit statuses."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import ROOT
+
+
+def mtjsim(*args: str, env_cache: Path | None = None) -> subprocess.CompletedProcess:
+    import os
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if env_cache:
+        env["MTJSIM_CACHE"] = str(env_cache)
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True, env=env,
+                          timeout=300, check=False)
+
+
+def test_fmu_build_prints_the_path(tmp_path):
+    proc = mtjsim("fmu", "build", "two_link", "--out", str(tmp_path / "out"))
+    assert proc.returncode == 0, proc.stderr
+    path = Path(proc.stdout.strip())
+    assert path == tmp_path / "out" / "two_link.fmu" and path.is_file()
+
+
+def test_unknown_model_exits_2_naming_it(tmp_path):
+    proc = mtjsim("fmu", "build", "nope", "--out", str(tmp_path))
+    assert proc.returncode == 2
+    assert "unknown model 'nope'" in proc.stderr and "two_link" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not any(tmp_path.iterdir())  # nothing half-written
+
+
+def test_bad_arguments_exit_2():
+    proc = mtjsim("fmu", "explode")
+    assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+def test_default_demo_runs(tmp_path):
+    proc = mtjsim("demo", "--duration", "1", env_cache=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "plant FMU:" in proc.stdout and "100 steps of 10 ms" in proc.stdout
