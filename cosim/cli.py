@@ -10,19 +10,25 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from cosim.errors import BadInput, RunFailed
+from cosim.scenario import ScenarioError
 from plant_fmu.build import BuildError, UnknownModelError, available_models, build_fmu
-
-
-class BadInput(Exception):
-    """Bad input from the user: exit status 2."""
-
-
-class RunFailed(Exception):
-    """The run itself failed: exit status 1."""
 
 
 def cmd_fmu_build(args: argparse.Namespace) -> None:
     print(build_fmu(args.name, Path(args.out)))
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    from cosim.assembly import load_scenario
+    from cosim.run import run
+
+    scenario = load_scenario(args.scenario, args.set)
+    out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
+    summary = run(scenario, out)
+    print(f"{out}: {summary['law']} {summary['ticks']} ticks, rms error {summary['rms_error_m']:.3e} m "
+          f"(steady {summary['rms_error_steady_m'] or float('nan'):.3e} m), max {summary['max_error_m']:.3e} m, "
+          f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
@@ -47,6 +53,14 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--out", default=".", metavar="DIR", help="output directory (default: .)")
     build.set_defaults(func=cmd_fmu_build)
 
+    run = sub.add_parser("run", help="run one co-simulation of a scenario")
+    run.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    run.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario key (dotted name; the value is a TOML literal, a bare word "
+                          "is a string), e.g. --set controller.law=tj --set 'controller.kp=[30,30]'")
+    run.set_defaults(func=cmd_run)
+
     demo = sub.add_parser("demo", help="the embedded default: simulate the paper's Example 1 arm")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
     demo.set_defaults(func=cmd_demo)
@@ -59,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], None] = args.func
     try:
         func(args)
-    except (BadInput, UnknownModelError) as exc:
+    except (BadInput, UnknownModelError, ScenarioError) as exc:
         print(f"mtjsim: error: {exc}", file=sys.stderr)
         return 2
     except (RunFailed, BuildError) as exc:

@@ -38,3 +38,17 @@ def energy(q: np.ndarray, qd: np.ndarray) -> float:
 
 def tip(q: np.ndarray) -> np.ndarray:
     return np.array([L1 * np.cos(q[0]) + L2 * np.cos(q[0] + q[1]), L1 * np.sin(q[0]) + L2 * np.sin(q[0] + q[1])])
+
+
+def jacobian(q: np.ndarray) -> np.ndarray:
+    s1, c1 = np.sin(q[0]), np.cos(q[0])
+    s12, c12 = np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
+    return np.array([[-L1 * s1 - L2 * s12, -L2 * s12], [L1 * c1 + L2 * c12, L2 * c12]])
+
+
+def jdot_qd(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """J̇ q̇ for the planar arm, differentiated by hand."""
+    w1, w12 = qd[0], qd[0] + qd[1]
+    c1, s1 = np.cos(q[0]), np.sin(q[0])
+    c12, s12 = np.cos(q[0] + q[1]), np.sin(q[0] + q[1])
+    return np.array([-L1 * c1 * w1**2 - L2 * c12 * w12**2, -L1 * s1 * w1**2 - L2 * s12 * w12**2])

@@ -1,0 +1,87 @@
+"""Modified Transpose-Jacobian control, eq. (16) with the regulating factor of eqs. (14)/(15b).
+
+    F_n = Kp e_n + Kd ė_n + K_n F_{n−1},   Q_n = J_nᵀ F_n                       (mtj_memory = "force")
+
+F is the task-space force, the paper's Q̂ = J⁻ᵀQ of eq. (3b): storing F itself (DESIGN.md's reading)
+is eq. (13)'s h(t) = k Q̂|_{t−Δt} without ever inverting J. K = diag(k_ii) per task axis, by `k_mode`:
+
+- ``exp``    (15b)  k_ii = exp(−(|e_i|/e_max_i + |ė_i|/ė_max_i))
+- ``switch`` (14)   k_ii = 1 if |e_i| < e_max_i and |ė_i| < ė_max_i, else 0
+- ``one``           k ≡ 1: F is then a running sum of the PD force, a discrete integrator
+- ``zero``          k ≡ 0: exactly TJ, eq. (8)
+
+and K = 0 at the first step, as the paper says (the first command is TJ's). The other reading,
+``mtj_memory = "torque"``, keeps the previous joint command instead and adds it in joint space,
+
+    Q_n = J_nᵀ (Kp e_n + Kd ė_n) + k̄_n Q_{n−1},   k̄_n = Π_i k_ii  (eq. 15a with the L1 norms),
+
+which differs from the force reading only where J changes between ticks. With ``accel_term`` the
+bracket gains eq. (12a)'s ë, estimated as (ė_n − ė_{n−1})/Δt (0 at the first step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.law import ControlLaw, LawOutput, task_error
+
+K_MODES = ("exp", "switch", "one", "zero")
+MEMORY_MODES = ("force", "torque")
+
+
+@dataclass(frozen=True)
+class MtjMemory:
+    force: np.ndarray  # F_{n−1} (task space)
+    tau: np.ndarray  # Q_{n−1} (joint space)
+    ed: np.ndarray  # ė_{n−1}, for the acceleration estimate
+
+
+def regulating_factor(mode: str, e: np.ndarray, ed: np.ndarray, e_max: np.ndarray,
+                      edot_max: np.ndarray) -> np.ndarray:
+    if mode == "exp":
+        return np.exp(-(np.abs(e) / e_max + np.abs(ed) / edot_max))
+    if mode == "switch":
+        return ((np.abs(e) < e_max) & (np.abs(ed) < edot_max)).astype(float)
+    if mode == "one":
+        return np.ones_like(e)
+    if mode == "zero":
+        return np.zeros_like(e)
+    raise ValueError(f"unknown k_mode {mode!r}; valid: {', '.join(K_MODES)}")
+
+
+class ModifiedTransposeJacobian(ControlLaw):
+    name = "mtj"
+
+    def __init__(self, model, config):
+        super().__init__(model, config)
+        if config.k_mode not in K_MODES:
+            raise ValueError(f"unknown k_mode {config.k_mode!r}; valid: {', '.join(K_MODES)}")
+        if config.mtj_memory not in MEMORY_MODES:
+            raise ValueError(f"unknown mtj_memory {config.mtj_memory!r}; valid: {', '.join(MEMORY_MODES)}")
+        n = model.ntask
+        self.e_max = np.broadcast_to(np.asarray(config.e_max, dtype=float), (n,))
+        self.edot_max = np.broadcast_to(np.asarray(config.edot_max, dtype=float), (n,))
+        if np.any(self.e_max <= 0) or np.any(self.edot_max <= 0):
+            raise ValueError("e_max and edot_max must be > 0")
+
+    def compute(self, t, q, qd, ref, memory: MtjMemory | None):
+        ev = self.model.evaluate(q, qd)
+        e, ed = task_error(ev, ref)
+        bracket = self.kp * e + self.kd * ed
+        if self.config.accel_term and memory is not None:
+            bracket = bracket + (ed - memory.ed) / self.config.dt
+        if memory is None:  # first step: k = 0, the TJ command
+            k = self.zero_k
+            force, tau = bracket, ev.J.T @ bracket
+        else:
+            k = regulating_factor(self.config.k_mode, e, ed, self.e_max, self.edot_max)
+            if self.config.mtj_memory == "force":
+                force = bracket + k * memory.force
+                tau = ev.J.T @ force
+            else:
+                force = bracket
+                tau = ev.J.T @ bracket + np.prod(k) * memory.tau
+        out = LawOutput(tau=tau, force=force, x=ev.x, e=e, ed=ed, k=k)
+        return out, MtjMemory(force=force, tau=tau, ed=ed)

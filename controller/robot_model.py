@@ -1,0 +1,78 @@
+"""The robot model the controller knows: kinematics of the task point, J, J̇q̇, and for CT H and C.
+
+Loaded from an MJCF through MuJoCo's Python API into an instance of its own: it is the controller's
+knowledge, not the truth the plant FMU integrates, and its mass properties can be wrong on purpose
+(`mass_error`). The task vector is the position of one MuJoCo site along the chosen world axes (for
+the planar arm: the end effector's x and y).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ModelEval:
+    """The model evaluated at one (q, q̇): task position x, velocity ẋ = J q̇, J, J̇q̇, and H, C if asked."""
+
+    x: np.ndarray
+    xd: np.ndarray
+    J: np.ndarray
+    Jdot_qd: np.ndarray
+    H: np.ndarray | None = None
+    C: np.ndarray | None = None
+
+
+class RobotModel:
+    """Evaluates kinematics and dynamics of an MJCF model for the controller.
+
+    `mass_error` scales every body's mass and rotational inertia by (1 + mass_error): 0.1 is the
+    paper's "mass properties perturbed by 10 %" read as every body 10 % heavier, centres of mass and
+    geometry unchanged (the kinematics, J and J̇q̇ stay exact; only H and C are wrong).
+    """
+
+    def __init__(self, mjcf: str | Path, site: str = "end_effector", task_axes: tuple[int, ...] = (0, 1),
+                 mass_error: float = 0.0):
+        self.path = Path(mjcf)
+        try:
+            self.model = mujoco.MjModel.from_xml_path(str(self.path))
+        except ValueError as exc:
+            raise ValueError(f"{self.path}: MuJoCo cannot load the controller's model: {exc}") from exc
+        m = self.model
+        self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
+        if self.site_id < 0:
+            sites = [m.site(i).name for i in range(m.nsite)]
+            raise ValueError(f"{self.path}: no site {site!r} for the task point (sites: {sites})")
+        if not task_axes or any(a not in (0, 1, 2) for a in task_axes):
+            raise ValueError(f"task axes must be a subset of 0, 1, 2 (x, y, z), got {task_axes}")
+        self.task_axes = tuple(task_axes)
+        if mass_error <= -1.0:
+            raise ValueError(f"mass_error must be > -1 (a body cannot have negative mass), got {mass_error}")
+        self.mass_error = float(mass_error)
+        m.body_mass[1:] *= 1.0 + mass_error
+        m.body_inertia[1:] *= 1.0 + mass_error
+        self.data = mujoco.MjData(m)
+        self.nq, self.nv, self.ntask = m.nq, m.nv, len(self.task_axes)
+        self._jacp = np.zeros((3, m.nv))
+        self._jdot = np.zeros((3, m.nv))
+        self._H = np.zeros((m.nv, m.nv))
+
+    def evaluate(self, q: np.ndarray, qd: np.ndarray, *, dynamics: bool = False) -> ModelEval:
+        m, d, rows = self.model, self.data, list(self.task_axes)
+        d.qpos[:] = q
+        d.qvel[:] = qd
+        mujoco.mj_fwdPosition(m, d)  # kinematics, centres of mass, composite inertia (qM)
+        mujoco.mj_fwdVelocity(m, d)  # body velocities, qfrc_bias = C(q, q̇) (+ gravity, if the model has it)
+        mujoco.mj_jacSite(m, d, self._jacp, None, self.site_id)
+        mujoco.mj_jacDot(m, d, self._jdot, None, d.site_xpos[self.site_id], m.site_bodyid[self.site_id])
+        J = self._jacp[rows].copy()
+        x = d.site_xpos[self.site_id][rows].copy()
+        H = C = None
+        if dynamics:
+            mujoco.mj_fullM(m, d, self._H)
+            H, C = self._H.copy(), d.qfrc_bias.copy()
+        return ModelEval(x=x, xd=J @ qd, J=J, Jdot_qd=self._jdot[rows] @ qd, H=H, C=C)

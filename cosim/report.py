@@ -1,0 +1,90 @@
+"""report.md and its plots for one run: task-space errors like the paper's Figs. 2–4, torques, k."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from cosim.results import TickLog
+
+AXES = "xyz"
+
+
+def plot_errors(log: TickLog, path: Path, title: str) -> None:
+    n, d = log.rows, log.data
+    fig, axes = plt.subplots(log.ntask, 1, sharex=True, figsize=(7, 1.6 + 1.6 * log.ntask))
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        ax.plot(d["t"][:n], d["e"][:n, j], lw=1.2)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_ylabel(f"e({AXES[j] if j < 3 else j + 1}) / m")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[-1].set_xlabel("t / s")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_torques(log: TickLog, path: Path, title: str) -> None:
+    n, d = log.rows, log.data
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for i in range(log.nv):
+        (line,) = ax.plot(d["t"][:n], d["tau"][:n, i], lw=1.2, label=f"τ{i + 1} applied")
+        if not np.array_equal(d["tau"][:n, i], d["tau_cmd"][:n, i]):
+            ax.plot(d["t"][:n], d["tau_cmd"][:n, i], lw=0.8, ls="--", color=line.get_color(),
+                    label=f"τ{i + 1} commanded")
+    ax.set_xlabel("t / s")
+    ax.set_ylabel("τ / N·m")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_k(log: TickLog, path: Path, title: str) -> None:
+    n, d = log.rows, log.data
+    fig, ax = plt.subplots(figsize=(7, 2.6))
+    for j in range(log.ntask):
+        ax.plot(d["t"][:n], d["k"][:n, j], lw=1.2, label=f"k{j + 1}{j + 1}")
+    ax.set_xlabel("t / s")
+    ax.set_ylabel("regulating factor k")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str) -> None:
+    plot_errors(log, out / "errors.png", f"{title}: task-space error")
+    plot_torques(log, out / "torques.png", f"{title}: joint torques")
+    images = ["errors.png", "torques.png"]
+    if summary["law"] == "mtj":
+        plot_k(log, out / "k.png", f"{title}: MTJ regulating factor")
+        images.append("k.png")
+
+    def fmt(v) -> str:
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return str(v)
+
+    lines = [f"# {title}", ""]
+    if summary.get("partial"):
+        lines += [f"**Partial run**: stopped after {summary['ticks']} ticks: {summary.get('failure', '')}", ""]
+    lines += ["| key | value |", "|---|---|"] + [f"| {k} | {fmt(v)} |" for k, v in summary.items()]
+    lines += ["", "## Plots", ""] + [f"![{name}]({name})" for name in images]
+    lines += ["", "## Scenario (resolved)", "", "| key | value |", "|---|---|"]
+    for section, values in scenario.items():
+        lines += [f"| {section}.{k} | {fmt(v)} |" for k, v in values.items()]
+    (out / "report.md").write_text("\n".join(lines) + "\n")

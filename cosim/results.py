@@ -1,0 +1,116 @@
+"""What a run produces: the per-tick log (``ticks.csv``) and its summary (``summary.json``).
+
+Row n of ticks.csv is tick n: the true plant state at t_n = n·dt, the sample the controller used,
+the task-space position (from the true state through the plant's kinematics), the reference and the
+error e = x_des − x, the command computed from the sample and the torque applied (after saturation)
+over [t_n, t_n + dt), the MTJ regulating factor and cmd_age (ticks since the last valid command).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+# The contract keys of summary.json whose value is a bus figure: 0 for the in-process loop.
+BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline_misses", "bus_load")
+
+
+@dataclass
+class TickLog:
+    ticks: int
+    nq: int
+    nv: int
+    ntask: int
+    dt: float
+    rows: int = 0  # ticks recorded so far
+    data: dict[str, np.ndarray] = field(init=False)
+    final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
+
+    def __post_init__(self) -> None:
+        n = self.ticks
+        self.data = {
+            "t": np.zeros(n), "q": np.zeros((n, self.nq)), "qd": np.zeros((n, self.nv)),
+            "q_meas": np.zeros((n, self.nq)), "qd_meas": np.zeros((n, self.nv)),
+            "x": np.zeros((n, self.ntask)), "x_des": np.zeros((n, self.ntask)), "e": np.zeros((n, self.ntask)),
+            "tau_cmd": np.zeros((n, self.nv)), "tau": np.zeros((n, self.nv)), "k": np.zeros((n, self.ntask)),
+            "cmd_age": np.zeros(n, dtype=np.int64),
+        }
+
+    def record(self, n: int, **values) -> None:
+        for name, value in values.items():
+            self.data[name][n] = value
+        self.rows = max(self.rows, n + 1)
+
+    def columns(self) -> list[str]:
+        names = []
+        for name, arr in self.data.items():
+            names += [name] if arr.ndim == 1 else [f"{name}[{i + 1}]" for i in range(arr.shape[1])]
+        return names
+
+    def table(self) -> np.ndarray:
+        parts = [a[: self.rows].reshape(self.rows, -1).astype(float) for a in self.data.values()]
+        return np.hstack(parts)
+
+    def write_csv(self, path: Path) -> None:
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns())
+            ints = {i for i, c in enumerate(self.columns()) if c == "cmd_age"}
+            for row in self.table():
+                w.writerow([str(int(v)) if i in ints else repr(float(v)) for i, v in enumerate(row)])
+
+
+def read_ticks(path: Path) -> dict[str, np.ndarray]:
+    """ticks.csv back as {column: array}."""
+    with path.open() as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        rows = np.array([[float(v) for v in row] for row in reader])
+    return {name: rows[:, i] if rows.size else np.zeros(0) for i, name in enumerate(header)}
+
+
+def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial: bool = False,
+              bus: dict[str, float] | None = None, extra: dict | None = None) -> dict:
+    """summary.json: the contract keys (DESIGN.md) and a few more."""
+    n, d = log.rows, log.data
+    t = d["t"][:n]
+    err = np.linalg.norm(d["e"][:n], axis=1)
+    steady = err[t >= t_settle]
+    tau, qd = d["tau"][:n], d["qd"][:n]
+    # ∫ Σ|τᵢ q̇ᵢ| dt with τ held over each tick: trapezoid of |τ_n q̇(t)| between t_n and t_n+1
+    energy = 0.0
+    if n:
+        after = log.final_qd if log.final_qd is not None else qd[-1]  # a partial run: the last sample
+        qd_next = np.vstack([qd[1:], after[None, :]])
+        energy = float(np.sum(0.5 * log.dt * (np.abs(tau * qd) + np.abs(tau * qd_next))))
+    k = d["k"][:n]
+    summary = {
+        "law": law,
+        "ticks": n,
+        "sim_s": n * log.dt,
+        "wall_s": wall_s,
+        "rms_error_m": float(np.sqrt(np.mean(err**2))) if n else None,
+        "max_error_m": float(err.max()) if n else None,
+        "final_error_m": float(err[-1]) if n else None,
+        "rms_error_steady_m": float(np.sqrt(np.mean(steady**2))) if steady.size else None,
+        "t_settle": t_settle,
+        "energy_J": energy,
+        "peak_tau": np.abs(tau).max(axis=0).tolist() if n else [],
+        "peak_tau_cmd": np.abs(d["tau_cmd"][:n]).max(axis=0).tolist() if n else [],
+        "k_min": float(k[1:].min()) if n > 1 and law == "mtj" else None,
+        "k_mean": float(k[1:].mean()) if n > 1 and law == "mtj" else None,
+        "dt": log.dt,
+        "partial": partial,
+    }
+    summary.update({key: 0 for key in BUS_KEYS})
+    summary.update(bus or {})
+    summary.update(extra or {})
+    return summary
+
+
+def write_summary(path: Path, summary: dict) -> None:
+    path.write_text(json.dumps(summary, indent=2) + "\n")

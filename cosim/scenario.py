@@ -1,0 +1,271 @@
+"""Scenarios: TOML files of sections and keys (DESIGN.md's contract names), ``--set`` overrides, and
+validation that names the file, the key and the reason.
+
+Each section is a dataclass; a field's metadata says what a valid value is (type, choices, bounds,
+and for vectors whose length follows the plant — ``nq``, ``nv`` or the task dimension — that rule).
+A vector key also takes a single number, meaning the same value on every axis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class ScenarioError(ValueError):
+    """A scenario value is wrong: the message names the source (file or --set), the key and why."""
+
+    def __init__(self, source: str, key: str, reason: str):
+        self.source, self.key, self.reason = source, key, reason
+        super().__init__(f"{source}: {key}: {reason}" if key else f"{source}: {reason}")
+
+
+def _key(default: Any, kind: str, *, choices: Sequence[str] = (), size: str = "", low: float | None = None,
+         low_open: bool = False, doc: str = "") -> Any:
+    """A scenario key: kind is float | int | str | bool | floats | ints; size is nq | nv | ntask."""
+    meta = {"kind": kind, "choices": tuple(choices), "size": size, "low": low, "low_open": low_open, "doc": doc}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+INF = math.inf
+
+
+@dataclass
+class Plant:
+    fmu: str = _key("two_link", "str", doc="model name in plant_fmu/models, or a path to an .fmu file")
+    model: str = _key("", "str", doc="MJCF of the plant (for the true task position; default: the model's)")
+    q0: list = _key([], "floats", size="nq", doc="initial q (default: the FMU's, the paper's state)")
+    qd0: list = _key([], "floats", size="nv", doc="initial q̇ (default: the FMU's)")
+    h: float = _key(1e-3, "float", low=0.0, low_open=True, doc="the FMU's internal RK4 step, s")
+
+
+@dataclass
+class Controller:
+    law: str = _key("mtj", "str", choices=("tj", "mtj", "ct"))
+    kp: list = _key([30.0], "floats", size="ntask", low=0.0, doc="diag(Kp)")
+    kd: list = _key([60.0], "floats", size="ntask", low=0.0, doc="diag(Kd)")
+    k_mode: str = _key("exp", "str", choices=("exp", "switch", "one", "zero"), doc="MTJ regulating factor")
+    e_max: list = _key([1e3], "floats", size="ntask", low=0.0, low_open=True, doc="MTJ threshold on |e|, m")
+    edot_max: list = _key([1e3], "floats", size="ntask", low=0.0, low_open=True,
+                          doc="MTJ threshold on |ė|, m/s")
+    mtj_memory: str = _key("force", "str", choices=("force", "torque"), doc="MTJ stored quantity")
+    accel_term: bool = _key(False, "bool", doc="MTJ with eq. (12a)'s finite-difference ë")
+    model_error: float = _key(0.0, "float", low=-1.0, low_open=True,
+                              doc="CT model: every body's mass and inertia × (1 + model_error)")
+    ct_cond_max: float = _key(1e6, "float", low=1.0, doc="CT: cond(J) above this is flagged, damped solve")
+    model: str = _key("", "str", doc="MJCF the controller knows (default: the plant's)")
+    site: str = _key("end_effector", "str", doc="MuJoCo site of the task point")
+    task_axes: list = _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")
+
+
+@dataclass
+class Trajectory:
+    kind: str = _key("eq31", "str", choices=("eq31", "hold"))
+    omega: float = _key(1.0, "float", doc="eq. (31)'s ω, rad/s")
+    point: list = _key([1.0], "floats", size="ntask", doc="the fixed point of kind = hold, m")
+
+
+@dataclass
+class Timing:
+    dt: float = _key(0.01, "float", low=0.0, low_open=True, doc="control period, s")
+    duration: float = _key(10.0, "float", low=0.0, low_open=True, doc="simulated time, s")
+    mode: str = _key("lockstep", "str", choices=("lockstep", "realtime"))
+
+
+@dataclass
+class Bus:
+    interface: str = _key("auto", "str", doc="auto | inproc | virtual | udp_multicast | socketcan | <python-can>")
+    channel: str = _key("", "str")
+    bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True)
+    fd: bool = _key(False, "bool")
+
+
+@dataclass
+class Noise:
+    q_std: list = _key([0.0], "floats", size="nq", low=0.0, doc="σ of position noise, rad or m")
+    qd_std: list = _key([0.0], "floats", size="nv", low=0.0, doc="σ of velocity noise, rad/s or m/s")
+    seed: int = _key(0, "int", low=0.0)
+
+
+@dataclass
+class Actuators:
+    tau_max: list = _key([INF], "floats", size="nv", low=0.0, low_open=True, doc="saturation, N·m or N")
+
+
+@dataclass
+class Metrics:
+    t_settle: float = _key(2.0, "float", low=0.0, doc="steady-state metrics over t ≥ t_settle, s")
+
+
+SECTIONS: dict[str, type] = {
+    "plant": Plant, "controller": Controller, "trajectory": Trajectory, "timing": Timing, "bus": Bus,
+    "noise": Noise, "actuators": Actuators, "metrics": Metrics,
+}
+
+
+@dataclass
+class Scenario:
+    source: str
+    plant: Plant = field(default_factory=Plant)
+    controller: Controller = field(default_factory=Controller)
+    trajectory: Trajectory = field(default_factory=Trajectory)
+    timing: Timing = field(default_factory=Timing)
+    bus: Bus = field(default_factory=Bus)
+    noise: Noise = field(default_factory=Noise)
+    actuators: Actuators = field(default_factory=Actuators)
+    metrics: Metrics = field(default_factory=Metrics)
+    overrides: list[str] = field(default_factory=list)
+
+    @property
+    def ticks(self) -> int:
+        return round(self.timing.duration / self.timing.dt)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+
+# -- reading ---------------------------------------------------------------------------------------
+
+_BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_.:/+-]*$")
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``key=value`` with value a TOML literal; a bare word is a string."""
+    source = f"--set {text}"
+    if "=" not in text:
+        raise ScenarioError(source, "", "expected key=value")
+    key, raw = (s.strip() for s in text.split("=", 1))
+    if not key:
+        raise ScenarioError(source, "", "expected key=value")
+    try:
+        return key, tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_WORD.match(raw) and raw.lower() not in {"true", "false"}:
+            return key, raw
+        raise ScenarioError(source, key, f"{raw!r} is not a TOML value (quote strings with spaces)") from None
+
+
+def load(path: str | Path, overrides: Sequence[str] = (), dims: Callable[[Scenario], dict[str, int]] | None = None,
+         ) -> Scenario:
+    """Reads and validates a scenario file, then applies ``--set`` overrides (validated the same way).
+
+    `dims(scenario)` gives the sizes the vector keys must have (nq, nv, ntask); without it, lengths are
+    not checked.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(source, "", "no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(source, "", f"cannot read: {exc}") from None
+    scenario = Scenario(source=source, overrides=list(overrides))
+    for section, values in raw.items():
+        if not isinstance(values, dict):
+            raise ScenarioError(source, section, f"expected a [{section}] table of keys")
+        for key, value in values.items():
+            _assign(scenario, source, f"{section}.{key}", value)
+    for text in overrides:
+        key, value = parse_override(text)
+        _assign(scenario, f"--set {text}", key, value)
+    _resolve_paths(scenario, path.parent)
+    if dims is not None:
+        check_sizes(scenario, dims(scenario))
+    return scenario
+
+
+def _resolve_paths(scenario: Scenario, base: Path) -> None:
+    """A path in the scenario is relative to the scenario file."""
+    for obj, name in ((scenario.plant, "fmu"), (scenario.plant, "model"), (scenario.controller, "model")):
+        value = getattr(obj, name)
+        if value and ("/" in value or value.endswith((".fmu", ".xml"))) and not Path(value).is_absolute():
+            setattr(obj, name, str((base / value).resolve()))
+
+
+def _field(source: str, dotted: str) -> tuple[str, dataclasses.Field]:
+    section, _, key = dotted.partition(".")
+    if section not in SECTIONS:
+        raise ScenarioError(source, dotted, f"unknown section {section!r}; valid: {', '.join(SECTIONS)}")
+    fields = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
+    if key not in fields:
+        raise ScenarioError(source, dotted, f"unknown key {key!r} in [{section}]; valid: {', '.join(fields)}")
+    return section, fields[key]
+
+
+def _assign(scenario: Scenario, source: str, dotted: str, value: Any) -> None:
+    section, f = _field(source, dotted)
+    setattr(getattr(scenario, section), f.name, _coerce(source, dotted, f.metadata, value))
+
+
+def _coerce(source: str, key: str, meta: dict, value: Any) -> Any:
+    kind = meta["kind"]
+
+    def bad(reason: str) -> ScenarioError:
+        return ScenarioError(source, key, reason)
+
+    def number(v: Any, integer: bool) -> float | int:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise bad(f"expected {'an integer' if integer else 'a number'}, got {v!r}")
+        if integer and not isinstance(v, int):
+            raise bad(f"expected an integer, got {v!r}")
+        if isinstance(v, float) and math.isnan(v):
+            raise bad("NaN is not a valid value")
+        low = meta["low"]
+        if low is not None and (v < low or (meta["low_open"] and v == low)):
+            raise bad(f"must be {'>' if meta['low_open'] else '≥'} {low:g}, got {v!r}")
+        return v if integer else float(v)
+
+    if kind == "str":
+        if not isinstance(value, str):
+            raise bad(f"expected a string, got {value!r}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise bad(f"{value!r} is not one of {', '.join(meta['choices'])}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise bad(f"expected true or false, got {value!r}")
+        return value
+    if kind in ("float", "int"):
+        return number(value, kind == "int")
+    items = value if isinstance(value, list) else [value]  # a single number: every axis
+    if not items and kind == "ints":
+        raise bad("needs at least one value")
+    return [number(v, kind == "ints") for v in items]
+
+
+def check_sizes(scenario: Scenario, dims: dict[str, int]) -> None:
+    """Vectors must have one value per coordinate (or a single value, spread over all)."""
+    for section in SECTIONS:
+        obj = getattr(scenario, section)
+        for f in dataclasses.fields(obj):
+            size = f.metadata.get("size")
+            value = getattr(obj, f.name)
+            if not size or not isinstance(value, list) or not value:
+                continue
+            n = dims[size]
+            if len(value) == 1 and n != 1:
+                value = value * n
+                setattr(obj, f.name, value)
+            if len(value) != n:
+                what = {"nq": "generalised coordinate", "nv": "generalised velocity", "ntask": "task axis"}[size]
+                raise ScenarioError(source_of(scenario, f"{section}.{f.name}"), f"{section}.{f.name}",
+                                    f"needs {n} value{'s' if n != 1 else ''} (one per {what}) or one for all, "
+                                    f"got {len(value)}")
+
+
+def source_of(scenario: Scenario, key: str) -> str:
+    for text in reversed(scenario.overrides):
+        if text.split("=", 1)[0].strip() == key:
+            return f"--set {text}"
+    return scenario.source
