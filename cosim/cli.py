@@ -6,7 +6,9 @@ Exit status: 0 success, 2 bad input (the message names what is wrong), 1 a run t
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -26,15 +28,16 @@ def cmd_run(args: argparse.Namespace) -> None:
     scenario = load_scenario(args.scenario, args.set)
     out = Path(args.out) if args.out else Path("out") / Path(args.scenario).stem
     summary = run(scenario, out)
+    steady = summary["rms_error_steady_m"]
     print(f"{out}: {summary['law']} {summary['ticks']} ticks, rms error {summary['rms_error_m']:.3e} m "
-          f"(steady {summary['rms_error_steady_m'] or float('nan'):.3e} m), max {summary['max_error_m']:.3e} m, "
+          f"(steady {'-' if steady is None else f'{steady:.3e}'} m), max {summary['max_error_m']:.3e} m, "
           f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
     from cosim.demo import run_demo
 
-    run_demo(duration=args.duration)
+    run_demo(Path(args.out), duration=args.duration)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -43,7 +46,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Co-simulation of TJ / MTJ / CT robot control with FMU plants. "
         "Without a subcommand: the demo of the paper's Example 1 arm.",
     )
-    ap.set_defaults(func=cmd_demo, duration=10.0)
+    ap.set_defaults(func=cmd_demo, duration=10.0, out="out/demo")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     fmu = sub.add_parser("fmu", help="plant FMUs")
@@ -61,8 +64,9 @@ def _parser() -> argparse.ArgumentParser:
                           "is a string), e.g. --set controller.law=tj --set 'controller.kp=[30,30]'")
     run.set_defaults(func=cmd_run)
 
-    demo = sub.add_parser("demo", help="the embedded default: simulate the paper's Example 1 arm")
+    demo = sub.add_parser("demo", help="the embedded default: the paper's Example 1, Fig. 4 cases")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
+    demo.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
     demo.set_defaults(func=cmd_demo)
     return ap
 
@@ -82,6 +86,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mtjsim: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug, not the user's input: say what happened, keep the traceback on request
+        if os.environ.get("MTJSIM_DEBUG"):
+            traceback.print_exc()
+        print(f"mtjsim: failed: internal error: {type(exc).__name__}: {exc} (MTJSIM_DEBUG=1 for the traceback)",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,51 +1,40 @@
-"""The embedded default job (until the co-simulation runner lands): the paper's Example 1 arm as an FMU.
+"""The embedded default job (``mtjsim`` with no arguments): the paper's Example 1, Fig. 4 / Table II.
 
-Builds (or takes from the cache) ``two_link.fmu``, steps it through FMPy at 10 ms from the paper's
-initial state with zero torque, and prints the state once a second with the kinetic energy, which a
-torque-free arm must conserve: its drift is the integrator's error.
+Runs the four laws of Fig. 4 (TJ 150/300, MTJ 30/60, MB case 1 with the exact model, MB case 2 with
+10 % mass error) on ``scenarios/example1.toml`` and prints the figures side by side. Until the CAN
+runner lands this uses the in-process loop (``bus.interface=inproc``); each run's ticks.csv,
+summary.json, report.md and plots go to ``out/demo/<law>/``.
 """
 
 from __future__ import annotations
 
-import time
+import json
+from pathlib import Path
 
-import mujoco
-import numpy as np
+from cosim.assembly import load_scenario
+from cosim.errors import RunFailed
+from cosim.paper_cases import CASES
+from cosim.run import run
 
-from plant_fmu.build import fmu_path, model_xml
-from plant_fmu.stepper import FmuStepper
-
-DT = 0.01
-
-
-def kinetic_energy(model: mujoco.MjModel, data: mujoco.MjData, q: np.ndarray, qd: np.ndarray) -> float:
-    data.qpos[:], data.qvel[:] = q, qd
-    mujoco.mj_forward(model, data)
-    mujoco.mj_energyVel(model, data)
-    return float(data.energy[1])
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "example1.toml"
 
 
-def run_demo(duration: float = 10.0) -> None:
-    path = fmu_path("two_link")
-    print(f"plant FMU: {path}")
-    model = mujoco.MjModel.from_xml_path(str(model_xml("two_link")))
-    model.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
-    data = mujoco.MjData(model)
-    ticks = round(duration / DT)
-    wall = time.perf_counter()
-    with FmuStepper(path, DT) as plant:
-        out = plant.outputs()
-        e0 = kinetic_energy(model, data, out["q"], out["qd"])
-        print("    t/s      q1/rad    q2/rad  qd1/(rad/s) qd2/(rad/s)   T/J      drift")
-        for k in range(ticks + 1):
-            if k % 100 == 0:
-                q, qd = out["q"], out["qd"]
-                e = kinetic_energy(model, data, q, qd)
-                drift = (e - e0) / e0
-                print(f"{k * DT:7.2f} {q[0]:10.5f} {q[1]:9.5f} {qd[0]:11.5f} {qd[1]:11.5f} {e:8.5f} {drift:9.1e}")
-            if k < ticks:
-                plant.set_inputs(tau=np.zeros(2))
-                plant.do_step(k)
-                out = plant.outputs()
-    wall = time.perf_counter() - wall
-    print(f"{ticks} steps of {DT * 1e3:.0f} ms in {wall:.3f} s wall ({ticks * DT / wall:.0f}x real time)")
+def run_demo(out: Path = Path("out/demo"), duration: float = 10.0) -> None:
+    print(f"Example 1, Fig. 4 cases (ω = 1 rad/s, dt = 10 ms, {duration:g} s), in-process loop -> {out}/")
+    print(f"{'law':4} {'rms/mm':>8} {'steady/mm':>9} {'max/mm':>8} {'energy/J':>9} {'peak τ/N·m':>14}")
+    for law, sets in CASES["fig4"].items():
+        s = load_scenario(SCENARIO, ["bus.interface=inproc", f"timing.duration={duration}", *sets])
+        try:
+            r = run(s, out / law)
+        except RunFailed:
+            r = json.loads((out / law / "summary.json").read_text())
+            print(f"{law:4} diverged at t = {r['ticks'] * s.timing.dt:.2f} s (the sampled loop is unstable "
+                  "at these gains; see scenarios/README.md)")
+            continue
+        peak = "/".join(f"{p:.0f}" for p in r["peak_tau"])
+        print(f"{law:4} {mm(r['rms_error_m']):>8} {mm(r['rms_error_steady_m']):>9} {mm(r['max_error_m']):>8} "
+              f"{r['energy_J']:9.1f} {peak:>14}")
+
+
+def mm(metres: float | None) -> str:
+    return "-" if metres is None else f"{metres * 1e3:.2f}"

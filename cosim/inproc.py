@@ -23,7 +23,8 @@ from plant_fmu.stepper import FmuStepper, PlantError
 
 def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajectory: Trajectory,
                progress: Callable[[int], None] | None = None) -> tuple[TickLog, dict]:
-    """Runs the scenario; returns the log and figures for the summary (wall time, CT conditioning).
+    """Runs the scenario; returns the log and figures for the summary: wall_s (the ticks' wall time),
+    setup_s (unpacking and initialising the FMU), ct_ill_conditioned_ticks.
 
     A failure of the plant (a diverging simulation) or Ctrl-C ends the loop early: the log holds the
     ticks done so far and the figures say why (``failure``), so that the caller can flush and mark
@@ -36,9 +37,11 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
     figures: dict = {"ct_ill_conditioned_ticks": 0}
     memory = law.initial_memory()
-    wall = time.perf_counter()
+    setup = time.perf_counter()
     with FmuStepper(spec.fmu, dt, start_values=assembly.start_values(s)) as plant:
         out = plant.outputs()
+        wall = time.perf_counter()
+        figures["setup_s"] = wall - setup
         try:
             for n in range(s.ticks):
                 t = n * dt
@@ -61,5 +64,5 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
             figures["failure"] = f"the plant failed at tick {log.rows}: {exc}"
         except KeyboardInterrupt:
             figures["failure"] = f"interrupted at tick {log.rows}"
-    figures["wall_s"] = time.perf_counter() - wall
+        figures["wall_s"] = time.perf_counter() - wall
     return log, figures

@@ -40,6 +40,10 @@ def test_bad_arguments_exit_2():
 
 
 def test_default_demo_runs(tmp_path):
-    proc = mtjsim("demo", "--duration", "1", env_cache=tmp_path)
+    proc = mtjsim("demo", "--duration", "1", "--out", str(tmp_path / "demo"), env_cache=tmp_path / "cache")
     assert proc.returncode == 0, proc.stderr
-    assert "plant FMU:" in proc.stdout and "100 steps of 10 ms" in proc.stdout
+    lines = {line.split()[0]: line for line in proc.stdout.splitlines()[2:]}
+    assert set(lines) == {"tj", "mtj", "mb1", "mb2"}
+    assert "diverged" in lines["tj"]  # Table II's TJ gains at a 10 ms hold: reported, not hidden
+    for law in ("mtj", "mb1", "mb2"):
+        assert (tmp_path / "demo" / law / "summary.json").is_file()
