@@ -3,20 +3,28 @@ robot model, the trajectory, the impairments. The one place that knows both side
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from fmpy import read_model_description
 
+from bridge.bus import BusConfig
+from bridge.codec import Codec
+from bridge.dbc import Layout, dbc_text
 from bridge.impairments import SensorNoise
 from controller.law import ControlLaw, LawConfig
 from controller.laws import make_law
+from controller.node import ControllerNodeConfig
 from controller.robot_model import RobotModel
 from controller.trajectory import Trajectory, make_trajectory
 from cosim import scenario as scn
 from plant_fmu.build import available_models, fmu_path, model_xml
 from plant_fmu.model_description import read_interface
+from plant_fmu.node import PlantNodeConfig
+
+DEFAULT_TAU_RANGE = 1000.0  # N·m or N: the command frames' range when the actuators have no limit
 
 
 @dataclass(frozen=True)
@@ -25,6 +33,9 @@ class PlantSpec:
     mjcf: Path
     nq: int
     nv: int
+    units_q: tuple[str, ...] = ()
+    units_qd: tuple[str, ...] = ()
+    units_tau: tuple[str, ...] = ()
 
 
 def scenario_error(s: scn.Scenario, key: str, reason: str) -> scn.ScenarioError:
@@ -43,9 +54,11 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
             md = read_model_description(str(fmu))
         except Exception as exc:  # FMPy raises plain exceptions for broken archives
             raise scenario_error(s, "plant.fmu", f"{name!r} is not a readable FMU: {exc}") from None
-        names = [v.name for v in md.modelVariables]
-        nq = sum(n.startswith("q[") for n in names)
-        nv = sum(n.startswith("qd[") for n in names)
+        unit = {v.name: v.unit or "" for v in md.modelVariables}
+        nq = sum(n.startswith("q[") for n in unit)
+        nv = sum(n.startswith("qd[") for n in unit)
+        units = tuple(tuple(unit.get(f"{g}[{i}]", "") for i in range(1, n + 1))
+                      for g, n in (("q", nq), ("qd", nv), ("tau", nv)))
         if not s.plant.model:
             raise scenario_error(s, "plant.model",
                                  "needed when plant.fmu is an FMU file (the MJCF, for task positions)")
@@ -65,7 +78,9 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
         except ValueError as exc:
             raise scenario_error(s, "plant.model", str(exc)) from None
         nq, nv = iface.nq, iface.nv
-    return PlantSpec(fmu=fmu, mjcf=mjcf, nq=nq, nv=nv)
+        units = (tuple(c.unit for c in iface.positions), tuple(c.unit for c in iface.velocities),
+                 tuple(c.force_unit for c in iface.velocities))
+    return PlantSpec(fmu, mjcf, nq, nv, *units)
 
 
 def dims(s: scn.Scenario) -> dict[str, int]:
@@ -129,3 +144,40 @@ def start_values(s: scn.Scenario) -> dict[str, object]:
     if s.plant.qd0:
         values["qd0"] = s.plant.qd0
     return values
+
+
+def bus_config(s: scn.Scenario) -> BusConfig:
+    b = s.bus
+    return BusConfig(interface=b.interface, channel=b.channel, port=b.port, bitrate=b.bitrate, fd=b.fd,
+                     options=dict(b.options))
+
+
+def codec(s: scn.Scenario, spec: PlantSpec) -> Codec:
+    """The frames of this plant: the DBC from its size and units, torque ranges from the actuators."""
+    tau_range = []
+    for i, (r, limit) in enumerate(zip(s.bus.tau_range, s.actuators.tau_max, strict=True)):
+        if r > 0:
+            tau_range.append(r)
+        elif math.isfinite(limit):
+            tau_range.append(2.0 * limit)
+        else:
+            tau_range.append(DEFAULT_TAU_RANGE)
+        if math.isfinite(s.actuators.tau_max[i]) and tau_range[-1] < s.actuators.tau_max[i]:
+            raise scenario_error(s, "bus.tau_range", f"range {tau_range[-1]:g} of tau{i + 1} is below its "
+                                                     f"actuator limit {s.actuators.tau_max[i]:g}")
+    layout = Layout(spec.nq, spec.nv, s.bus.fd, tuple(tau_range))
+    return Codec(layout, dbc_text(layout, list(spec.units_q), list(spec.units_qd), list(spec.units_tau)))
+
+
+def plant_node_config(s: scn.Scenario, spec: PlantSpec, out: Path | None) -> PlantNodeConfig:
+    return PlantNodeConfig(fmu=spec.fmu, dt=s.timing.dt, ticks=s.ticks, start_values=start_values(s),
+                           q_std=np.array(s.noise.q_std), qd_std=np.array(s.noise.qd_std), seed=s.noise.seed,
+                           tau_max=np.array(s.actuators.tau_max), mode=s.timing.mode, rt_wait=s.timing.rt_wait,
+                           watchdog_ticks=s.timing.watchdog_ticks, cmd_timeout=s.timing.cmd_timeout,
+                           startup_timeout=s.timing.startup_timeout, out=out)
+
+
+def controller_node_config(s: scn.Scenario, out: Path | None) -> ControllerNodeConfig:
+    return ControllerNodeConfig(dt=s.timing.dt, ticks=s.ticks, mode=s.timing.mode, rt_phase=s.timing.rt_phase,
+                                stale_timeout=s.timing.stale_timeout, startup_timeout=s.timing.startup_timeout,
+                                out=out)

@@ -34,6 +34,94 @@ def cmd_run(args: argparse.Namespace) -> None:
           f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
 
 
+def _node_setup(args: argparse.Namespace):
+    """Scenario, plant spec, codec and an open link for a node started on its own (or by the runner)."""
+    import signal
+    from dataclasses import replace
+
+    from bridge import bus as busmod
+    from bridge.link import Link, NodeStop
+    from cosim import assembly
+
+    def stop(signum, frame):
+        raise NodeStop()
+
+    signal.signal(signal.SIGTERM, stop)
+    scenario = assembly.load_scenario(args.scenario, args.set)
+    if scenario.bus.interface in ("inproc", "virtual"):
+        raise BadInput(f"bus.interface={scenario.bus.interface} runs inside one process: use mtjsim run")
+    spec = assembly.plant_spec(scenario, build=args.role == "plant" and not args.fmu)
+    if args.fmu:
+        spec = replace(spec, fmu=Path(args.fmu))
+    codec = assembly.codec(scenario, spec)
+    config = busmod.resolve(assembly.bus_config(scenario), fresh=False)
+    receive = codec.ctrl_ids if args.role == "plant" else codec.plant_ids
+    try:
+        link = Link(busmod.open_bus(config, receive), codec, receive)
+    except busmod.BusError as exc:
+        raise RunFailed(str(exc)) from None
+    out = Path(args.node_out) if args.node_out else None
+    return scenario, spec, codec, link, out
+
+
+def _node_exit(role: str, ending: str) -> None:
+    if ending != "done":
+        raise RunFailed(f"{role} node: {ending}")
+
+
+def cmd_plant(args: argparse.Namespace) -> None:
+    from cosim import assembly
+    from plant_fmu.node import run_plant_node
+
+    args.role = "plant"
+    scenario, spec, codec, link, out = _node_setup(args)
+    try:
+        ending, _ = run_plant_node(assembly.plant_node_config(scenario, spec, out), codec, link)
+    finally:
+        link.bus.shutdown()
+    _node_exit("plant", ending)
+
+
+def cmd_controller(args: argparse.Namespace) -> None:
+    from controller.node import run_controller_node
+    from cosim import assembly
+
+    args.role = "controller"
+    scenario, spec, codec, link, out = _node_setup(args)
+    law, trajectory = assembly.make_controller(scenario, spec)
+    try:
+        ending, _ = run_controller_node(assembly.controller_node_config(scenario, out), codec, link, law,
+                                        trajectory)
+    finally:
+        link.bus.shutdown()
+    _node_exit("controller", ending)
+
+
+def cmd_dbc(args: argparse.Namespace) -> None:
+    from cosim import assembly
+
+    if args.name.endswith(".toml"):
+        scenario = assembly.load_scenario(args.name, args.set)
+    else:
+        available = available_models()
+        if args.name not in available:
+            raise BadInput(f"unknown model {args.name!r}; valid: {', '.join(available)} or a scenario .toml")
+        base = Path(__file__).resolve().parents[1] / "scenarios" / "example1.toml"
+        scenario = assembly.load_scenario(base, [f"plant.fmu={args.name}", *_neutral_sets(), *args.set])
+    text = assembly.codec(scenario, assembly.plant_spec(scenario, build=False)).text
+    if args.out:
+        Path(args.out).write_text(text)
+        print(args.out)
+    else:
+        sys.stdout.write(text)
+
+
+def _neutral_sets() -> list[str]:
+    """Overrides that make example1.toml's per-axis values fit any model (one value for every axis)."""
+    return ["controller.kp=30", "controller.kd=60", "controller.e_max=1000", "controller.edot_max=1000",
+            "actuators.tau_max=inf", "trajectory.kind=hold", "trajectory.point=0"]
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     from cosim.demo import run_demo
 
@@ -63,6 +151,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario key (dotted name; the value is a TOML literal, a bare word "
                           "is a string), e.g. --set controller.law=tj --set 'controller.kp=[30,30]'")
     run.set_defaults(func=cmd_run)
+
+    for role, func, text in (("plant", cmd_plant, "the plant node alone: the FMU on the bus (the rig side)"),
+                             ("controller", cmd_controller, "the controller node alone: the law on the bus")):
+        node = sub.add_parser(role, help=text)
+        node.add_argument("scenario", metavar="SCENARIO")
+        node.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+        node.add_argument("--node-out", metavar="DIR", help="write this node's log and figures here")
+        node.add_argument("--fmu", metavar="FILE", help="plant: use this FMU file (default: build plant.fmu)")
+        node.set_defaults(func=func)
+
+    dbc = sub.add_parser("dbc", help="the CAN database (DBC) of a model or a scenario")
+    dbc.add_argument("name", metavar="NAME", help="model name, or a scenario .toml (its actuators, bus.fd)")
+    dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    dbc.add_argument("--out", metavar="FILE", help="write to FILE (default: stdout)")
+    dbc.set_defaults(func=cmd_dbc)
 
     demo = sub.add_parser("demo", help="the embedded default: the paper's Example 1, Fig. 4 cases")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")

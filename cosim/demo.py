@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cosim.assembly import load_scenario
+from cosim.assembly import DEFAULT_TAU_RANGE, load_scenario
 from cosim.errors import RunFailed
 from cosim.paper_cases import CASES
 from cosim.run import run
@@ -32,8 +32,12 @@ def run_demo(out: Path = Path("out/demo"), duration: float = 10.0) -> None:
                   "at these gains; see scenarios/README.md)")
             continue
         peak = "/".join(f"{p:.0f}" for p in r["peak_tau"])
+        note = ""
+        if r.get("cmd_clipped_ticks"):
+            note = (f"  unstable: the command hit the frames' ±{DEFAULT_TAU_RANGE:g} N·m range in "
+                    f"{r['cmd_clipped_ticks']} ticks")
         print(f"{law:4} {mm(r['rms_error_m']):>8} {mm(r['rms_error_steady_m']):>9} {mm(r['max_error_m']):>8} "
-              f"{r['energy_J']:9.1f} {peak:>14}")
+              f"{r['energy_J']:9.1f} {peak:>14}{note}")
 
 
 def mm(metres: float | None) -> str:

@@ -1,8 +1,11 @@
 """The in-process reference loop: the FMU stepped through FMPy and the law run every dt, no bus.
 
-The command computed from the sample at t_n is held over [t_n, t_n + dt). This loop is the oracle
-for the CAN path (same impairments, same law, same order of operations) and the monolithic baseline
-for performance, so it does nothing else.
+The command computed from the sample at t_n is held over [t_n, t_n + dt). The channel is the one the
+CAN path has, without the bus: the same seeded sensor noise, the same codec (readings clamped to the
+frames' range and quantised by their scaling; commands limited to the command frames' range and
+quantised), the same saturation. So with the same seed a lockstep run over CAN gives the same
+``ticks.csv``. With ``codec=None`` (``bus.ideal``) there is no quantisation nor range limit. This loop
+is the oracle for the CAN path and the monolithic baseline for performance, so it does nothing else.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from bridge.codec import Codec
 from bridge.impairments import saturate
 from controller.law import ControlLaw
 from controller.trajectory import Trajectory
@@ -22,20 +26,19 @@ from plant_fmu.stepper import FmuStepper, PlantError
 
 
 def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajectory: Trajectory,
-               progress: Callable[[int], None] | None = None) -> tuple[TickLog, dict]:
+               codec: Codec | None, progress: Callable[[int], None] | None = None) -> tuple[TickLog, dict]:
     """Runs the scenario; returns the log and figures for the summary: wall_s (the ticks' wall time),
     setup_s (unpacking and initialising the FMU), ct_ill_conditioned_ticks.
 
     A failure of the plant (a diverging simulation) or Ctrl-C ends the loop early: the log holds the
     ticks done so far and the figures say why (``failure``), so that the caller can flush and mark
-    partial results.
+    partial results. The task columns (x, x_des, e) are filled by the caller.
     """
-    truth = assembly.truth_model(s, spec)
     noise = assembly.sensor_noise(s)
     tau_max = np.array(s.actuators.tau_max)
     dt = s.timing.dt
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
-    figures: dict = {"ct_ill_conditioned_ticks": 0}
+    figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0}
     memory = law.initial_memory()
     setup = time.perf_counter()
     with FmuStepper(spec.fmu, dt, start_values=assembly.start_values(s)) as plant:
@@ -47,12 +50,19 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
                 t = n * dt
                 q, qd = out["q"], out["qd"]
                 q_meas, qd_meas = noise.apply(q, qd)
-                ref = trajectory.sample(t)
-                cmd, memory = law.compute(t, q_meas, qd_meas, ref, memory)
-                tau = saturate(cmd.tau, tau_max)
-                x = truth.evaluate(q, qd).x
-                log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, x=x, x_des=ref.x, e=ref.x - x,
-                           tau_cmd=cmd.tau, tau=tau, k=cmd.k, cmd_age=0)
+                if codec is not None:
+                    q_meas, qd_meas, clipped = codec.clamp_sensors(q_meas, qd_meas)
+                    figures["sensor_clipped_ticks"] += clipped
+                    q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
+                cmd, memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory)
+                tau_cmd = cmd.tau
+                if codec is not None:
+                    tau_cmd, clipped = codec.clamp_commands(tau_cmd)
+                    figures["cmd_clipped_ticks"] += clipped
+                    tau_cmd = codec.quantise_commands(tau_cmd)
+                tau = saturate(tau_cmd, tau_max)
+                log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
+                           cmd_age=0)
                 figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
                 plant.set_inputs(tau=tau)
                 plant.do_step(n)

@@ -30,8 +30,8 @@ def _key(default: Any, kind: str, *, choices: Sequence[str] = (), size: str = ""
          low_open: bool = False, doc: str = "") -> Any:
     """A scenario key: kind is float | int | str | bool | floats | ints; size is nq | nv | ntask."""
     meta = {"kind": kind, "choices": tuple(choices), "size": size, "low": low, "low_open": low_open, "doc": doc}
-    if isinstance(default, list):
-        return field(default_factory=lambda: list(default), metadata=meta)
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -78,14 +78,31 @@ class Timing:
     dt: float = _key(0.01, "float", low=0.0, low_open=True, doc="control period, s")
     duration: float = _key(10.0, "float", low=0.0, low_open=True, doc="simulated time, s")
     mode: str = _key("lockstep", "str", choices=("lockstep", "realtime"))
+    watchdog_ticks: int = _key(5, "int", low=1.0, doc="ticks without a valid command before zero torque")
+    cmd_timeout: float = _key(0.2, "float", low=0.0, low_open=True,
+                              doc="lockstep: wall seconds the plant waits for one tick's command")
+    stale_timeout: float = _key(1.0, "float", low=0.0, low_open=True,
+                                doc="wall seconds without sensor frames before the controller stops")
+    startup_timeout: float = _key(60.0, "float", low=0.0, low_open=True,
+                                  doc="wall seconds for both nodes to report ready")
+    rt_wait: float = _key(0.5, "float", low=0.0, doc="realtime: fraction of dt the plant waits for the "
+                                                      "answer to its tick (0: apply the newest, one tick late)")
+    rt_phase: float = _key(0.25, "float", low=0.0, doc="realtime: the controller's ticks, as a fraction of dt "
+                                                        "after the plant's")
 
 
 @dataclass
 class Bus:
     interface: str = _key("auto", "str", doc="auto | inproc | virtual | udp_multicast | socketcan | <python-can>")
-    channel: str = _key("", "str")
-    bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True)
-    fd: bool = _key(False, "bool")
+    channel: str = _key("", "str", doc="vcan0, an ff11:: group, … (default: chosen per run)")
+    port: int = _key(0, "int", low=0.0, doc="udp_multicast port (0: chosen per run)")
+    bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True, doc="nominal bitrate, bit/s (for bus load)")
+    fd: bool = _key(False, "bool", doc="CAN FD frames (more per frame)")
+    tau_range: list = _key([0.0], "floats", size="nv", low=0.0,
+                           doc="command frame range ±tau_range (0: twice actuators.tau_max, or 1000)")
+    options: dict = _key({}, "table", doc="extra keyword arguments for a python-can interface")
+    log: str = _key("blf", "str", choices=("blf", "asc", "log", "mf4", "trc", "csv"), doc="CAN log format")
+    ideal: bool = _key(False, "bool", doc="inproc only: no quantisation or range limits (an ideal channel)")
 
 
 @dataclass
@@ -238,6 +255,10 @@ def _coerce(source: str, key: str, meta: dict, value: Any) -> Any:
         return value
     if kind in ("float", "int"):
         return number(value, kind == "int")
+    if kind == "table":
+        if not isinstance(value, dict):
+            raise bad(f"expected a table (e.g. {{ key = value }}), got {value!r}")
+        return dict(value)
     items = value if isinstance(value, list) else [value]  # a single number: every axis
     if not items and kind == "ints":
         raise bad("needs at least one value")

@@ -44,6 +44,6 @@ def test_default_demo_runs(tmp_path):
     assert proc.returncode == 0, proc.stderr
     lines = {line.split()[0]: line for line in proc.stdout.splitlines()[2:]}
     assert set(lines) == {"tj", "mtj", "mb1", "mb2"}
-    assert "diverged" in lines["tj"]  # Table II's TJ gains at a 10 ms hold: reported, not hidden
+    assert "unstable" in lines["tj"]  # Table II's TJ gains at a 10 ms hold: reported, not hidden
     for law in ("mtj", "mb1", "mb2"):
         assert (tmp_path / "demo" / law / "summary.json").is_file()

@@ -137,8 +137,9 @@ def test_saturation_applies_to_the_plant_not_the_command(tmp_path):
 
 def test_diverging_run_writes_partial_results_and_fails(tmp_path):
     """TJ with Table II's gains at a 10 ms zero-order hold is unstable (Kd·dt/m > 2 along the arm's
-    light direction): the plant diverges, the run fails, and what was computed is kept, marked partial."""
-    s = load_scenario(EXAMPLE1, ["bus.interface=inproc", "controller.law=tj", "controller.kp=150",
+    light direction): on an ideal channel (no command range to clip at) the plant diverges, the run
+    fails, and what was computed is kept, marked partial."""
+    s = load_scenario(EXAMPLE1, ["bus.interface=inproc", "bus.ideal=true", "controller.law=tj", "controller.kp=150",
                                  "controller.kd=300"])
     with pytest.raises(RunFailed, match=r"the plant failed at tick .*diverged"):
         run(s, tmp_path)

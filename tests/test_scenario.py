@@ -85,9 +85,3 @@ def test_bad_input_exits_2_naming_the_key(tmp_path, capsys, text, overrides, wor
 def test_missing_scenario_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "nope.toml")]) == 2
     assert "nope.toml: no such file" in capsys.readouterr().err
-
-
-def test_bus_runner_not_built_is_a_clear_error(capsys, tmp_path):
-    assert main(["run", str(EXAMPLE1), "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err
-    assert "bus.interface" in err and "bus.interface=inproc" in err

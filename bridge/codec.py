@@ -1,0 +1,141 @@
+"""Encoding and decoding the plant's and controller's frames through the DBC (cantools, strict).
+
+The codec is built once from the database. Encoding is strict: a value outside a signal's range is
+an error (``cantools`` raises, nothing wraps around); keeping values in range — clamping sensor
+readings, limiting commands — is the sender's job, with :meth:`Codec.clamp_sensors` and
+:meth:`Codec.clamp_commands`. Quantisation is the scaling of the signals: :meth:`quantise_sensors`
+and :meth:`quantise_commands` are an encode and a decode through the same messages, so the
+in-process loop sees exactly what crosses the bus.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from bridge import dbc
+from bridge.e2e import counter_of, protect
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A received frame: what it is (`kind`, `index` for SENSOR_k / COMMAND_k), its counter and signals."""
+
+    kind: str  # sync | sensor | command | plant_status | ctrl_status
+    index: int
+    counter: int
+    values: dict
+    timestamp: float = 0.0  # when the frame was received (epoch seconds: the bus's, often the kernel's)
+
+
+class Codec:
+    def __init__(self, layout: dbc.Layout, text: str):
+        self.layout = layout
+        self.text = text
+        self.db = dbc.load(text)
+        get = self.db.get_message_by_frame_id
+        self.sync_msg = get(dbc.ID_SYNC)
+        self.sensor_msgs = [get(dbc.ID_SENSOR + k) for k in range(1, len(layout.sensor_frames) + 1)]
+        self.command_msgs = [get(dbc.ID_COMMAND + k) for k in range(1, len(layout.command_frames) + 1)]
+        self.status_msgs = {"plant": get(dbc.ID_PLANT_STATUS), "ctrl": get(dbc.ID_CTRL_STATUS)}
+        self._kinds = {dbc.ID_SYNC: ("sync", 0), dbc.ID_PLANT_STATUS: ("plant_status", 0),
+                       dbc.ID_CTRL_STATUS: ("ctrl_status", 0)}
+        self._kinds.update({m.frame_id: ("sensor", k) for k, m in enumerate(self.sensor_msgs)})
+        self._kinds.update({m.frame_id: ("command", k) for k, m in enumerate(self.command_msgs)})
+        self.plant_ids = frozenset([dbc.ID_SYNC, dbc.ID_PLANT_STATUS] + [m.frame_id for m in self.sensor_msgs])
+        self.ctrl_ids = frozenset([dbc.ID_CTRL_STATUS] + [m.frame_id for m in self.command_msgs])
+        q_max = (2 ** (dbc.Q_BITS - 1) - 1) * dbc.Q_SCALE
+        qd_max = (2 ** (dbc.QD_BITS - 1) - 1) * dbc.QD_SCALE
+        self.q_limit = np.full(layout.nq, q_max)
+        self.qd_limit = np.full(layout.nv, qd_max)
+        self.tau_limit = np.array([(2 ** (dbc.TAU_BITS - 1) - 1) * layout.tau_scale(i) for i in range(layout.nv)])
+        self._fd = layout.fd
+
+    # -- sending ----------------------------------------------------------------------------------
+
+    def _frame(self, message, values: dict, counter: int, e2e: bool = True) -> can.Message:
+        values["E2E_CRC"] = 0
+        values["E2E_Counter"] = 0
+        payload = message.encode(values, strict=True)
+        data = protect(message.frame_id, payload, counter) if e2e else payload
+        return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=self._fd,
+                           bitrate_switch=self._fd)
+
+    def sync(self, tick: int) -> can.Message:
+        return self._frame(self.sync_msg, {"Tick": tick}, tick)
+
+    def sensors(self, tick: int, q: np.ndarray, qd: np.ndarray, e2e: bool = True) -> list[can.Message]:
+        """Sensor frames of tick n; q and qd must be within range (see :meth:`clamp_sensors`)."""
+        frames = []
+        for message, coords in zip(self.sensor_msgs, self.layout.sensor_frames, strict=True):
+            values = {}
+            for i in coords:
+                if i < self.layout.nq:
+                    values[f"q{i + 1}"] = float(q[i])
+                if i < self.layout.nv:
+                    values[f"qd{i + 1}"] = float(qd[i])
+            frames.append(self._frame(message, values, tick, e2e))
+        return frames
+
+    def commands(self, tick: int, tau: np.ndarray, e2e: bool = True) -> list[can.Message]:
+        """Command frames answering sensor set n (counter n mod 16); tau within :attr:`tau_limit`."""
+        return [self._frame(message, {f"tau{i + 1}": float(tau[i]) for i in joints}, tick, e2e)
+                for message, joints in zip(self.command_msgs, self.layout.command_frames, strict=True)]
+
+    def status(self, node: str, state: str, fault: str, tick: int, counter: int) -> can.Message:
+        states = {v: k for k, v in dbc.STATES.items()}
+        faults = {v: k for k, v in dbc.FAULTS.items()}
+        return self._frame(self.status_msgs[node], {"State": states[state], "Fault": faults[fault],
+                                                    "Tick": tick & 0xFFFFFFFF}, counter)
+
+    def clamp_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Readings limited to what the frames can carry; the flag says whether any was clipped."""
+        qc, qdc = np.clip(q, -self.q_limit, self.q_limit), np.clip(qd, -self.qd_limit, self.qd_limit)
+        return qc, qdc, bool(np.any(qc != q) or np.any(qdc != qd))
+
+    def clamp_commands(self, tau: np.ndarray) -> tuple[np.ndarray, bool]:
+        t = np.clip(tau, -self.tau_limit, self.tau_limit)
+        return t, bool(np.any(t != tau))
+
+    # -- receiving --------------------------------------------------------------------------------
+
+    def kind(self, frame_id: int) -> tuple[str, int] | None:
+        return self._kinds.get(frame_id)
+
+    def decode(self, msg: can.Message) -> Decoded | None:
+        """The frame's signals (scaled), or None if it is not one of ours. Check E2E first."""
+        kind = self._kinds.get(msg.arbitration_id)
+        if kind is None:
+            return None
+        message = self.db.get_message_by_frame_id(msg.arbitration_id)
+        values = message.decode(bytes(msg.data), decode_choices=False)
+        return Decoded(kind[0], kind[1], counter_of(msg.data), values, msg.timestamp or time.time())
+
+    def sensor_values(self, frames: list[Decoded]) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = np.zeros(self.layout.nq), np.zeros(self.layout.nv)
+        for f in frames:
+            for i in self.layout.sensor_frames[f.index]:
+                if i < self.layout.nq:
+                    q[i] = f.values[f"q{i + 1}"]
+                if i < self.layout.nv:
+                    qd[i] = f.values[f"qd{i + 1}"]
+        return q, qd
+
+    def command_values(self, frames: list[Decoded]) -> np.ndarray:
+        tau = np.zeros(self.layout.nv)
+        for f in frames:
+            for i in self.layout.command_frames[f.index]:
+                tau[i] = f.values[f"tau{i + 1}"]
+        return tau
+
+    # -- the channel without a bus ------------------------------------------------------------------
+
+    def quantise_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        frames = [self.decode(m) for m in self.sensors(0, q, qd, e2e=False)]
+        return self.sensor_values(frames)
+
+    def quantise_commands(self, tau: np.ndarray) -> np.ndarray:
+        return self.command_values([self.decode(m) for m in self.commands(0, tau, e2e=False)])
