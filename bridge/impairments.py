@@ -1,10 +1,15 @@
-"""What the channel between plant and controller does to the signals: seeded sensor noise and
-actuator saturation. The same objects serve the in-process loop and the plant node, so that the same
-seed gives the same numbers on every path.
+"""What the channel between plant and controller does to the signals: seeded sensor noise, actuator
+saturation, and seeded fault injection on frames. Noise and saturation serve the in-process loop and
+the plant node alike, so that the same seed gives the same numbers on every path; frame faults exist
+only where there are frames.
 """
 
 from __future__ import annotations
 
+import copy
+from dataclasses import dataclass
+
+import can
 import numpy as np
 
 
@@ -28,3 +33,59 @@ class SensorNoise:
 def saturate(tau: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
     """Clips each command to ±tau_max (inf: no limit)."""
     return np.clip(tau, -tau_max, tau_max)
+
+
+@dataclass(frozen=True)
+class FrameFaultRates:
+    """Probabilities per frame sent: flip one bit, drop it, send it twice, or send an old copy again."""
+
+    corrupt: float = 0.0
+    drop: float = 0.0
+    duplicate: float = 0.0
+    replay: float = 0.0
+
+    @property
+    def any(self) -> bool:
+        return bool(self.corrupt or self.drop or self.duplicate or self.replay)
+
+
+REPLAY_AGE = 8  # a replayed frame is the one this many frames back on its ID: its counter is 8 ticks old
+
+
+class FrameFaults:
+    """Seeded fault injection on the frames a node sends; counts what it did, by kind of fault."""
+
+    def __init__(self, rates: FrameFaultRates, seed: int):
+        self.rates = rates
+        self._rng = np.random.default_rng(seed)
+        self._history: dict[int, list[can.Message]] = {}
+        self.injected = {"corrupt": 0, "drop": 0, "duplicate": 0, "replay": 0}
+
+    def apply(self, frames: list[can.Message]) -> list[can.Message]:
+        if not self.rates.any:
+            return frames
+        out: list[can.Message] = []
+        r = self.rates
+        for msg in frames:
+            history = self._history.setdefault(msg.arbitration_id, [])
+            history.append(msg)
+            del history[:-REPLAY_AGE - 1]
+            u = self._rng.random(4)
+            if u[0] < r.drop:
+                self.injected["drop"] += 1
+                continue
+            if u[1] < r.corrupt:
+                msg = copy.copy(msg)
+                data = bytearray(msg.data)
+                bit = int(self._rng.integers(8 * len(data)))
+                data[bit // 8] ^= 1 << (bit % 8)
+                msg.data = data
+                self.injected["corrupt"] += 1
+            out.append(msg)
+            if u[2] < r.duplicate:
+                out.append(msg)
+                self.injected["duplicate"] += 1
+            if u[3] < r.replay and len(history) > REPLAY_AGE:
+                out.append(history[0])
+                self.injected["replay"] += 1
+        return out

@@ -14,6 +14,7 @@ import can
 
 from bridge.codec import Codec, Decoded
 from bridge.e2e import E2EMonitor
+from bridge.impairments import FrameFaultRates, FrameFaults
 
 
 class NodeStop(Exception):
@@ -21,16 +22,21 @@ class NodeStop(Exception):
 
 
 class Link:
-    def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int]):
+    def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
+                 faults: FrameFaults | None = None):
         self.bus = bus
         self.codec = codec
         self.accept_ids = accept_ids
+        self.faults = faults or FrameFaults(FrameFaultRates(), 0)
         self.monitor = E2EMonitor()
         self.tx = 0
         self.rx = 0
         self.last_rx_time = 0.0
 
-    def send(self, messages: list[can.Message]) -> None:
+    def send(self, messages: list[can.Message], inject: bool = True) -> None:
+        """Sends the frames (through the fault injector, unless `inject` is False: heartbeats)."""
+        if inject:
+            messages = self.faults.apply(messages)
         for m in messages:
             self.bus.send(m)
         self.tx += len(messages)
@@ -50,4 +56,5 @@ class Link:
                 return self.codec.decode(msg)
 
     def figures(self) -> dict:
-        return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures()}
+        return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(),
+                "faults_injected": dict(self.faults.injected)}

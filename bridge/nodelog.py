@@ -9,25 +9,68 @@ from pathlib import Path
 
 import numpy as np
 
+FLUSH_EVERY = 50  # rows between writes of a node's streamed log: a crashed node leaves what it had
 
-def write_columns(path: Path, columns: dict[str, np.ndarray], rows: int) -> None:
-    """Writes the first `rows` rows; 2-D arrays become name[1], name[2], …; ints stay ints."""
-    names, parts = [], []
-    for name, arr in columns.items():
-        arr = np.asarray(arr)[:rows]
-        if arr.ndim == 1:
-            names.append(name)
-            parts.append(arr.reshape(rows, 1))
-        else:
-            names += [f"{name}[{i + 1}]" for i in range(arr.shape[1])]
-            parts.append(arr)
-    kinds = [np.issubdtype(p.dtype, np.integer) for p in parts for _ in range(p.shape[1])]
-    table = np.hstack(parts).astype(object) if parts else np.zeros((rows, 0))
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(names)
-        for row in table:
-            w.writerow([str(int(v)) if k else repr(float(v)) for v, k in zip(row, kinds, strict=True)])
+
+class ColumnLog:
+    """Per-tick columns in preallocated arrays: ``{name: width}``, width 0 for a scalar, ints where
+    the dtype says so. Written as CSV (``name[1]``, ``name[2]``, … for vectors; floats with repr, so
+    exactly), all at once or streamed: :meth:`stream` then :meth:`flush` appends the rows recorded so
+    far, so that a node that is killed still leaves what it had flushed."""
+
+    def __init__(self, ticks: int, widths: dict[str, int], ints: tuple[str, ...] = ()):
+        self.data: dict[str, np.ndarray] = {}
+        for name, width in widths.items():
+            shape = (ticks,) if width == 0 else (ticks, width)
+            self.data[name] = np.zeros(shape, dtype=np.int64 if name in ints else float)
+        self.rows = 0
+        self._stream = None
+        self._written = 0
+
+    def record(self, n: int, **values) -> None:
+        for name, value in values.items():
+            self.data[name][n] = value
+        self.rows = max(self.rows, n + 1)
+
+    def columns(self) -> list[str]:
+        names = []
+        for name, arr in self.data.items():
+            names += [name] if arr.ndim == 1 else [f"{name}[{i + 1}]" for i in range(arr.shape[1])]
+        return names
+
+    def _rows(self, start: int, stop: int):
+        parts = [(a[start:stop].reshape(stop - start, -1), np.issubdtype(a.dtype, np.integer))
+                 for a in self.data.values()]
+        for r in range(stop - start):
+            row: list[str] = []
+            for arr, is_int in parts:
+                row += [str(int(v)) for v in arr[r]] if is_int else [repr(float(v)) for v in arr[r]]
+            yield row
+
+    def write(self, path: Path) -> None:
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(self.columns())
+            w.writerows(self._rows(0, self.rows))
+
+    def stream(self, path: Path) -> None:
+        self._stream = path.open("w", newline="")
+        csv.writer(self._stream).writerow(self.columns())
+        self._stream.flush()
+        self._written = 0
+
+    def flush(self) -> None:
+        if self._stream is None or self._written >= self.rows:
+            return
+        csv.writer(self._stream).writerows(self._rows(self._written, self.rows))
+        self._stream.flush()
+        self._written = self.rows
+
+    def close(self) -> None:
+        if self._stream is not None:
+            self.flush()
+            self._stream.close()
+            self._stream = None
 
 
 def read_columns(path: Path) -> dict[str, np.ndarray]:

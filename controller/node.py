@@ -16,17 +16,17 @@ plant reports it is done or faulted.
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import STATES
 from bridge.link import Link, NodeStop
-from bridge.nodelog import percentiles_us, write_columns, write_figures
+from bridge.nodelog import FLUSH_EVERY, ColumnLog, percentiles_us, write_figures
 from controller.law import ControlLaw
 from controller.trajectory import Trajectory
 
@@ -39,6 +39,7 @@ class ControllerNodeConfig:
     rt_phase: float = 0.25  # realtime: the ticks' offset after the plant's, as a fraction of dt
     stale_timeout: float = 1.0
     startup_timeout: float = 60.0
+    kill_at: int = -1  # fault injection: the node crashes (SIGKILL) on the sensor set of this tick
     out: Path | None = None
 
 
@@ -56,10 +57,8 @@ class ControllerNode:
     def __init__(self, cfg: ControllerNodeConfig, codec: Codec, link: Link, law: ControlLaw,
                  trajectory: Trajectory):
         self.cfg, self.codec, self.link, self.law, self.trajectory = cfg, codec, link, law, trajectory
-        n, nv, ntask = cfg.ticks, codec.layout.nv, law.model.ntask
-        self.log = {"tick": np.zeros(n, dtype=np.int64), "tau_cmd": np.zeros((n, nv)), "k": np.zeros((n, ntask)),
-                    "e_meas": np.zeros((n, ntask))}
-        self.rows = 0
+        nv, ntask = codec.layout.nv, law.model.ntask
+        self.log = ColumnLog(cfg.ticks, {"tick": 0, "tau_cmd": nv, "k": ntask, "e_meas": ntask}, ints=("tick",))
         self.sets: dict[int, SensorSet] = {}  # by counter
         self.newest: SensorSet | None = None
         self.plant_state = "INIT"
@@ -75,7 +74,7 @@ class ControllerNode:
         self.skipped = 0
 
     def heartbeat(self, tick: int) -> None:
-        self.link.send([self.codec.status("ctrl", self.state, self.fault, tick, self.status_count)])
+        self.link.send([self.codec.status("ctrl", self.state, self.fault, tick, self.status_count)], inject=False)
         self.status_count += 1
 
     def handle(self, frame: Decoded) -> None:
@@ -109,6 +108,8 @@ class ControllerNode:
         """Runs the law on one sensor set and sends the command."""
         t0 = time.perf_counter()
         n = sensors.tick
+        if n == self.cfg.kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
         ref = self.trajectory.sample(n * self.cfg.dt)
         out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
@@ -117,10 +118,11 @@ class ControllerNode:
         self.link.send(self.codec.commands(n, tau))
         self.compute.append(time.perf_counter() - t0)
         self.sample_age.append(time.time() - sensors.arrived)
-        if self.rows < self.cfg.ticks:
-            r = self.rows
-            self.log["tick"][r], self.log["tau_cmd"][r], self.log["k"][r], self.log["e_meas"][r] = n, tau, out.k, out.e
-            self.rows += 1
+        r = self.log.rows
+        if r < self.cfg.ticks:
+            self.log.record(r, tick=n, tau_cmd=tau, k=out.k, e_meas=out.e)
+            if r % FLUSH_EVERY == FLUSH_EVERY - 1:
+                self.log.flush()
         self.last_tick = n
 
     def plant_finished(self) -> str | None:
@@ -193,7 +195,7 @@ class ControllerNode:
     def figures(self) -> dict:
         return {
             **self.link.figures(),
-            "rows": self.rows,
+            "rows": self.log.rows,
             "deadline_misses": self.deadline_misses,
             "skipped_ticks": self.skipped,
             "cmd_clipped_ticks": self.cmd_clipped,
@@ -207,6 +209,9 @@ def run_controller_node(cfg: ControllerNodeConfig, codec: Codec, link: Link, law
                         trajectory: Trajectory) -> tuple[str, dict]:
     """Runs the node until the plant is done (or the sensors go stale, or it is stopped); writes its log."""
     node = ControllerNode(cfg, codec, link, law, trajectory)
+    if cfg.out is not None:
+        cfg.out.mkdir(parents=True, exist_ok=True)
+        node.log.stream(cfg.out / "controller_ticks.csv")
     try:
         node.wait_first_sync()
         ending = node.run_lockstep() if cfg.mode == "lockstep" else node.run_realtime()
@@ -219,9 +224,8 @@ def run_controller_node(cfg: ControllerNodeConfig, codec: Codec, link: Link, law
         node.state = "FAULT"
     with contextlib.suppress(Exception):  # the bus may be gone: the log matters more
         node.heartbeat(node.last_tick)
+    node.log.close()
     figures = {**node.figures(), "ending": ending}
     if cfg.out is not None:
-        cfg.out.mkdir(parents=True, exist_ok=True)
-        write_columns(cfg.out / "controller_ticks.csv", node.log, node.rows)
         write_figures(cfg.out / "controller.json", figures)
     return ending, figures

@@ -13,7 +13,7 @@ from fmpy import read_model_description
 from bridge.bus import BusConfig
 from bridge.codec import Codec
 from bridge.dbc import Layout, dbc_text
-from bridge.impairments import SensorNoise
+from bridge.impairments import FrameFaultRates, FrameFaults, SensorNoise
 from controller.law import ControlLaw, LawConfig
 from controller.laws import make_law
 from controller.node import ControllerNodeConfig
@@ -174,10 +174,24 @@ def plant_node_config(s: scn.Scenario, spec: PlantSpec, out: Path | None) -> Pla
                            q_std=np.array(s.noise.q_std), qd_std=np.array(s.noise.qd_std), seed=s.noise.seed,
                            tau_max=np.array(s.actuators.tau_max), mode=s.timing.mode, rt_wait=s.timing.rt_wait,
                            watchdog_ticks=s.timing.watchdog_ticks, cmd_timeout=s.timing.cmd_timeout,
-                           startup_timeout=s.timing.startup_timeout, out=out)
+                           startup_timeout=s.timing.startup_timeout, kill_at=s.faults.kill_plant_at, out=out)
 
 
 def controller_node_config(s: scn.Scenario, out: Path | None) -> ControllerNodeConfig:
     return ControllerNodeConfig(dt=s.timing.dt, ticks=s.ticks, mode=s.timing.mode, rt_phase=s.timing.rt_phase,
                                 stale_timeout=s.timing.stale_timeout, startup_timeout=s.timing.startup_timeout,
-                                out=out)
+                                kill_at=s.faults.kill_controller_at, out=out)
+
+
+def frame_faults(s: scn.Scenario, role: str) -> FrameFaults:
+    """The fault injector of one node's sending side: the plant's sensor frames or the controller's commands."""
+    f = s.faults
+    prefix = "sensor" if role == "plant" else "command"
+    rates = FrameFaultRates(*(getattr(f, f"{prefix}_{k}") for k in ("corrupt", "drop", "duplicate", "replay")))
+    return FrameFaults(rates, f.seed * 2 + (role != "plant"))
+
+
+def faults_active(s: scn.Scenario) -> bool:
+    f = s.faults
+    return (frame_faults(s, "plant").rates.any or frame_faults(s, "controller").rates.any
+            or f.kill_controller_at >= 0 or f.kill_plant_at >= 0)

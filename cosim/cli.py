@@ -57,7 +57,7 @@ def _node_setup(args: argparse.Namespace):
     config = busmod.resolve(assembly.bus_config(scenario), fresh=False)
     receive = codec.ctrl_ids if args.role == "plant" else codec.plant_ids
     try:
-        link = Link(busmod.open_bus(config, receive), codec, receive)
+        link = Link(busmod.open_bus(config, receive), codec, receive, assembly.frame_faults(scenario, args.role))
     except busmod.BusError as exc:
         raise RunFailed(str(exc)) from None
     out = Path(args.node_out) if args.node_out else None

@@ -8,69 +8,33 @@ over [t_n, t_n + dt), the MTJ regulating factor and cmd_age (ticks since the las
 
 from __future__ import annotations
 
-import csv
 import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from bridge.nodelog import ColumnLog, read_columns
 
 # The contract keys of summary.json whose value is a bus figure: 0 for the in-process loop.
 BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline_misses", "bus_load")
 
 
-@dataclass
-class TickLog:
-    ticks: int
-    nq: int
-    nv: int
-    ntask: int
-    dt: float
-    rows: int = 0  # ticks recorded so far
-    data: dict[str, np.ndarray] = field(init=False)
-    final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
+class TickLog(ColumnLog):
+    """The run's ticks.csv columns (DESIGN.md's contract), one row per tick."""
 
-    def __post_init__(self) -> None:
-        n = self.ticks
-        self.data = {
-            "t": np.zeros(n), "q": np.zeros((n, self.nq)), "qd": np.zeros((n, self.nv)),
-            "q_meas": np.zeros((n, self.nq)), "qd_meas": np.zeros((n, self.nv)),
-            "x": np.zeros((n, self.ntask)), "x_des": np.zeros((n, self.ntask)), "e": np.zeros((n, self.ntask)),
-            "tau_cmd": np.zeros((n, self.nv)), "tau": np.zeros((n, self.nv)), "k": np.zeros((n, self.ntask)),
-            "cmd_age": np.zeros(n, dtype=np.int64),
-        }
-
-    def record(self, n: int, **values) -> None:
-        for name, value in values.items():
-            self.data[name][n] = value
-        self.rows = max(self.rows, n + 1)
-
-    def columns(self) -> list[str]:
-        names = []
-        for name, arr in self.data.items():
-            names += [name] if arr.ndim == 1 else [f"{name}[{i + 1}]" for i in range(arr.shape[1])]
-        return names
-
-    def table(self) -> np.ndarray:
-        parts = [a[: self.rows].reshape(self.rows, -1).astype(float) for a in self.data.values()]
-        return np.hstack(parts)
+    def __init__(self, ticks: int, nq: int, nv: int, ntask: int, dt: float):
+        super().__init__(ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "x": ntask, "x_des": ntask,
+                                 "e": ntask, "tau_cmd": nv, "tau": nv, "k": ntask, "cmd_age": 0}, ints=("cmd_age",))
+        self.ticks, self.nq, self.nv, self.ntask, self.dt = ticks, nq, nv, ntask, dt
+        self.final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
 
     def write_csv(self, path: Path) -> None:
-        with path.open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(self.columns())
-            ints = {i for i, c in enumerate(self.columns()) if c == "cmd_age"}
-            for row in self.table():
-                w.writerow([str(int(v)) if i in ints else repr(float(v)) for i, v in enumerate(row)])
+        self.write(path)
 
 
 def read_ticks(path: Path) -> dict[str, np.ndarray]:
     """ticks.csv back as {column: array}."""
-    with path.open() as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        rows = np.array([[float(v) for v in row] for row in reader])
-    return {name: rows[:, i] if rows.size else np.zeros(0) for i, name in enumerate(header)}
+    return read_columns(path)
 
 
 def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial: bool = False,

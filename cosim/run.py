@@ -27,6 +27,12 @@ def run(s: Scenario, out: Path, progress: bool = True) -> dict:
     if inproc and s.timing.mode != "lockstep":
         raise assembly.scenario_error(s, "timing.mode",
                                       "the in-process loop is lockstep only (realtime is for the CAN path)")
+    if inproc and assembly.faults_active(s):
+        raise assembly.scenario_error(s, "faults", "faults act on CAN frames: the in-process loop has none "
+                                                   "(use a bus interface)")
+    if s.bus.interface == "virtual" and (s.faults.kill_controller_at >= 0 or s.faults.kill_plant_at >= 0):
+        raise assembly.scenario_error(s, "faults", "a node crash needs nodes in processes of their own; "
+                                                   "virtual runs them in this one")
     if s.bus.ideal and not inproc:
         raise assembly.scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process loop")
     spec = assembly.plant_spec(s)

@@ -168,8 +168,10 @@ def run_cosim(s: Scenario, spec: assembly.PlantSpec, out: Path, progress=None) -
     try:
         if config.interface == "virtual":
             law, trajectory = assembly.make_controller(s, spec)
-            plant_link = Link(busmod.open_bus(config, codec.ctrl_ids), codec, codec.ctrl_ids)
-            ctrl_link = Link(busmod.open_bus(config, codec.plant_ids), codec, codec.plant_ids)
+            plant_link = Link(busmod.open_bus(config, codec.ctrl_ids), codec, codec.ctrl_ids,
+                              assembly.frame_faults(s, "plant"))
+            ctrl_link = Link(busmod.open_bus(config, codec.plant_ids), codec, codec.plant_ids,
+                             assembly.frame_faults(s, "controller"))
             links += [plant_link, ctrl_link]
             plant.start_thread(lambda: run_plant_node(assembly.plant_node_config(s, spec, nodes_dir), codec,
                                                       plant_link))

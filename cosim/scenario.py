@@ -27,9 +27,10 @@ class ScenarioError(ValueError):
 
 
 def _key(default: Any, kind: str, *, choices: Sequence[str] = (), size: str = "", low: float | None = None,
-         low_open: bool = False, doc: str = "") -> Any:
-    """A scenario key: kind is float | int | str | bool | floats | ints; size is nq | nv | ntask."""
-    meta = {"kind": kind, "choices": tuple(choices), "size": size, "low": low, "low_open": low_open, "doc": doc}
+         low_open: bool = False, high: float | None = None, doc: str = "") -> Any:
+    """A scenario key: kind is float | int | str | bool | floats | ints | table; size is nq | nv | ntask."""
+    meta = {"kind": kind, "choices": tuple(choices), "size": size, "low": low, "low_open": low_open, "high": high,
+            "doc": doc}
     if isinstance(default, list | dict):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -117,6 +118,27 @@ class Actuators:
     tau_max: list = _key([INF], "floats", size="nv", low=0.0, low_open=True, doc="saturation, N·m or N")
 
 
+def _rate(what: str) -> Any:
+    return _key(0.0, "float", low=0.0, high=1.0, doc=f"probability per frame: {what}")
+
+
+@dataclass
+class Faults:
+    """Seeded fault injection on the CAN path (not in the in-process loop, which has no frames)."""
+
+    seed: int = _key(0, "int", low=0.0)
+    sensor_corrupt: float = _rate("flip a bit of a SYNC/sensor frame")
+    sensor_drop: float = _rate("drop a SYNC/sensor frame")
+    sensor_duplicate: float = _rate("send a SYNC/sensor frame twice")
+    sensor_replay: float = _rate("send an 8-tick-old SYNC/sensor frame again")
+    command_corrupt: float = _rate("flip a bit of a command frame")
+    command_drop: float = _rate("drop a command frame")
+    command_duplicate: float = _rate("send a command frame twice")
+    command_replay: float = _rate("send an 8-tick-old command frame again")
+    kill_controller_at: int = _key(-1, "int", low=-1.0, doc="tick at which the controller node crashes (SIGKILL)")
+    kill_plant_at: int = _key(-1, "int", low=-1.0, doc="tick at which the plant node crashes (SIGKILL)")
+
+
 @dataclass
 class Metrics:
     t_settle: float = _key(2.0, "float", low=0.0, doc="steady-state metrics over t ≥ t_settle, s")
@@ -124,7 +146,7 @@ class Metrics:
 
 SECTIONS: dict[str, type] = {
     "plant": Plant, "controller": Controller, "trajectory": Trajectory, "timing": Timing, "bus": Bus,
-    "noise": Noise, "actuators": Actuators, "metrics": Metrics,
+    "noise": Noise, "actuators": Actuators, "faults": Faults, "metrics": Metrics,
 }
 
 
@@ -138,6 +160,7 @@ class Scenario:
     bus: Bus = field(default_factory=Bus)
     noise: Noise = field(default_factory=Noise)
     actuators: Actuators = field(default_factory=Actuators)
+    faults: Faults = field(default_factory=Faults)
     metrics: Metrics = field(default_factory=Metrics)
     overrides: list[str] = field(default_factory=list)
 
@@ -241,6 +264,8 @@ def _coerce(source: str, key: str, meta: dict, value: Any) -> Any:
         low = meta["low"]
         if low is not None and (v < low or (meta["low_open"] and v == low)):
             raise bad(f"must be {'>' if meta['low_open'] else '≥'} {low:g}, got {v!r}")
+        if meta["high"] is not None and v > meta["high"]:
+            raise bad(f"must be ≤ {meta['high']:g}, got {v!r}")
         return v if integer else float(v)
 
     if kind == "str":

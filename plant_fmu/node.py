@@ -21,6 +21,8 @@ Invalid frames (E2E: CRC, repeated or wrong-sequence counter) are rejected and c
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +34,7 @@ from bridge.codec import Codec, Decoded
 from bridge.dbc import STATES
 from bridge.impairments import SensorNoise, saturate
 from bridge.link import Link, NodeStop
-from bridge.nodelog import percentiles_us, write_columns, write_figures
+from bridge.nodelog import FLUSH_EVERY, ColumnLog, percentiles_us, write_figures
 from plant_fmu.stepper import FmuStepper, PlantError
 
 
@@ -52,6 +54,7 @@ class PlantNodeConfig:
     cmd_timeout: float = 0.2  # lockstep: wall seconds to wait for the command of one tick
     startup_timeout: float = 60.0
     status_every: int = 10  # ticks between heartbeats
+    kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
     out: Path | None = None
     figures: dict = field(default_factory=dict)
 
@@ -59,12 +62,9 @@ class PlantNodeConfig:
 class PlantNode:
     def __init__(self, cfg: PlantNodeConfig, codec: Codec, link: Link):
         self.cfg, self.codec, self.link = cfg, codec, link
-        n, nq, nv = cfg.ticks, codec.layout.nq, codec.layout.nv
-        self.log = {"t": np.zeros(n), "q": np.zeros((n, nq)), "qd": np.zeros((n, nv)),
-                    "q_meas": np.zeros((n, nq)), "qd_meas": np.zeros((n, nv)), "tau_cmd": np.zeros((n, nv)),
-                    "tau": np.zeros((n, nv)), "cmd_age": np.zeros(n, dtype=np.int64),
-                    "cmd_tick": np.full(n, -1, dtype=np.int64)}
-        self.rows = 0
+        nq, nv = codec.layout.nq, codec.layout.nv
+        self.log = ColumnLog(cfg.ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv,
+                                         "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
         self.final_qd: np.ndarray | None = None
         self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed)
         self.state, self.fault = "INIT", "NONE"
@@ -87,7 +87,7 @@ class PlantNode:
     # -- frames -----------------------------------------------------------------------------------
 
     def heartbeat(self, tick: int) -> None:
-        self.link.send([self.codec.status("plant", self.state, self.fault, tick, self.status_count)])
+        self.link.send([self.codec.status("plant", self.state, self.fault, tick, self.status_count)], inject=False)
         self.status_count += 1
 
     def handle(self, frame: Decoded, tick: int) -> None:
@@ -185,6 +185,8 @@ class PlantNode:
         self.loop_start = time.perf_counter()
         try:
             for n in range(cfg.ticks):
+                if n == cfg.kill_at:
+                    os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
                 if clock is not None:
                     late = clock.wait(n)
                     self.lateness.append(late)
@@ -219,13 +221,15 @@ class PlantNode:
             time.sleep(0.002)
         return ending
 
+    @property
+    def rows(self) -> int:
+        return self.log.rows
+
     def record(self, n, q, qd, q_meas, qd_meas, tau_cmd, tau, age) -> None:
-        log = self.log
-        log["t"][n] = n * self.cfg.dt
-        log["q"][n], log["qd"][n], log["q_meas"][n], log["qd_meas"][n] = q, qd, q_meas, qd_meas
-        log["tau_cmd"][n], log["tau"][n], log["cmd_age"][n] = tau_cmd, tau, age
-        log["cmd_tick"][n] = self.last_cmd_tick
-        self.rows = n + 1
+        self.log.record(n, t=n * self.cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
+                        cmd_age=age, cmd_tick=self.last_cmd_tick)
+        if n % FLUSH_EVERY == FLUSH_EVERY - 1:
+            self.log.flush()
 
     def figures(self) -> dict:
         return {
@@ -246,6 +250,9 @@ class PlantNode:
 def run_plant_node(cfg: PlantNodeConfig, codec: Codec, link: Link) -> tuple[str, dict]:
     """Runs the node to the end (or until stopped) and writes its log; returns (ending, figures)."""
     node = PlantNode(cfg, codec, link)
+    if cfg.out is not None:
+        cfg.out.mkdir(parents=True, exist_ok=True)
+        node.log.stream(cfg.out / "plant_ticks.csv")
     ending = "stopped"
     try:
         with FmuStepper(cfg.fmu, cfg.dt, start_values=cfg.start_values, instance_name="plant") as plant:
@@ -257,9 +264,8 @@ def run_plant_node(cfg: PlantNodeConfig, codec: Codec, link: Link) -> tuple[str,
             node.heartbeat(node.rows)
     except TimeoutError as exc:
         ending = f"startup: {exc}"
+    node.log.close()
     figures = {**node.figures(), "ending": ending}
     if cfg.out is not None:
-        cfg.out.mkdir(parents=True, exist_ok=True)
-        write_columns(cfg.out / "plant_ticks.csv", node.log, node.rows)
         write_figures(cfg.out / "plant.json", figures)
     return ending, figures

@@ -1,0 +1,168 @@
+"""The frames: DBC, strict codec, quantisation, E2E (CRC and counter supervision), bus selection, bit counts."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import can
+import cantools
+import numpy as np
+import pytest
+from cantools.autosar import compute_profile2_crc
+
+from bridge import bus as busmod
+from bridge.codec import Codec
+from bridge.dbc import ID_COMMAND, ID_SENSOR, ID_SYNC, Q_SCALE, QD_SCALE, Layout, data_id, dbc_text
+from bridge.e2e import E2EMonitor, profile2_crc, protect
+from bridge.recorder import frame_bits
+
+
+def make_codec(nq=2, nv=2, fd=False, tau_range=(1000.0, 500.0)) -> Codec:
+    layout = Layout(nq, nv, fd, tau_range[:nv] if len(tau_range) >= nv else (1000.0,) * nv)
+    return Codec(layout, dbc_text(layout, ["rad"] * nq, ["rad/s"] * nv, ["N.m"] * nv))
+
+
+def test_dbc_loads_in_cantools_with_the_contract_names():
+    db = cantools.database.load_string(make_codec().text, "dbc", strict=True)
+    names = {s.name for m in db.messages for s in m.signals}
+    assert {"q1", "q2", "qd1", "qd2", "tau1", "tau2", "Tick", "E2E_CRC", "E2E_Counter", "State", "Fault"} <= names
+    assert {m.name for m in db.messages} == {"SYNC", "SENSOR_1", "SENSOR_2", "COMMAND_1", "PLANT_STATUS",
+                                             "CTRL_STATUS"}
+    assert all(m.length == 8 and not m.is_fd for m in db.messages)
+
+
+def test_fd_packs_more_per_frame():
+    classic, fd = make_codec(15, 14), make_codec(15, 14, fd=True)
+    assert len(classic.sensor_msgs) == 15 and len(fd.sensor_msgs) == 2
+    assert len(classic.command_msgs) == 7 and len(fd.command_msgs) == 1
+    assert all(m.is_fd for m in fd.db.messages)
+
+
+def test_every_message_round_trips_at_its_limits_and_refuses_beyond():
+    codec = make_codec()
+    for message in codec.db.messages:
+        for extreme in ("minimum", "maximum"):
+            values = {s.name: getattr(s, extreme) for s in message.signals}
+            decoded = message.decode(message.encode(values, strict=True), decode_choices=False)
+            for s in message.signals:
+                assert decoded[s.name] == pytest.approx(values[s.name], abs=s.scale / 2 + 1e-12), (message.name, s.name)
+            for s in message.signals:
+                beyond = dict(values)
+                beyond[s.name] = values[s.name] + (s.scale if extreme == "maximum" else -s.scale)
+                with pytest.raises(cantools.database.EncodeError):
+                    message.encode(beyond, strict=True)  # never a wrap-around
+
+
+def test_sender_keeps_values_in_range():
+    codec = make_codec()
+    q, qd, clipped = codec.clamp_sensors(np.array([500.0, 0.1]), np.array([0.0, -99.0]))
+    assert clipped and q[0] == codec.q_limit[0] and qd[1] == -codec.qd_limit[1]
+    codec.sensors(0, q, qd)  # encodes
+    tau, clipped = codec.clamp_commands(np.array([2000.0, -10.0]))
+    assert clipped and tau[0] == codec.tau_limit[0] and tau[1] == -10.0
+    assert math.isclose(codec.tau_limit[1], 500.0, rel_tol=1e-9)
+
+
+def test_quantisation_is_the_frames_scaling():
+    codec = make_codec()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        q, qd = rng.uniform(-20, 20, 2), rng.uniform(-20, 20, 2)
+        qq, qdq = codec.quantise_sensors(q, qd)
+        assert np.all(np.abs(qq - q) <= Q_SCALE / 2 + 1e-15) and np.all(np.abs(qdq - qd) <= QD_SCALE / 2 + 1e-15)
+        frames = [codec.decode(m) for m in codec.sensors(7, q, qd)]  # the real frames give the same numbers
+        assert all(np.array_equal(a, b) for a, b in zip(codec.sensor_values(frames), (qq, qdq), strict=True))
+        tau = rng.uniform(-400, 400, 2)
+        np.testing.assert_array_equal(codec.quantise_commands(tau),
+                                      codec.command_values([codec.decode(m) for m in codec.commands(7, tau)]))
+
+
+def test_crc_equals_cantools_autosar_profile2():
+    for i in range(3000):
+        frame_id = (ID_SYNC, ID_SENSOR + 1, ID_SENSOR + 2, ID_COMMAND + 1, 0x700, 0x701)[i % 6]
+        payload = os.urandom(8 if i % 3 else 64)
+        assert profile2_crc(frame_id, payload) == compute_profile2_crc(payload, data_id(frame_id))
+
+
+def test_data_ids_are_unique():
+    ids = [ID_SYNC, 0x700, 0x701] + [ID_SENSOR + k for k in range(1, 20)] + [ID_COMMAND + k for k in range(1, 20)]
+    assert len({data_id(i) for i in ids}) == len(ids)
+
+
+def frames_of(codec: Codec, ticks: range) -> list[can.Message]:
+    return [codec.commands(n, np.array([1.0, 2.0]))[0] for n in ticks]
+
+
+def test_e2e_accepts_a_clean_sequence_and_counts_losses():
+    codec, mon = make_codec(), E2EMonitor()
+    frames = frames_of(codec, range(0, 40))
+    for f in frames[:10] + frames[12:40]:  # two lost
+        assert mon.check(f.arbitration_id, f.data)
+    assert mon.total_rejected == 0 and mon.lost == 2
+
+
+def test_e2e_rejects_corruption_repetition_and_replay():
+    codec, mon = make_codec(), E2EMonitor()
+    frames = frames_of(codec, range(0, 30))
+    for f in frames[:20]:
+        assert mon.check(f.arbitration_id, f.data)
+    bad = bytearray(frames[20].data)
+    bad[4] ^= 0x10  # one flipped bit
+    assert not mon.check(frames[20].arbitration_id, bad)
+    assert mon.rejected["crc"] == 1
+    assert not mon.check(frames[19].arbitration_id, frames[19].data)  # the last frame again
+    assert mon.rejected["repeated"] == 1
+    assert not mon.check(frames[12].arbitration_id, frames[12].data)  # an old frame replayed
+    assert mon.rejected["wrong_sequence"] == 1
+    assert mon.check(frames[20].arbitration_id, frames[20].data)  # the genuine next one is still accepted
+    assert mon.total_rejected == 3
+
+
+def test_e2e_resynchronises_after_a_real_gap():
+    codec, mon = make_codec(), E2EMonitor()
+    frames = frames_of(codec, range(0, 40))
+    for f in frames[:10]:
+        mon.check(f.arbitration_id, f.data)
+    assert not mon.check(frames[20].arbitration_id, frames[20].data)  # 10 ahead: beyond MAX_DELTA
+    assert mon.check(frames[21].arbitration_id, frames[21].data)  # continues from it: back in sync
+    assert mon.rejected["wrong_sequence"] == 1
+
+
+def test_counter_is_the_tick():
+    codec = make_codec()
+    for n in (0, 5, 15, 16, 37):
+        assert codec.sync(n).data[1] & 0x0F == n % 16
+        assert all(m.data[1] & 0x0F == n % 16 for m in codec.sensors(n, np.zeros(2), np.zeros(2)))
+    assert protect(ID_SYNC, bytes(8), 3)[1] & 0x0F == 3
+
+
+def test_frame_bits():
+    # 111 bits without stuffing for 8 data bytes (47 + 64); stuffing only adds; 0x55 bytes need little
+    msg = can.Message(arbitration_id=0x2AA, data=bytes([0x55] * 8), is_extended_id=False)
+    assert 111 <= frame_bits(msg) <= 135
+    zeros = can.Message(arbitration_id=0x000, data=bytes(8), is_extended_id=False)
+    assert frame_bits(zeros) > frame_bits(msg)  # runs of zeros are stuffed
+    assert frame_bits(zeros) <= 135  # the worst case Linux's can/length.h allows
+    empty = can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False)
+    assert 47 <= frame_bits(empty) <= 47 + 10
+
+
+def test_auto_picks_udp_multicast_on_an_interface_local_group(monkeypatch):
+    monkeypatch.setattr(busmod, "interface_up", lambda name: False)
+    a = busmod.resolve(busmod.BusConfig())
+    b = busmod.resolve(busmod.BusConfig())
+    assert a.interface == "udp_multicast" and a.channel.startswith("ff11:")
+    assert (a.channel, a.port) != (b.channel, b.port)  # parallel runs never mix
+    monkeypatch.setattr(busmod, "interface_up", lambda name: name == "vcan0")
+    assert busmod.resolve(busmod.BusConfig()).interface == "socketcan"
+
+
+def test_non_local_multicast_is_refused():
+    with pytest.raises(busmod.BusError, match="not interface-local"):
+        busmod.resolve(busmod.BusConfig(interface="udp_multicast", channel="ff15::1", port=40000))
+
+
+def test_missing_socketcan_interface_says_how_to_create_it():
+    with pytest.raises(busmod.BusError, match="ip link add vcan9 type vcan"):
+        busmod.open_bus(busmod.BusConfig(interface="socketcan", channel="vcan9"))

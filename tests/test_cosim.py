@@ -1,0 +1,155 @@
+"""The co-simulation over CAN: transparency against the in-process loop, the log, real time, faults,
+supervision (a node that dies), seeds."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import can
+import cantools
+import numpy as np
+import pytest
+from inproc_helpers import EXAMPLE1, ROOT, run_case
+
+from cosim.assembly import load_scenario
+from cosim.errors import RunFailed
+from cosim.run import run
+
+SHORT = ("timing.duration=2",)
+
+
+def cosim(out, *overrides, interface="udp_multicast"):
+    s = load_scenario(EXAMPLE1, [f"bus.interface={interface}", *SHORT, *overrides])
+    return run(s, out, progress=False)
+
+
+@pytest.fixture(scope="module")
+def inproc_reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("inproc")
+    run_case(out, *SHORT)
+    return out / "ticks.csv"
+
+
+@pytest.mark.parametrize("interface", ["udp_multicast", "virtual"])
+def test_lockstep_over_the_bus_is_identical_to_inproc(tmp_path, inproc_reference, interface):
+    summary = cosim(tmp_path, interface=interface)
+    assert (tmp_path / "ticks.csv").read_bytes() == inproc_reference.read_bytes()
+    assert summary["frames_logged"] == summary["frames_tx"] > 0  # every frame on the bus is in the log
+    assert summary["e2e_rejected"] == 0 and summary["frames_lost"] == 0
+    assert 0 < summary["bus_load"] < 0.2
+    assert summary["interface"].startswith(interface)
+
+
+def test_can_log_reads_back_and_decodes_with_the_exported_dbc(tmp_path):
+    summary = cosim(tmp_path)
+    dbc = subprocess.run([sys.executable, "-m", "cosim.cli", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
+                         check=True, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout
+    assert dbc == (tmp_path / "bus.dbc").read_text()
+    db = cantools.database.load_string(dbc, "dbc", strict=True)
+    frames = list(can.LogReader(str(tmp_path / "bus.blf")))
+    assert len(frames) == summary["frames_logged"]
+    ticks = [db.decode_message(f.arbitration_id, f.data)["Tick"] for f in frames if f.arbitration_id == 0x080]
+    assert ticks == list(range(200))
+    taus = [db.decode_message(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x201]
+    ticks_csv = np.genfromtxt(tmp_path / "ticks.csv", delimiter=",", names=True)
+    np.testing.assert_allclose([t["tau1"] for t in taus], ticks_csv["tau_cmd1"], atol=1e-12)
+
+
+def test_asc_log_is_selectable(tmp_path):
+    summary = cosim(tmp_path, "bus.log=asc", "timing.duration=0.5")
+    assert (tmp_path / "bus.asc").exists()
+    assert len(list(can.LogReader(str(tmp_path / "bus.asc")))) == summary["frames_logged"]
+
+
+def test_fd_frames(tmp_path, inproc_reference):
+    summary = cosim(tmp_path, "bus.fd=true")
+    assert (tmp_path / "ticks.csv").read_bytes() == inproc_reference.read_bytes()
+    assert all(f.is_fd for f in can.LogReader(str(tmp_path / "bus.blf")))
+    assert summary["frames_tx"] < 3.5 * 200  # SYNC + one sensor frame + one command frame per tick
+
+
+def test_realtime_run_reports_its_timing(tmp_path):
+    summary = cosim(tmp_path, "timing.mode=realtime")
+    assert summary["ticks"] == 200 and not summary["partial"]
+    timing = summary["timing"]
+    for key in ("latency_us", "plant_tick_lateness_us", "controller_wake_lateness_us", "sample_age_us"):
+        assert {"p50", "p99", "max"} <= set(timing[key]), key  # figures only: no assertion on their values
+    assert "deadline_misses" in summary
+    print({k: timing[k].get("p99") for k in ("latency_us", "plant_tick_lateness_us", "sample_age_us")},
+          "misses", summary["deadline_misses"])
+
+
+def test_seeds(tmp_path):
+    noisy = ("noise.q_std=1e-4", "noise.qd_std=1e-3", "timing.duration=0.5")
+    cosim(tmp_path / "a", *noisy, "noise.seed=5")
+    cosim(tmp_path / "b", *noisy, "noise.seed=5")
+    cosim(tmp_path / "c", *noisy, "noise.seed=6")
+    a, c = ((tmp_path / x / "ticks.csv").read_bytes() for x in "ac")
+    assert a == (tmp_path / "b" / "ticks.csv").read_bytes() and a != c
+    run_case(tmp_path / "i", *noisy, "noise.seed=5")  # and the same noise as the in-process loop
+    assert a == (tmp_path / "i" / "ticks.csv").read_bytes()
+
+
+def test_injected_frame_faults_are_rejected_and_counted(tmp_path):
+    summary = cosim(tmp_path, "faults.seed=2", "faults.command_corrupt=0.03", "faults.command_duplicate=0.03",
+                    "faults.command_replay=0.03", "faults.sensor_drop=0.02", "timing.cmd_timeout=0.05")
+    injected = summary["controller"]["faults_injected"]
+    by = summary["e2e_rejected_by_reason"]
+    assert injected["corrupt"] > 0 and injected["duplicate"] > 0 and injected["replay"] > 0
+    # every corrupted frame and every second copy is rejected exactly once (a copy of a corrupted frame: crc)
+    assert by["crc"] + by["repeated"] == injected["corrupt"] + injected["duplicate"]
+    assert by["crc"] >= injected["corrupt"] and 0 < by["repeated"] <= injected["duplicate"]
+    # every replayed old frame is rejected; gaps of more than 3 ticks (lost answers in a row) add to it
+    assert by["wrong_sequence"] >= injected["replay"]
+    assert summary["plant"]["faults_injected"]["drop"] > 0 and by["timeout"] > 0
+    assert summary["e2e_rejected"] == sum(by.values()) and not summary["partial"]
+
+
+def test_killed_controller_trips_the_watchdog_and_fails_the_run(tmp_path):
+    with pytest.raises(RunFailed, match=r"controller node killed by SIGKILL"):
+        cosim(tmp_path, "faults.kill_controller_at=100", "timing.cmd_timeout=0.05")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["partial"] and summary["watchdog_trips"] == 1
+    ticks = np.genfromtxt(tmp_path / "ticks.csv", delimiter=",", names=True)
+    assert ticks["cmd_age"][99] == 0 and ticks["cmd_age"][-1] == 5  # watchdog_ticks = 5
+    last = ticks[-1]
+    assert last["tau1"] == 0.0 and last["tau2"] == 0.0  # zero torque within the watchdog limit
+    assert len(ticks) == 100 + 5
+
+
+def test_killed_plant_stops_the_controller(tmp_path):
+    with pytest.raises(RunFailed, match=r"plant node killed by SIGKILL") as err:
+        cosim(tmp_path, "faults.kill_plant_at=80", "timing.stale_timeout=0.5")
+    assert "sensors stale" in str(err.value)  # the controller stopped by itself
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    return [int(p) for p in out.split()]
+
+
+def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(EXAMPLE1), "--out", str(tmp_path),
+                             "--set", "bus.interface=udp_multicast", "--set", "timing.mode=realtime",
+                             "--set", "timing.duration=60"], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    nodes = _children(proc.pid)
+    assert len(nodes) == 2
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 1, err
+    assert "interrupted" in err
+    for pid in nodes:
+        status = f"/proc/{pid}/status"
+        assert not os.path.exists(status) or "zombie" in open(status).read().lower()  # noqa: SIM115
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["partial"] and 0 < summary["ticks"] < 6000
