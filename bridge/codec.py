@@ -47,11 +47,17 @@ class Codec:
         self._kinds.update({m.frame_id: ("command", k) for k, m in enumerate(self.command_msgs)})
         self.plant_ids = frozenset([dbc.ID_SYNC, dbc.ID_PLANT_STATUS] + [m.frame_id for m in self.sensor_msgs])
         self.ctrl_ids = frozenset([dbc.ID_CTRL_STATUS] + [m.frame_id for m in self.command_msgs])
-        q_max = (2 ** (dbc.Q_BITS - 1) - 1) * dbc.Q_SCALE
-        qd_max = (2 ** (dbc.QD_BITS - 1) - 1) * dbc.QD_SCALE
-        self.q_limit = np.full(layout.nq, q_max)
-        self.qd_limit = np.full(layout.nv, qd_max)
+        self.q_max = (2 ** (dbc.Q_BITS - 1) - 1) * dbc.Q_SCALE
+        self.qd_max = (2 ** (dbc.QD_BITS - 1) - 1) * dbc.QD_SCALE
+        self.q_limit = np.full(layout.nq, self.q_max)
+        self.qd_limit = np.full(layout.nv, self.qd_max)
+        # signal names per frame, resolved once: (name, index into q / qd / tau)
+        self._sensor_signals = [
+            [(f"q{i + 1}", "q", i) for i in coords if i < layout.nq]
+            + [(f"qd{i + 1}", "qd", i) for i in coords if i < layout.nv] for coords in layout.sensor_frames]
+        self._command_signals = [[(f"tau{i + 1}", i) for i in joints] for joints in layout.command_frames]
         self.tau_limit = np.array([(2 ** (dbc.TAU_BITS - 1) - 1) * layout.tau_scale(i) for i in range(layout.nv)])
+        self._tau_limits = self.tau_limit.tolist()
         self._fd = layout.fd
 
     # -- sending ----------------------------------------------------------------------------------
@@ -69,21 +75,15 @@ class Codec:
 
     def sensors(self, tick: int, q: np.ndarray, qd: np.ndarray, e2e: bool = True) -> list[can.Message]:
         """Sensor frames of tick n; q and qd must be within range (see :meth:`clamp_sensors`)."""
-        frames = []
-        for message, coords in zip(self.sensor_msgs, self.layout.sensor_frames, strict=True):
-            values = {}
-            for i in coords:
-                if i < self.layout.nq:
-                    values[f"q{i + 1}"] = float(q[i])
-                if i < self.layout.nv:
-                    values[f"qd{i + 1}"] = float(qd[i])
-            frames.append(self._frame(message, values, tick, e2e))
-        return frames
+        source = {"q": q.tolist(), "qd": qd.tolist()}
+        return [self._frame(message, {name: source[group][i] for name, group, i in signals}, tick, e2e)
+                for message, signals in zip(self.sensor_msgs, self._sensor_signals, strict=True)]
 
     def commands(self, tick: int, tau: np.ndarray, e2e: bool = True) -> list[can.Message]:
         """Command frames answering sensor set n (counter n mod 16); tau within :attr:`tau_limit`."""
-        return [self._frame(message, {f"tau{i + 1}": float(tau[i]) for i in joints}, tick, e2e)
-                for message, joints in zip(self.command_msgs, self.layout.command_frames, strict=True)]
+        values = tau.tolist()
+        return [self._frame(message, {name: values[i] for name, i in signals}, tick, e2e)
+                for message, signals in zip(self.command_msgs, self._command_signals, strict=True)]
 
     def status(self, node: str, state: str, fault: str, tick: int, counter: int) -> can.Message:
         states = {v: k for k, v in dbc.STATES.items()}
@@ -93,12 +93,16 @@ class Codec:
 
     def clamp_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """Readings limited to what the frames can carry; the flag says whether any was clipped."""
+        if max(map(abs, q.tolist()), default=0.0) <= self.q_max and \
+                max(map(abs, qd.tolist()), default=0.0) <= self.qd_max:
+            return q, qd, False  # the usual case, without numpy's per-call cost
         qc, qdc = np.clip(q, -self.q_limit, self.q_limit), np.clip(qd, -self.qd_limit, self.qd_limit)
-        return qc, qdc, bool(np.any(qc != q) or np.any(qdc != qd))
+        return qc, qdc, True
 
     def clamp_commands(self, tau: np.ndarray) -> tuple[np.ndarray, bool]:
-        t = np.clip(tau, -self.tau_limit, self.tau_limit)
-        return t, bool(np.any(t != tau))
+        if all(abs(v) <= lim for v, lim in zip(tau.tolist(), self._tau_limits, strict=True)):
+            return tau, False
+        return np.clip(tau, -self.tau_limit, self.tau_limit), True
 
     # -- receiving --------------------------------------------------------------------------------
 

@@ -22,6 +22,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import STATES
@@ -67,6 +69,7 @@ class ControllerNode:
         self.memory = law.initial_memory()
         self.last_tick = -1
         self.cmd_clipped = 0
+        self.nonfinite = 0
         self.lateness: list[float] = []
         self.sample_age: list[float] = []
         self.compute: list[float] = []
@@ -113,6 +116,10 @@ class ControllerNode:
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
         ref = self.trajectory.sample(n * self.cfg.dt)
         out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
+        if not np.all(np.isfinite(out.tau)):
+            self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
+            self.last_tick = n
+            return
         tau, clipped = self.codec.clamp_commands(out.tau)
         self.cmd_clipped += clipped
         self.link.send(self.codec.commands(n, tau))
@@ -199,6 +206,7 @@ class ControllerNode:
             "deadline_misses": self.deadline_misses,
             "skipped_ticks": self.skipped,
             "cmd_clipped_ticks": self.cmd_clipped,
+            "nonfinite_commands": self.nonfinite,
             "wake_lateness_us": percentiles_us(self.lateness),
             "sample_age_us": percentiles_us(self.sample_age),
             "compute_us": percentiles_us(self.compute),

@@ -3,7 +3,8 @@
 The command computed from the sample at t_n is held over [t_n, t_n + dt). The channel is the one the
 CAN path has, without the bus: the same seeded sensor noise, the same codec (readings clamped to the
 frames' range and quantised by their scaling; commands limited to the command frames' range and
-quantised), the same saturation. So with the same seed a lockstep run over CAN gives the same
+quantised), the same saturation, and a non-finite command dropped as the nodes drop it (the last one
+held, zero torque after ``timing.watchdog_ticks``). So with the same seed a lockstep run over CAN gives the same
 ``ticks.csv``. With ``codec=None`` (``bus.ideal``) there is no quantisation nor range limit. This loop
 is the oracle for the CAN path and the monolithic baseline for performance, so it does nothing else.
 """
@@ -38,7 +39,9 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
     tau_max = np.array(s.actuators.tau_max)
     dt = s.timing.dt
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
-    figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0}
+    figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
+                     "nonfinite_commands": 0, "watchdog_trips": 0}
+    last_cmd, age = np.zeros(spec.nv), 0
     memory = law.initial_memory()
     setup = time.perf_counter()
     with FmuStepper(spec.fmu, dt, start_values=assembly.start_values(s)) as plant:
@@ -56,13 +59,20 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
                     q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
                 cmd, memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory)
                 tau_cmd = cmd.tau
-                if codec is not None:
-                    tau_cmd, clipped = codec.clamp_commands(tau_cmd)
-                    figures["cmd_clipped_ticks"] += clipped
-                    tau_cmd = codec.quantise_commands(tau_cmd)
+                if not np.all(np.isfinite(tau_cmd)):  # dropped, as the controller node drops it
+                    figures["nonfinite_commands"] += 1
+                    age += 1
+                    figures["watchdog_trips"] += age == s.timing.watchdog_ticks
+                    tau_cmd = np.zeros(spec.nv) if age >= s.timing.watchdog_ticks else last_cmd
+                else:
+                    if codec is not None:
+                        tau_cmd, clipped = codec.clamp_commands(tau_cmd)
+                        figures["cmd_clipped_ticks"] += clipped
+                        tau_cmd = codec.quantise_commands(tau_cmd)
+                    last_cmd, age = tau_cmd, 0
                 tau = saturate(tau_cmd, tau_max)
                 log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
-                           cmd_age=0)
+                           cmd_age=age)
                 figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
                 plant.set_inputs(tau=tau)
                 plant.do_step(n)

@@ -11,6 +11,7 @@ stale-sensor timeout needs, then stopped), Ctrl-C stops both, and no child outli
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -36,6 +37,7 @@ from cosim.scenario import Scenario
 from plant_fmu.node import run_plant_node
 
 PR_SET_PDEATHSIG = 1
+RECORDER_NICE = 10
 POLL_S = 0.02
 
 
@@ -143,6 +145,16 @@ def _node_argv(role: str, s: Scenario, bus: busmod.BusConfig, node_dir: Path, fm
     return argv
 
 
+def _lower_priority(notifier: can.Notifier) -> None:
+    """The recorder only listens: on a machine with few cores, let the two nodes go first (it reads
+    from a socket buffer, so it loses nothing by waiting)."""
+    for thread in getattr(notifier, "_readers", []):
+        tid = getattr(thread, "native_id", None)
+        if tid:
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, tid, RECORDER_NICE)
+
+
 def run_cosim(s: Scenario, spec: assembly.PlantSpec, out: Path, progress=None) -> tuple[TickLog, dict]:
     """Runs the scenario over the bus; returns the joined log and the run's figures (with ``failure``
     when it did not complete)."""
@@ -160,6 +172,7 @@ def run_cosim(s: Scenario, spec: assembly.PlantSpec, out: Path, progress=None) -
     recorder = Recorder(log_path)
     recorder.callbacks.append(watch)
     notifier = can.Notifier(record_bus, [recorder], timeout=0.05)
+    _lower_priority(notifier)
     plant = Node("plant", nodes_dir)
     ctrl = Node("controller", nodes_dir)
     failure: str | None = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -42,8 +43,10 @@ def test_bad_arguments_exit_2():
 def test_default_demo_runs(tmp_path):
     proc = mtjsim("demo", "--duration", "1", "--out", str(tmp_path / "demo"), env_cache=tmp_path / "cache")
     assert proc.returncode == 0, proc.stderr
-    lines = {line.split()[0]: line for line in proc.stdout.splitlines()[2:]}
+    lines = {line.split()[0]: line for line in proc.stdout.splitlines()[2:6]}
     assert set(lines) == {"tj", "mtj", "mb1", "mb2"}
     assert "unstable" in lines["tj"]  # Table II's TJ gains at a 10 ms hold: reported, not hidden
+    assert "bus: udp_multicast ff11:" in proc.stdout or "bus: socketcan vcan0" in proc.stdout  # a real bus
     for law in ("mtj", "mb1", "mb2"):
-        assert (tmp_path / "demo" / law / "summary.json").is_file()
+        summary = json.loads((tmp_path / "demo" / law / "summary.json").read_text())
+        assert summary["frames_logged"] > 0 and (tmp_path / "demo" / law / "bus.blf").is_file()
