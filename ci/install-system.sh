@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# System packages the project needs: a C compiler to build the plant FMUs (the mujoco wheel ships
-# the headers and libmujoco). Installs only what is missing, with apt where it is available.
+# System packages the project needs, installed where missing (apt): a C compiler to build the plant
+# FMUs (the mujoco wheel ships the headers and libmujoco), and can-utils for the vcan tests. What the
+# VM for those tests needs (qemu, a kernel, busybox) ci/vcan-vm.sh installs itself.
 set -euo pipefail
 missing=()
 command -v cc >/dev/null 2>&1 || missing+=(gcc libc6-dev)
+command -v candump >/dev/null 2>&1 || missing+=(can-utils)
 if ((${#missing[@]})); then
   if command -v apt-get >/dev/null 2>&1; then
     SUDO=""; [[ $(id -u) -eq 0 ]] || SUDO="sudo"

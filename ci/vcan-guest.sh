@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Runs inside the virtme-ng guest (a real Linux kernel with CAN): creates vcan0 (CAN FD capable) and
+# vcan1, a multicast-capable dummy interface for udp_multicast, then the vcan tests. Skips fail.
+set -euo pipefail
+python=$1
+shift
+modprobe vcan
+for dev in vcan0 vcan1; do
+  ip link add "$dev" type vcan
+  ip link set "$dev" mtu 72   # CAN FD frames
+  ip link set up "$dev"
+done
+ip link add dummy0 type dummy
+ip link set dummy0 multicast on up
+ip -br link
+export MTJSIM_REQUIRE_VCAN=1 MTJSIM_CACHE="${MTJSIM_CACHE:-/tmp/mtjsim-cache}"
+exec "$python" -m pytest -m vcan -p no:cacheprovider -rA "$@"

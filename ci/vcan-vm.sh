@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The SocketCAN tests on a real Linux kernel: boots Debian's kernel with the host's filesystem under
+# qemu in software emulation (virtme-ng; KVM does not work here), creates vcan0/vcan1 inside and runs
+# `pytest -m vcan` there. Exits non-zero when the VM cannot start or any vcan test fails or is skipped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+missing=()
+command -v qemu-system-x86_64 >/dev/null 2>&1 || missing+=(qemu-system-x86)
+command -v candump >/dev/null 2>&1 || missing+=(can-utils)
+[[ -x /bin/busybox ]] || missing+=(busybox-static)
+ls /boot/vmlinuz-* >/dev/null 2>&1 || missing+=(linux-image-amd64)
+if ((${#missing[@]})); then
+  SUDO=""; [[ $(id -u) -eq 0 ]] || SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
+fi
+python=$(python3 -c 'import sys; print(sys.executable)')
+command -v vng >/dev/null 2>&1 || "$python" -m pip install --quiet "virtme-ng>=1.30"
+kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
+echo "vcan-vm: booting $kernel (software emulation)"
+# the built FMU is cached on the host first: compiling inside the slow guest is not needed
+MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.build import fmu_path; fmu_path("two_link")'
+# The guest sees this filesystem copy-on-write: what the tests write there is discarded with the VM.
+status=0
+timeout 1800 vng --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
+  "cd $PWD && MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash ci/vcan-guest.sh $python $*" || status=$?
+if [[ $status -ne 0 ]]; then
+  echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2
+fi
+exit $status
