@@ -58,3 +58,21 @@ class Link:
     def figures(self) -> dict:
         return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(),
                 "faults_injected": dict(self.faults.injected)}
+
+
+HEARTBEAT_S = 0.1  # while waiting for the other node: a heartbeat every 100 ms
+
+
+def await_peer(done, beat, poll, timeout: float, what: str) -> None:
+    """Until `done()`: `beat()` every HEARTBEAT_S, `poll(wait)` in between (it handles what arrives);
+    TimeoutError naming `what` after `timeout` seconds."""
+    deadline = time.perf_counter() + timeout
+    next_beat = 0.0
+    while not done():
+        now = time.perf_counter()
+        if now > deadline:
+            raise TimeoutError(f"no {what} within {timeout:g} s")
+        if now >= next_beat:
+            beat()
+            next_beat = now + HEARTBEAT_S
+        poll(0.02)

@@ -15,14 +15,16 @@ if ((${#missing[@]})); then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
 fi
 python=$(python3 -c 'import sys; print(sys.executable)')
-command -v vng >/dev/null 2>&1 || "$python" -m pip install --quiet "virtme-ng>=1.30"
+vng="$(dirname "$python")/vng"  # beside the interpreter: pyenv's shims may not know a new script yet
+[[ -x $vng ]] || "$python" -m pip install --quiet "virtme-ng>=1.30"
+[[ -x $vng ]] || vng=$(command -v vng)
 kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 echo "vcan-vm: booting $kernel (software emulation)"
 # the built FMU is cached on the host first: compiling inside the slow guest is not needed
 MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.build import fmu_path; fmu_path("two_link")'
 # The guest sees this filesystem copy-on-write: what the tests write there is discarded with the VM.
 status=0
-timeout 1800 vng --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
+timeout 1800 "$vng" --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
   "cd $PWD && MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash ci/vcan-guest.sh $python $*" || status=$?
 if [[ $status -ne 0 ]]; then
   echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2

@@ -27,7 +27,7 @@ import numpy as np
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import STATES
-from bridge.link import Link, NodeStop
+from bridge.link import Link, NodeStop, await_peer
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, percentiles_us, write_figures
 from controller.law import ControlLaw
 from controller.trajectory import Trajectory
@@ -141,16 +141,8 @@ class ControllerNode:
         return None
 
     def wait_first_sync(self) -> None:
-        deadline = time.perf_counter() + self.cfg.startup_timeout
-        next_beat = 0.0
-        while self.newest is None:
-            now = time.perf_counter()
-            if now > deadline:
-                raise TimeoutError(f"no sensor frames within {self.cfg.startup_timeout:g} s")
-            if now >= next_beat:
-                self.heartbeat(0)
-                next_beat = now + 0.1
-            self.drain(0.02)
+        await_peer(lambda: self.newest is not None, lambda: self.heartbeat(0), self.drain,
+                   self.cfg.startup_timeout, "sensor frames")
         self.state = "RUNNING"
         self.heartbeat(0)
 

@@ -33,7 +33,7 @@ from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import STATES
 from bridge.impairments import SensorNoise, saturate
-from bridge.link import Link, NodeStop
+from bridge.link import Link, NodeStop, await_peer
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, percentiles_us, write_figures
 from plant_fmu.stepper import FmuStepper, PlantError
 
@@ -126,16 +126,8 @@ class PlantNode:
 
     def wait_for_controller(self) -> None:
         self.state = "READY"
-        deadline = time.perf_counter() + self.cfg.startup_timeout
-        next_beat = 0.0
-        while self.controller_state not in ("READY", "RUNNING"):
-            now = time.perf_counter()
-            if now > deadline:
-                raise TimeoutError(f"no controller heartbeat within {self.cfg.startup_timeout:g} s")
-            if now >= next_beat:
-                self.heartbeat(0)
-                next_beat = now + 0.1
-            self.drain(0, timeout=0.02)
+        await_peer(lambda: self.controller_state in ("READY", "RUNNING"), lambda: self.heartbeat(0),
+                   lambda wait: self.drain(0, timeout=wait), self.cfg.startup_timeout, "controller heartbeat")
         self.state = "RUNNING"
 
     def publish(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -120,17 +120,38 @@ def test_killed_controller_trips_the_watchdog_and_fails_the_run(tmp_path):
     last = ticks[-1]
     assert last["tau1"] == 0.0 and last["tau2"] == 0.0  # zero torque within the watchdog limit
     assert len(ticks) == 100 + 5
+    assert _children(os.getpid()) == []  # nothing left running
 
 
 def test_killed_plant_stops_the_controller(tmp_path):
     with pytest.raises(RunFailed, match=r"plant node killed by SIGKILL") as err:
         cosim(tmp_path, "faults.kill_plant_at=80", "timing.stale_timeout=0.5")
     assert "sensors stale" in str(err.value)  # the controller stopped by itself
+    assert _children(os.getpid()) == []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = open(f"/proc/{pid}/stat").read()  # noqa: SIM115
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def _children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
-    return [int(p) for p in out.split()]
+    """Living (not zombie) child processes of `pid`, from /proc."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{entry}/stat").read()  # noqa: SIM115
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(entry))
+    return found
 
 
 def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
@@ -148,8 +169,6 @@ def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 1, err
     assert "interrupted" in err
-    for pid in nodes:
-        status = f"/proc/{pid}/status"
-        assert not os.path.exists(status) or "zombie" in open(status).read().lower()  # noqa: SIM115
+    assert not any(_alive(pid) for pid in nodes)  # no orphan, wherever it might have been reparented
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["partial"] and 0 < summary["ticks"] < 6000
