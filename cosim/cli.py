@@ -122,6 +122,19 @@ def _neutral_sets() -> list[str]:
             "actuators.tau_max=inf", "trajectory.kind=hold", "trajectory.point=0"]
 
 
+def cmd_analyze(args: argparse.Namespace) -> None:
+    from cosim.analyze import analyse
+    from cosim.assembly import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)
+    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}-analysis"
+    r = analyse(scenario, out, delay=True if args.delay else None, check=not args.no_check)
+    verdict = "stable" if r["stable"] else "UNSTABLE"
+    extra = f", k_boundary {r['k_boundary']:.6f}" if "k_boundary" in r else ""
+    print(f"{out}: {r['law']} at dt = {r['dt'] * 1e3:g} ms: spectral radius {r['spectral_radius']:.6f} "
+          f"({verdict}){extra}")
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     from cosim.demo import run_demo
 
@@ -151,6 +164,14 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario key (dotted name; the value is a TOML literal, a bare word "
                           "is a string), e.g. --set controller.law=tj --set 'controller.kp=[30,30]'")
     run.set_defaults(func=cmd_run)
+
+    analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
+    analyze.add_argument("scenario", metavar="SCENARIO")
+    analyze.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-analysis)")
+    analyze.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    analyze.add_argument("--delay", action="store_true", help="one tick of transport delay (realtime CAN path)")
+    analyze.add_argument("--no-check", action="store_true", help="skip the checks against the co-simulation")
+    analyze.set_defaults(func=cmd_analyze)
 
     for role, func, text in (("plant", cmd_plant, "the plant node alone: the FMU on the bus (the rig side)"),
                              ("controller", cmd_controller, "the controller node alone: the law on the bus")):

@@ -1,0 +1,241 @@
+"""Linearised, sampled error dynamics of TJ, MTJ and CT with python-control.
+
+The model (all in task space, about an operating point at rest):
+
+- plant: ÿ = M⁻¹ F with y the task-position deviation, F the task-space force and M⁻¹ = J H⁻¹ Jᵀ
+  (the arm linearised at q0, q̇ = 0: the Coriolis terms are quadratic in q̇ and vanish to first
+  order). Discretised with a zero-order hold at dt by ``control.sample_system`` (exact for this LTI
+  plant: the command computed at t_n is held over [t_n, t_n + dt)).
+- law, written directly as a discrete LTI controller of the measured state (e = r − y, ė = −ẏ):
+  TJ F = Kp e + Kd ė; MTJ F_n = Kp e_n + Kd ė_n + k F_{n−1} (memory state F_{n−1}; the regulating
+  factor of eq. 15b linearised at e = 0 is its value there, k = 1, as δk multiplies F = 0; with
+  ``accel_term`` a second memory state ė_{n−1} for eq. 12a); CT F = M̂ (Kp e + Kd ė) with the model's
+  M̂ (Ĉ and J̇q̇ vanish at rest).
+- optionally one tick of transport delay (the real-time CAN path with ``rt_wait = 0``).
+
+Built analytically rather than by ``nlsys(...).linearize``: at rest the linearisation is exactly
+H(q0)⁻¹, which the controller's model gives, and the laws are already linear maps of the samples,
+so there is nothing left to linearise numerically; python-control does the sampling and the analysis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LinearLaw:
+    """What the analysis needs of a law: its kind and gains (per task axis)."""
+
+    law: str  # tj | mtj | ct
+    kp: np.ndarray
+    kd: np.ndarray
+    k: float = 1.0  # MTJ: constant regulating factor
+    accel_term: bool = False
+    m_hat: np.ndarray | None = None  # CT: the model's task-space inertia
+
+
+@dataclass
+class LoopModel:
+    """The sampled closed loop: state [y, ẏ, law memory, delay], inputs r (reference) and n (sensor
+    noise on y then ẏ), outputs e (task error) and F (task force, as applied)."""
+
+    closed: control.StateSpace
+    n_task: int
+    dt: float
+    law: LinearLaw
+    loops: list = field(default_factory=list)  # loop-at-a-time open loops L_j
+
+
+def plant_zoh(minv: np.ndarray, dt: float) -> control.StateSpace:
+    n = minv.shape[0]
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [np.zeros((n, n)), np.zeros((n, n))]])
+    b = np.vstack([np.zeros((n, n)), minv])
+    return control.sample_system(control.ss(a, b, np.eye(2 * n), np.zeros((2 * n, n))), dt, method="zoh")
+
+
+def controller_matrices(law: LinearLaw, n: int, dt: float) -> tuple[np.ndarray, ...]:
+    """(Ac, Bc, Cc, Dc) of the law as ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w, with w = [e, ė] (2n)."""
+    kp, kd = np.diag(law.kp), np.diag(law.kd)
+    pd = np.hstack([kp, kd])
+    if law.law == "ct":
+        m_hat = law.m_hat if law.m_hat is not None else np.eye(n)
+        return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), m_hat @ pd
+    if law.law == "tj" or (law.law == "mtj" and law.k == 0 and not law.accel_term):
+        return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), pd
+    # MTJ: ξ = [F_{n−1}] (+ [ė_{n−1}] with the acceleration term)
+    dc = pd.copy()
+    cc = law.k * np.eye(n)
+    ac = law.k * np.eye(n)
+    bc = pd.copy()
+    if law.accel_term:
+        ev = np.hstack([np.zeros((n, n)), np.eye(n)])  # picks ė out of w
+        dc = dc + ev / dt
+        cc = np.hstack([cc, -np.eye(n) / dt])
+        ac = np.block([[law.k * np.eye(n), -np.eye(n) / dt], [np.zeros((n, n)), np.zeros((n, n))]])
+        bc = np.vstack([pd + ev / dt, ev])
+    return ac, bc, cc, dc
+
+
+def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ap, Bp, Cp): the sampled plant, with one tick of input delay if asked; Cp gives [y, ẏ]."""
+    p = plant_zoh(minv, dt)
+    n2, n = p.A.shape[0], p.B.shape[1]
+    if not delay:
+        return p.A, p.B, np.eye(n2)
+    a = np.block([[p.A, p.B], [np.zeros((n, n2)), np.zeros((n, n))]])
+    b = np.vstack([np.zeros((n2, n)), np.eye(n)])
+    return a, b, np.hstack([np.eye(n2), np.zeros((n2, n))])
+
+
+def _loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool, broken: int | None):
+    """The loop's matrices. Plant x⁺ = Ap x + Bp u; law ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w with
+    w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v."""
+    n = minv.shape[0]
+    ap, bp, cp = _plant(minv, dt, delay)
+    ac, bc, cc, dc = controller_matrices(law, n, dt)
+    npl, nc = ap.shape[0], ac.shape[0]
+    rr = np.vstack([np.eye(n), np.zeros((n, n))])
+    # F = Cc ξ + Dc (R r − Cp x − n): its coefficients on the loop state [x, ξ] and on [r, n]
+    f_state = np.hstack([-dc @ cp, cc])
+    f_in = np.hstack([dc @ rr, -dc])
+    w_state = np.hstack([-cp, np.zeros((2 * n, nc))])
+    w_in = np.hstack([rr, -np.eye(2 * n)])
+    sel = np.eye(n) if broken is None else np.eye(n) - np.outer(np.eye(n)[broken], np.eye(n)[broken])
+    a = np.vstack([np.hstack([ap, np.zeros((npl, nc))]) + bp @ sel @ f_state,
+                   np.hstack([np.zeros((nc, npl)), ac]) + bc @ w_state])
+    b = np.vstack([bp @ sel @ f_in, bc @ w_in])
+    return a, b, f_state, f_in, bp, npl, nc
+
+
+def closed_loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool = False) -> LoopModel:
+    n = minv.shape[0]
+    a, b, f_state, f_in, _bp, npl, _nc = _loop(minv, law, dt, delay, None)
+    size = a.shape[0]
+    # outputs: e = r − y (true position), and the force the plant gets (delayed by a tick with `delay`)
+    c_e = np.zeros((n, size))
+    c_e[:, :n] = -np.eye(n)
+    d_e = np.hstack([np.eye(n), np.zeros((n, 2 * n))])
+    if delay:
+        c_f = np.zeros((n, size))
+        c_f[:, 2 * n:npl] = np.eye(n)
+        d_f = np.zeros((n, 3 * n))
+    else:
+        c_f, d_f = f_state, f_in
+    closed = control.ss(a, b, np.vstack([c_e, c_f]), np.vstack([d_e, d_f]), dt)
+    model = LoopModel(closed, n, dt, law)
+    model.loops = [open_loop(minv, law, dt, delay, j) for j in range(n)]
+    return model
+
+
+def open_loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool, j: int) -> control.StateSpace:
+    """L_j: the loop broken at force channel j, the others closed, in the negative-feedback sign
+    convention of python-control's margins (closing it means v = computed F_j)."""
+    n = minv.shape[0]
+    a, _, f_state, _, bp, _npl, nc = _loop(minv, law, dt, delay, j)
+    ej = np.eye(n)[j]
+    b = np.concatenate([bp @ ej, np.zeros(nc)])[:, None]
+    c = (ej @ f_state)[None, :]
+    return control.ss(a, b, -c, np.zeros((1, 1)), dt)
+
+
+@dataclass
+class PoleFigures:
+    z: complex
+    s: complex
+    damping: float
+    wn: float
+
+
+def pole_figures(poles: np.ndarray, dt: float) -> list[PoleFigures]:
+    out = []
+    for z in sorted(poles, key=lambda p: -abs(p)):
+        s = complex(np.log(complex(z)) / dt) if abs(z) > 0 else complex(-np.inf)
+        wn = abs(s) if np.isfinite(s.real) else np.inf
+        zeta = -s.real / wn if wn and np.isfinite(wn) else 1.0
+        out.append(PoleFigures(complex(z), s, float(zeta), float(wn)))
+    return out
+
+
+def spectral_radius(model: LoopModel) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(model.closed.A)))) if model.closed.A.size else 0.0
+
+
+def settling_time(model: LoopModel, fraction: float = 0.02) -> float:
+    """Time for the slowest mode to fall to `fraction` (inf if not stable)."""
+    rho = spectral_radius(model)
+    if rho >= 1.0:
+        return float("inf")
+    return float(np.log(fraction) / np.log(rho) * model.dt) if rho > 0 else model.dt
+
+
+DC_RAD_S = 1e-2  # phase crossovers below this are the double integrator's −180° at DC, not a margin
+
+
+def margins(model: LoopModel) -> list[dict]:
+    """Margins of each loop-at-a-time open loop (python-control ``stability_margins``, all crossovers):
+    the upper gain margin (how much more loop gain until instability), the lower one if any (how much
+    less), the smallest phase margin, the stability margin (distance of L to −1)."""
+    out = []
+    for j, loop in enumerate(model.loops):
+        gms, pms, sms, wpcs, wgcs, _ = control.stability_margins(loop, returnall=True)
+        pairs = [(float(g), float(w)) for g, w in zip(np.atleast_1d(gms), np.atleast_1d(wpcs), strict=True)
+                 if np.isfinite(g) and w > DC_RAD_S]
+        upper = min(((g, w) for g, w in pairs if g > 1), default=(None, None))
+        lower = max(((g, w) for g, w in pairs if g < 1), default=(None, None))
+        pm = [(float(p), float(w)) for p, w in zip(np.atleast_1d(pms), np.atleast_1d(wgcs), strict=True)
+              if np.isfinite(p)]
+        worst_pm = min(pm, default=(None, None))
+        sm = min((float(x) for x in np.atleast_1d(sms) if np.isfinite(x)), default=None)
+        out.append({"axis": j + 1,
+                    "gain_margin": upper[0], "gain_margin_db": None if upper[0] is None else 20 * np.log10(upper[0]),
+                    "phase_crossover_rad_s": upper[1],
+                    "lower_gain_margin": lower[0], "phase_margin_deg": worst_pm[0],
+                    "gain_crossover_rad_s": worst_pm[1], "stability_margin": sm})
+    return out
+
+
+def noise_gains(model: LoopModel, cov_y: np.ndarray, cov_yd: np.ndarray, jt: np.ndarray) -> dict:
+    """Stationary RMS of the task error, the task force and the joint torques (τ = Jᵀ F) under white
+    sensor noise, independent from tick to tick, of covariance cov_y on y and cov_yd on ẏ (discrete
+    Lyapunov equation, ``control.dlyap``). Only for a stable loop."""
+    n = model.n_task
+    if spectral_radius(model) >= 1.0:
+        return {"stable": False}
+    sys = model.closed
+    bn = sys.B[:, n:]
+    dn = sys.D[:, n:]
+    w = np.block([[cov_y, np.zeros((n, n))], [np.zeros((n, n)), cov_yd]])
+    x = control.dlyap(sys.A, bn @ w @ bn.T)
+    cov = sys.C @ x @ sys.C.T + dn @ w @ dn.T
+    cov_e, cov_f = cov[:n, :n], cov[n:, n:]
+    cov_tau = jt @ cov_f @ jt.T
+    return {"stable": True, "error_rms_m": np.sqrt(np.diag(cov_e)).tolist(),
+            "force_rms": np.sqrt(np.diag(cov_f)).tolist(), "torque_rms": np.sqrt(np.diag(cov_tau)).tolist()}
+
+
+def mtj_k_boundary(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool = False) -> float:
+    """The largest constant k in [0, 2] for which the sampled MTJ loop is stable (bisection)."""
+
+    def stable(k: float) -> bool:
+        return spectral_radius(closed_loop(minv, LinearLaw("mtj", law.kp, law.kd, k, law.accel_term), dt, delay)) < 1
+
+    if not stable(0.0):
+        return float("nan")
+    lo, hi = 0.0, 2.0
+    if stable(hi):
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
+
+
+def equivalent_continuous_gains(kp: np.ndarray, kd: np.ndarray, dt: float) -> dict:
+    """MTJ with k = 1 in classical terms: F_n = Σ_{m≤n} (Kp e_m + Kd ė_m) ≈ (Kd/dt + Kp/2) e +
+    (Kp/dt) ∫e dt + (Kd/2) ė (a sum with the right end point: trapezoid plus half the last sample)."""
+    return {"proportional": (kd / dt + kp / 2).tolist(), "integral": (kp / dt).tolist(),
+            "derivative": (kd / 2).tolist()}

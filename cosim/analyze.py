@@ -1,0 +1,381 @@
+"""``mtjsim analyze``: the scenario's law, linearised and sampled (controller.analysis), its figures
+of merit, the MTJ stability maps against the paper's condition, and two checks against the nonlinear
+co-simulation (the in-process loop on an ideal channel): a small-perturbation run whose error decay is
+compared with the dominant pole, and a noisy run whose torque RMS is compared with the noise gain.
+
+Writes analysis.json, analysis.md, analysis.html and the plots into the output directory.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+from pathlib import Path
+
+import control
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from controller import analysis as an
+from controller.robot_model import RobotModel
+from cosim import assembly
+from cosim.scenario import Scenario
+from plant_fmu.model_description import read_interface
+
+CHECK_PERTURBATION = 1e-3  # rad (or m) on every coordinate, for the small-perturbation run
+CHECK_NOISE = (2e-5, 2e-3)  # σ_q, σ_q̇ of the noisy run unless the scenario sets noise
+
+
+def operating_point(s: Scenario, spec: assembly.PlantSpec) -> np.ndarray:
+    """The scenario's initial configuration (plant.q0, else the FMU's default), at rest."""
+    if s.plant.q0:
+        return np.array(s.plant.q0, dtype=float)
+    return np.array(read_interface(s.plant.fmu, spec.mjcf).q0)
+
+
+def linear_law(s: Scenario, m_hat: np.ndarray) -> an.LinearLaw:
+    c = s.controller
+    k = 0.0 if c.k_mode == "zero" else 1.0  # exp and switch are 1 at e = 0, where the loop is linearised
+    return an.LinearLaw(c.law, np.array(c.kp), np.array(c.kd), k, c.accel_term, m_hat if c.law == "ct" else None)
+
+
+def linearise(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray):
+    """(M⁻¹ of the true plant in task space, the model's M̂, J) at q0, at rest."""
+    c = s.controller
+    truth = RobotModel(spec.mjcf, site=c.site, task_axes=tuple(c.task_axes))
+    model = RobotModel(assembly.controller_mjcf(s, spec), site=c.site, task_axes=tuple(c.task_axes),
+                       mass_error=c.model_error)
+    zero = np.zeros(spec.nv)
+    t, m = truth.evaluate(q0, zero, dynamics=True), model.evaluate(q0, zero, dynamics=True)
+    minv = t.J @ np.linalg.solve(t.H, t.J.T)
+    m_hat = np.linalg.inv(m.J @ np.linalg.solve(m.H, m.J.T)) if m.J.shape[0] == m.J.shape[1] else None
+    return minv, m_hat, t.J, t.x
+
+
+def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = True) -> dict:
+    spec = assembly.plant_spec(s)
+    q0 = operating_point(s, spec)
+    minv, m_hat, jac, x0 = linearise(s, spec, q0)
+    law = linear_law(s, m_hat)
+    dt = s.timing.dt
+    if delay is None:
+        delay = s.timing.mode == "realtime" and s.timing.rt_wait == 0
+    model = an.closed_loop(minv, law, dt, delay)
+    poles = np.linalg.eigvals(model.closed.A)
+    rho = an.spectral_radius(model)
+    figures = an.pole_figures(poles, dt)
+    sigma_q = np.array(s.noise.q_std) if any(s.noise.q_std) else np.full(spec.nq, CHECK_NOISE[0])
+    sigma_qd = np.array(s.noise.qd_std) if any(s.noise.qd_std) else np.full(spec.nv, CHECK_NOISE[1])
+    noise = an.noise_gains(model, jac @ np.diag(sigma_q[:spec.nv] ** 2) @ jac.T,
+                           jac @ np.diag(sigma_qd ** 2) @ jac.T, jac.T)
+    noise.update({"sigma_q": sigma_q.tolist(), "sigma_qd": sigma_qd.tolist()})
+    result: dict = {
+        "law": s.controller.law, "dt": dt, "delay_ticks": int(delay), "operating_point_q": q0.tolist(),
+        "operating_point_x": x0.tolist(), "task_inverse_inertia": minv.tolist(),
+        "k": law.k if law.law == "mtj" else None,
+        "poles": [[p.z.real, p.z.imag] for p in figures],
+        "poles_s": [[p.s.real, p.s.imag] for p in figures],
+        "damping": [p.damping for p in figures], "natural_frequency_rad_s": [p.wn for p in figures],
+        "spectral_radius": rho, "stable": bool(rho < 1.0), "settling_time_s": an.settling_time(model),
+        "margins": an.margins(model), "noise_gains": noise,
+    }
+    if law.law == "mtj":
+        kb = an.mtj_k_boundary(minv, law, dt, delay)
+        ratio = dt * np.array(s.controller.kp) / np.array(s.controller.kd)
+        cond = law.k * ratio
+        result["k_boundary"] = kb
+        result["paper_condition"] = {"value": cond.tolist(), "holds": bool(np.all(cond < 2)),
+                                     "statement": "k·Δt·Kp/Kd < 2 (end of Section III)",
+                                     "sampled_loop_stable": bool(rho < 1.0)}
+        result["classical_equivalent"] = an.equivalent_continuous_gains(np.array(s.controller.kp),
+                                                                        np.array(s.controller.kd), dt)
+    out.mkdir(parents=True, exist_ok=True)
+    plots = _plots(model, minv, law, dt, delay, out, s)
+    if check:
+        result["checks"] = _checks(s, spec, q0, result, out)
+    (out / "analysis.json").write_text(json.dumps(result, indent=2, default=_json) + "\n")
+    _report(result, plots, out, s)
+    return result
+
+
+def _json(v):
+    if isinstance(v, complex):
+        return [v.real, v.imag]
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(type(v))
+
+
+# -- checks against the nonlinear co-simulation ------------------------------------------------------
+
+
+def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
+    from cosim.assembly import make_controller
+    from cosim.inproc import run_inproc
+    from cosim.results import fill_task_columns
+
+    def simulate(*sets: str):
+        t = assembly.load_scenario(s.source, [*s.overrides, "bus.interface=inproc", "bus.ideal=true",
+                                              "timing.mode=lockstep", *sets])
+        law, traj = make_controller(t, spec)
+        log, figures = run_inproc(t, spec, law, traj, None)
+        fill_task_columns(log, assembly.truth_model(t, spec), traj)
+        return log, figures
+
+    point = ", ".join(repr(float(v)) for v in result["operating_point_x"])
+    hold = ("trajectory.kind=hold", f"trajectory.point=[{point}]")
+    checks: dict = {}
+    # 1. small perturbation: the error's decay (or growth) rate against the dominant pole
+    pert = ", ".join(repr(float(v) + CHECK_PERTURBATION) for v in q0)
+    dominant = result["poles_s"][0]
+    sigma_pred = dominant[0]
+    duration = min(20.0, max(2.0, 6.0 / max(abs(sigma_pred), 1e-3)))
+    log, _ = simulate(*hold, f"plant.q0=[{pert}]", f"plant.qd0=[{', '.join('0.0' for _ in range(spec.nv))}]",
+                      f"timing.duration={duration}")
+    t = log.data["t"][: log.rows]
+    e = np.linalg.norm(log.data["e"][: log.rows], axis=1)
+    sigma_meas = _decay_rate(t, e, oscillating=abs(dominant[1]) > 1e-9)
+    rel = abs(sigma_meas - sigma_pred) / abs(sigma_pred) if sigma_pred else None
+    checks["perturbation"] = {"dominant_pole_s": dominant, "predicted_rate_per_s": sigma_pred,
+                              "measured_rate_per_s": sigma_meas, "relative_difference": rel,
+                              "within_10_percent": bool(rel is not None and rel <= 0.10), "duration_s": duration,
+                              "perturbation": CHECK_PERTURBATION}
+    _plot_check(t, e, sigma_pred, out / "check_perturbation.png")
+    # 2. noisy run at rest: torque RMS against the predicted noise gain
+    noise = result["noise_gains"]
+    if noise.get("stable"):
+        sq, sqd = noise["sigma_q"], noise["sigma_qd"]
+        log, _ = simulate(*hold, f"noise.q_std={sq}", f"noise.qd_std={sqd}", "noise.seed=11",
+                          "timing.duration=30")
+        tau = log.data["tau"][: log.rows][log.data["t"][: log.rows] >= 2.0]
+        measured = np.sqrt(np.mean((tau - tau.mean(axis=0)) ** 2, axis=0))
+        predicted = np.array(noise["torque_rms"])
+        rel_tau = np.abs(measured - predicted) / predicted
+        checks["noise"] = {"predicted_torque_rms": predicted.tolist(), "measured_torque_rms": measured.tolist(),
+                           "relative_difference": rel_tau.tolist(), "within_15_percent": bool(np.all(rel_tau <= 0.15)),
+                           "duration_s": 30.0}
+    else:
+        checks["noise"] = {"skipped": "the sampled loop is not stable: it has no stationary noise gain"}
+    return checks
+
+
+def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
+    """Exponential rate of |e| (1/s, negative when decaying), fitted to log|e| — to its successive
+    peaks when the dominant mode oscillates."""
+    if oscillating:
+        peaks = [i for i in range(1, len(e) - 1) if e[i] >= e[i - 1] and e[i] >= e[i + 1]]
+        if len(peaks) >= 4:
+            t, e = t[peaks], e[peaks]
+    keep = e > 1e-12
+    t, e = t[keep], e[keep]
+    start = len(t) // 5  # past the fast transients
+    slope, _ = np.polyfit(t[start:], np.log(e[start:]), 1)
+    return float(slope)
+
+
+# -- plots -----------------------------------------------------------------------------------------
+
+
+def _save(fig, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
+def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Scenario) -> list:
+    names = []
+    poles = np.linalg.eigvals(model.closed.A)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(th), np.sin(th), color="0.6", lw=0.8)
+    ax.plot(poles.real, poles.imag, "x", ms=8, mew=2, label="closed-loop poles")
+    for loop in model.loops[:1]:
+        zeros = control.zeros(loop)
+        ax.plot(zeros.real, zeros.imag, "o", mfc="none", label="zeros of L₁")
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re z")
+    ax.set_ylabel("Im z")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{law.law.upper()} poles, dt = {dt * 1e3:g} ms")
+    names.append(_save(fig, out / "poles.png"))
+
+    omega = np.logspace(-2, np.log10(np.pi / dt), 400)
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
+    for j, loop in enumerate(model.loops):
+        resp = control.frequency_response(loop, omega)
+        h = np.asarray(resp.complex).reshape(-1)  # SISO: one response per frequency
+        mag, phase = np.abs(h), np.unwrap(np.angle(h))
+        a1.semilogx(omega, 20 * np.log10(mag), label=f"L{j + 1}")
+        a2.semilogx(omega, np.degrees(phase))
+    a1.set_ylabel("|L| / dB")
+    a2.set_ylabel("∠L / °")
+    a2.set_xlabel("ω / (rad/s)")
+    a2.axhline(-180, color="0.6", lw=0.8)
+    a1.grid(alpha=0.3)
+    a2.grid(alpha=0.3)
+    a1.legend(fontsize=8)
+    a1.set_title("loop at a time (the other axes closed)")
+    names.append(_save(fig, out / "bode.png"))
+
+    n = model.n_task
+    horizon = min(20.0, max(1.0, 5 * an.settling_time(model))) if np.isfinite(an.settling_time(model)) else 5.0
+    steps = int(horizon / dt)
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for j in range(n):
+        resp = control.step_response(model.closed, T=np.arange(steps) * dt, input=j, output=j)
+        ax.plot(resp.time, 1 - resp.outputs, label=f"x{j + 1} after a unit step of x_des{j + 1}")
+    ax.set_xlabel("t / s")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("step response of the sampled loop")
+    names.append(_save(fig, out / "step.png"))
+
+    if law.law == "mtj":
+        names.append(_mtj_maps(minv, law, dt, delay, out, s))
+    return names
+
+
+def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Scenario) -> str:
+    kd = np.array(s.controller.kd)
+    ks = np.linspace(0.0, 1.05, 43)
+    ratios = np.logspace(-3.5, 0.5, 41)  # dt·Kp/Kd
+    rho = np.zeros((len(ks), len(ratios)))
+    for i, k in enumerate(ks):
+        for j, r in enumerate(ratios):
+            trial = an.LinearLaw("mtj", r * kd / dt, kd, k, law.accel_term)
+            rho[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
+    kps = np.logspace(0, 3.5, 36)
+    kds = np.logspace(0, 3.5, 36)
+    rho2 = np.zeros((len(kps), len(kds)))
+    for i, kp in enumerate(kps):
+        for j, kdv in enumerate(kds):
+            trial = an.LinearLaw("mtj", np.full(len(kd), kp), np.full(len(kd), kdv), law.k, law.accel_term)
+            rho2[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    m = a1.pcolormesh(ratios, ks, np.log10(np.maximum(rho, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
+                      vmax=0.02)
+    a1.contour(ratios, ks, rho, levels=[1.0], colors="k", linewidths=1.5)
+    a1.plot(ratios, np.minimum(2 / ratios, 1.05), "g--", lw=1.5, label="paper: k·Δt·Kp/Kd = 2")
+    a1.plot([dt * s.controller.kp[0] / kd[0]], [law.k], "k*", ms=12, label="this scenario")
+    a1.set_xscale("log")
+    a1.set_xlabel("Δt·Kp/Kd")
+    a1.set_ylabel("constant k")
+    a1.set_title("MTJ: stable where ρ < 1 (blue); black: ρ = 1")
+    a1.legend(fontsize=8, loc="lower left")
+    fig.colorbar(m, ax=a1, label="log10 ρ")
+    m2 = a2.pcolormesh(kds, kps, np.log10(np.maximum(rho2, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
+                       vmax=0.02)
+    a2.contour(kds, kps, rho2, levels=[1.0], colors="k", linewidths=1.5)
+    a2.plot([kd[0]], [s.controller.kp[0]], "k*", ms=12)
+    a2.set_xscale("log")
+    a2.set_yscale("log")
+    a2.set_xlabel("Kd")
+    a2.set_ylabel("Kp")
+    a2.set_title(f"MTJ at k = {law.k:g}, Δt = {dt * 1e3:g} ms")
+    fig.colorbar(m2, ax=a2, label="log10 ρ")
+    return _save(fig, out / "mtj_stability_maps.png")
+
+
+def _plot_check(t, e, sigma_pred, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    ax.semilogy(t, np.maximum(e, 1e-16), lw=1, label="|e| of the nonlinear co-simulation")
+    i0 = len(t) // 5
+    ax.semilogy(t, e[i0] * np.exp(sigma_pred * (t - t[i0])), "--", label="dominant pole's rate")
+    ax.set_xlabel("t / s")
+    ax.set_ylabel("|e| / m")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+# -- the report ------------------------------------------------------------------------------------
+
+
+def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
+    def f(v, digits=4):
+        if v is None:
+            return "–"
+        if isinstance(v, float):
+            return "∞" if math.isinf(v) else f"{v:.{digits}g}"
+        return str(v)
+
+    lines = [f"# Linear analysis: {r['law'].upper()} ({Path(s.source).name})", "",
+             f"Sampled at Δt = {r['dt'] * 1e3:g} ms with a zero-order hold"
+             + (", one tick of transport delay" if r["delay_ticks"] else "")
+             + f"; linearised at q = {[round(v, 4) for v in r['operating_point_q']]} at rest. "
+             f"Spectral radius **{r['spectral_radius']:.6f}**: the loop is "
+             f"**{'stable' if r['stable'] else 'UNSTABLE'}**"
+             + (f", settling (2 %) in {f(r['settling_time_s'])} s." if r["stable"] else "."), "",
+             "| pole z | s = ln z / Δt (1/s) | damping | ω_n (rad/s) |", "|---|---|---|---|"]
+    for z, sv, zeta, wn in zip(r["poles"], r["poles_s"], r["damping"], r["natural_frequency_rad_s"], strict=True):
+        lines.append(f"| {z[0]:.6f} {z[1]:+.6f}j | {sv[0]:.4g} {sv[1]:+.4g}j | {f(zeta, 3)} | {f(wn)} |")
+    lines += ["", "| loop | gain margin | phase margin | stability margin |", "|---|---|---|---|"]
+    for m in r["margins"]:
+        gm = "∞" if m["gain_margin"] is None else f"{m['gain_margin']:.3g} ({m['gain_margin_db']:.1f} dB)"
+        lines.append(f"| L{m['axis']} | {gm} | {f(m['phase_margin_deg'], 3)}° | {f(m['stability_margin'], 3)} |")
+    ng = r["noise_gains"]
+    lines += ["", f"Sensor noise σ_q = {ng['sigma_q']}, σ_q̇ = {ng['sigma_qd']} (white, per tick): "
+              + (f"torque RMS {[f(v) for v in ng['torque_rms']]}, task error RMS {[f(v) for v in ng['error_rms_m']]} m."
+                 if ng.get("stable") else "no stationary value (the loop is unstable).")]
+    if r["law"] == "mtj":
+        pc = r["paper_condition"]
+        eq = r["classical_equivalent"]
+        lines += ["", "## MTJ", "",
+                  f"Largest stable constant k at these gains and Δt: **k_boundary = {r['k_boundary']:.6f}** "
+                  f"(the scenario's regulating factor linearised at e = 0 is k = {r['k']:g}).",
+                  f"The paper's sufficient condition {pc['statement']}: value {[f(v) for v in pc['value']]}, "
+                  f"{'holds' if pc['holds'] else 'does not hold'}; "
+                  + ("and the sampled loop is stable." if r["stable"] else
+                     "**yet the sampled loop is unstable: the condition does not guarantee stability**."),
+                  "", "With k = 1 the law is a discrete integrator of the PD force, F_n = Σ (Kp e + Kd ė): in "
+                  "classical terms a PID on the task error with K_P ≈ Kd/Δt + Kp/2 = "
+                  f"{[f(v) for v in eq['proportional']]}, K_I = Kp/Δt = {[f(v) for v in eq['integral']]} and only "
+                  f"K_D ≈ Kd/2 = {[f(v) for v in eq['derivative']]} of damping, which the hold's half-tick lag "
+                  "eats: hence ρ ≈ 1 + Δt·Kp/(2Kd) on a pure mass."]
+    if "checks" in r:
+        c = r["checks"]
+        p = c["perturbation"]
+        lines += ["", "## Checked against the nonlinear co-simulation", "",
+                  f"- Small perturbation ({p['perturbation']:g} on every coordinate, {p['duration_s']:.1f} s, ideal "
+                  f"channel): measured rate of |e| {p['measured_rate_per_s']:.4g} 1/s against the dominant pole's "
+                  f"{p['predicted_rate_per_s']:.4g} 1/s: difference {f(p['relative_difference'], 2)} "
+                  f"({'within' if p['within_10_percent'] else 'NOT within'} 10 %)."]
+        n = c["noise"]
+        if "skipped" in n:
+            lines.append(f"- Noise: {n['skipped']}.")
+        else:
+            lines.append(f"- Noise (30 s at rest): torque RMS measured {[f(v) for v in n['measured_torque_rms']]} "
+                         f"against predicted {[f(v) for v in n['predicted_torque_rms']]}: difference "
+                         f"{[f(v, 2) for v in n['relative_difference']]} "
+                         f"({'within' if n['within_15_percent'] else 'NOT within'} 15 %).")
+        plots = [*plots, "check_perturbation.png"]
+    lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots]
+    md = "\n".join(lines) + "\n"
+    (out / "analysis.md").write_text(md)
+    body = []
+    for line in md.splitlines():
+        if line.startswith("# "):
+            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("## "):
+            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("!["):
+            name = line[line.index("(") + 1:-1]
+            body.append(f'<p><img src="{html.escape(name)}" alt="{html.escape(name)}"></p>')
+        elif line.startswith("|---"):
+            continue
+        elif line.startswith("|"):
+            cells = [html.escape(x.strip()) for x in line.strip("|").split("|")]
+            body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
+        elif line:
+            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
+    text = "\n".join(body)
+    text = text.replace("</p>\n<tr>", "</p>\n<table border=1 cellpadding=4><tr>").replace("</tr>\n<p>",
+                                                                                          "</tr></table>\n<p>")
+    (out / "analysis.html").write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>analysis</title>"
+                                       f"</head><body>{text}</body></html>\n")
