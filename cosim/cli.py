@@ -135,6 +135,24 @@ def cmd_analyze(args: argparse.Namespace) -> None:
           f"({verdict}){extra}")
 
 
+def cmd_paper(args: argparse.Namespace) -> None:
+    from cosim.paper import Options, claims_table, reproduce
+
+    if args.example != "example1":
+        raise BadInput(f"mtjsim paper {args.example}: only example1 is reproduced so far (the free-flyer of "
+                       "Example 2 has no model yet)")
+    out = Path(args.out)
+    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick)
+    print(f"Reproducing the paper's Example 1 over the bus ({args.interface}), {args.duration:g} s per case "
+          f"-> {out}/ ...", flush=True)
+    r = reproduce(out, opts)
+    print("\n".join(claims_table(r["claims"])))
+    for c in r["claims"]:
+        if c.get("why"):
+            print(f"- {c['id']}: {c['why']}")
+    print(f"report: {out / 'example1.md'} (and example1.html, example1.json)")
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     from cosim.demo import run_demo
 
@@ -145,9 +163,10 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="mtjsim",
         description="Co-simulation of TJ / MTJ / CT robot control with FMU plants. "
-        "Without a subcommand: the demo of the paper's Example 1 arm.",
+        "Without a subcommand: the reproduction of the paper's Example 1 over a real bus (mtjsim paper example1).",
     )
-    ap.set_defaults(func=cmd_demo, duration=10.0, out="out/demo")
+    ap.set_defaults(func=cmd_paper, example="example1", duration=20.0, out="out/paper", interface="auto",
+                    quick=False)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     fmu = sub.add_parser("fmu", help="plant FMUs")
@@ -164,6 +183,14 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario key (dotted name; the value is a TOML literal, a bare word "
                           "is a string), e.g. --set controller.law=tj --set 'controller.kp=[30,30]'")
     run.set_defaults(func=cmd_run)
+
+    paper = sub.add_parser("paper", help="reproduce a paper example: its figures, claims and energies")
+    paper.add_argument("example", choices=["example1", "example2"])
+    paper.add_argument("--out", default="out/paper", metavar="DIR", help="output directory (default out/paper)")
+    paper.add_argument("--duration", type=float, default=20.0, help="simulated seconds per case (default 20)")
+    paper.add_argument("--interface", default="auto", help="bus.interface for the runs (default auto)")
+    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise")
+    paper.set_defaults(func=cmd_paper)
 
     analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
     analyze.add_argument("scenario", metavar="SCENARIO")

@@ -1,0 +1,75 @@
+"""mtjsim paper example1: every file, every case and key, and claims computed from the runs."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+
+from cosim.paper import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
+
+LAWS = {"fig2": ("tj", "mtj"), "fig3": ("tj", "mtj"), "fig4": ("tj", "mtj", "mb1", "mb2")}
+
+
+@pytest.fixture(scope="module")
+def reproduction(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    return out, reproduce(out, Options(duration=1.0, interface="udp_multicast"))
+
+
+def test_every_file_case_and_key(reproduction):
+    out, r = reproduction
+    data = json.loads((out / "example1.json").read_text())
+    for fig, laws in LAWS.items():
+        assert set(data[fig]) == set(laws)
+        for law in laws:
+            for key in ("rms_error_m", "max_error_m", "final_error_m", "rms_error_steady_m", "energy_J", "peak_tau",
+                        "frames_logged", "e2e_rejected", "bus_load"):
+                assert key in data[fig][law], (fig, law, key)
+            assert data[fig][law]["interface"].startswith("udp_multicast")  # the real co-simulation path
+    assert {c["id"] for c in data["claims"]} >= {"fig2", "fig3", "fig4", "fig4_mb2", "energy_tj", "energy_mtj",
+                                                  "energy_mb1", "energy_mb2"}
+    assert "evidence" in data and "noise_study" in data
+    for name in ("example1.md", "example1.html", "fig2_errors.png", "fig3_errors.png", "fig4_errors.png",
+                 "fig4_torques.png", "mtj_k.png"):
+        assert (out / name).stat().st_size > 1000, name
+    md = (out / "example1.md").read_text()
+    assert "![fig4 errors](fig4_errors.png)" in md and "| paper | measured | holds |" in md
+    html = (out / "example1.html").read_text()
+    assert "data:image/png;base64," in html and "<table" in html  # self-contained
+
+
+def fake_results(tj_steady: float, mtj_steady: float) -> dict:
+    summary = {"rms_error_steady_m": 0.01, "energy_J": 150.0, "sim_s": 20.0}
+    r = {fig: {law: dict(summary) for law in laws} for fig, laws in LAWS.items()}
+    for fig in LAWS:
+        r[fig]["tj"]["rms_error_steady_m"] = tj_steady
+        r[fig]["mtj"]["rms_error_steady_m"] = mtj_steady
+    return r
+
+
+def test_claims_are_computed_from_the_runs():
+    five = {c["id"]: c for c in claims(fake_results(0.05, 0.01))}
+    assert five["fig4"]["holds"] and five["fig4"]["measured"] == pytest.approx(5.0)
+    assert five["fig3"]["holds"] and not five["fig2"]["holds"]
+    same = {c["id"]: c for c in claims(fake_results(0.011, 0.01))}
+    assert same["fig2"]["holds"] and not same["fig4"]["holds"]
+    r = fake_results(0.05, 0.01)
+    r["fig4"]["mb2"]["rms_error_steady_m"] = 0.005  # MB case 2 now beats MTJ: the claim flips
+    assert not {c["id"]: c for c in claims(r)}["fig4_mb2"]["holds"]
+    r2 = copy.deepcopy(r)
+    r2["fig4"]["mtj"]["energy_J"] = PAPER_ENERGY_J["mtj"]
+    assert {c["id"]: c for c in claims(r2)}["energy_mtj"]["holds"]
+    r2["fig4"]["mtj"]["energy_J"] = 2 * PAPER_ENERGY_J["mtj"]
+    assert not {c["id"]: c for c in claims(r2)}["energy_mtj"]["holds"]
+
+
+def test_high_frequency_rms_separates_noise_from_motion():
+    import numpy as np
+
+    t = np.arange(2000) * 0.01
+    slow = np.sin(2 * np.pi * 0.5 * t)
+    fast = 0.1 * np.sin(2 * np.pi * 20 * t)
+    rms = high_frequency_rms(np.column_stack([slow, slow + fast]), 0.01, 10.0)
+    assert rms[0] < 1e-6 and rms[1] == pytest.approx(0.1 / np.sqrt(2), rel=1e-3)
