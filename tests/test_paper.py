@@ -19,7 +19,7 @@ def reproduction(tmp_path_factory):
 
 
 def test_every_file_case_and_key(reproduction):
-    out, r = reproduction
+    out, _ = reproduction
     data = json.loads((out / "example1.json").read_text())
     for fig, laws in LAWS.items():
         assert set(data[fig]) == set(laws)
