@@ -253,9 +253,11 @@ def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Sce
     kps = np.logspace(0, 3.5, 36)
     kds = np.logspace(0, 3.5, 36)
     rho2 = np.zeros((len(kps), len(kds)))
+    # at k = 1 no gains are stable (ρ ≈ 1 + Δt·Kp/(2Kd)): the map is drawn for a leaky k = 0.99 then
+    k_map = law.k if law.k < 1.0 else 0.99
     for i, kp in enumerate(kps):
         for j, kdv in enumerate(kds):
-            trial = an.LinearLaw("mtj", np.full(len(kd), kp), np.full(len(kd), kdv), law.k, law.accel_term)
+            trial = an.LinearLaw("mtj", np.full(len(kd), kp), np.full(len(kd), kdv), k_map, law.accel_term)
             rho2[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     m = a1.pcolormesh(ratios, ks, np.log10(np.maximum(rho, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
@@ -277,7 +279,8 @@ def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Sce
     a2.set_yscale("log")
     a2.set_xlabel("Kd")
     a2.set_ylabel("Kp")
-    a2.set_title(f"MTJ at k = {law.k:g}, Δt = {dt * 1e3:g} ms")
+    a2.set_title(f"MTJ at k = {k_map:g}, Δt = {dt * 1e3:g} ms" + (" (at k = 1: unstable everywhere)"
+                                                               if law.k >= 1.0 else ""), fontsize=10)
     fig.colorbar(m2, ax=a2, label="log10 ρ")
     return _save(fig, out / "mtj_stability_maps.png")
 

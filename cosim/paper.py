@@ -226,7 +226,7 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
     plots = []
     for fig, laws in CASES.items():
         cols = list(laws)
-        f, axes = plt.subplots(2, len(cols), sharex=True, sharey="row", figsize=(3.2 * len(cols), 4.4), squeeze=False)
+        f, axes = plt.subplots(2, len(cols), sharex=True, figsize=(3.2 * len(cols), 4.4), squeeze=False)
         for j, law in enumerate(cols):
             t = read_ticks(out / "runs" / fig / law / "ticks.csv")
             for i, axis in enumerate("xy"):
