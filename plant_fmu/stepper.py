@@ -179,9 +179,12 @@ class FmuStepper:
             g = self._inputs.get(name)
             if g is None:
                 self._set(name, value, allowed=("input",))  # raises the right error
-            if np.ndim(value) != 1 or len(value) != g.size:
+            if type(value) is np.ndarray and value.shape == g.buffer.shape:
+                g.buffer[:] = value  # the usual case: one array of the right size
+            elif np.ndim(value) != 1 or len(value) != g.size:
                 raise ValueError(f"{name} has {g.size} element(s), got {np.size(value)}")
-            g.buffer[:] = value
+            else:
+                g.buffer[:] = value
             logged = self._logged
             status = self._set_fn(self._fmu.component, g.vrs, g.size, g.pointer)
             if status > 1:
