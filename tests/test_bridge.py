@@ -160,7 +160,7 @@ def test_auto_picks_udp_multicast_on_an_interface_local_group(monkeypatch):
 
 def test_non_local_multicast_is_refused():
     with pytest.raises(busmod.BusError, match="not interface-local"):
-        busmod.resolve(busmod.BusConfig(interface="udp_multicast", channel="ff15::1", port=40000))
+        busmod.resolve(busmod.BusConfig(interface="udp_multicast", channel="2001:db8::1", port=40000))
 
 
 def test_missing_socketcan_interface_says_how_to_create_it():
