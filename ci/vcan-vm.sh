@@ -23,9 +23,11 @@ echo "vcan-vm: booting $kernel (software emulation)"
 # the built FMU is cached on the host first: compiling inside the slow guest is not needed
 MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.build import fmu_path; fmu_path("two_link")'
 # The guest sees this filesystem copy-on-write: what the tests write there is discarded with the VM.
+# Its console goes through a pipe: written straight to a log file, it truncated what came before.
 status=0
 timeout 1800 "$vng" --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
-  "cd $PWD && MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash ci/vcan-guest.sh $python $*" || status=$?
+  "cd $PWD && MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash ci/vcan-guest.sh $python $*" </dev/null 2>&1 \
+  | cat || status=$?
 if [[ $status -ne 0 ]]; then
   echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2
 fi
