@@ -8,7 +8,6 @@ Writes analysis.json, analysis.md, analysis.html and the plots into the output d
 
 from __future__ import annotations
 
-import html
 import json
 import math
 from pathlib import Path
@@ -23,6 +22,7 @@ import numpy as np
 from controller import analysis as an
 from controller.robot_model import RobotModel
 from cosim import assembly
+from cosim.report import markdown_to_html, save_figure
 from cosim.scenario import Scenario
 from plant_fmu.model_description import read_interface
 
@@ -180,13 +180,6 @@ def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
 # -- plots -----------------------------------------------------------------------------------------
 
 
-def _save(fig, path: Path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path.name
-
-
 def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Scenario) -> list:
     names = []
     poles = np.linalg.eigvals(model.closed.A)
@@ -203,7 +196,7 @@ def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool,
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{law.law.upper()} poles, dt = {dt * 1e3:g} ms")
-    names.append(_save(fig, out / "poles.png"))
+    names.append(save_figure(fig, out / "poles.png"))
 
     omega = np.logspace(-2, np.log10(np.pi / dt), 400)
     fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5))
@@ -221,7 +214,7 @@ def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool,
     a2.grid(alpha=0.3)
     a1.legend(fontsize=8)
     a1.set_title("loop at a time (the other axes closed)")
-    names.append(_save(fig, out / "bode.png"))
+    names.append(save_figure(fig, out / "bode.png"))
 
     n = model.n_task
     horizon = min(20.0, max(1.0, 5 * an.settling_time(model))) if np.isfinite(an.settling_time(model)) else 5.0
@@ -234,7 +227,7 @@ def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool,
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("step response of the sampled loop")
-    names.append(_save(fig, out / "step.png"))
+    names.append(save_figure(fig, out / "step.png"))
 
     if law.law == "mtj":
         names.append(_mtj_maps(minv, law, dt, delay, out, s))
@@ -282,7 +275,7 @@ def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Sce
     a2.set_title(f"MTJ at k = {k_map:g}, Δt = {dt * 1e3:g} ms" + (" (at k = 1: unstable everywhere)"
                                                                if law.k >= 1.0 else ""), fontsize=10)
     fig.colorbar(m2, ax=a2, label="log10 ρ")
-    return _save(fig, out / "mtj_stability_maps.png")
+    return save_figure(fig, out / "mtj_stability_maps.png")
 
 
 def _plot_check(t, e, sigma_pred, path: Path) -> None:
@@ -294,7 +287,7 @@ def _plot_check(t, e, sigma_pred, path: Path) -> None:
     ax.set_ylabel("|e| / m")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 # -- the report ------------------------------------------------------------------------------------
@@ -361,24 +354,4 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
     lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots]
     md = "\n".join(lines) + "\n"
     (out / "analysis.md").write_text(md)
-    body = []
-    for line in md.splitlines():
-        if line.startswith("# "):
-            body.append(f"<h1>{html.escape(line[2:])}</h1>")
-        elif line.startswith("## "):
-            body.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("!["):
-            name = line[line.index("(") + 1:-1]
-            body.append(f'<p><img src="{html.escape(name)}" alt="{html.escape(name)}"></p>')
-        elif line.startswith("|---"):
-            continue
-        elif line.startswith("|"):
-            cells = [html.escape(x.strip()) for x in line.strip("|").split("|")]
-            body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
-        elif line:
-            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
-    text = "\n".join(body)
-    text = text.replace("</p>\n<tr>", "</p>\n<table border=1 cellpadding=4><tr>").replace("</tr>\n<p>",
-                                                                                          "</tr></table>\n<p>")
-    (out / "analysis.html").write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>analysis</title>"
-                                       f"</head><body>{text}</body></html>\n")
+    (out / "analysis.html").write_text(markdown_to_html(md, out, f"analysis: {r['law']}"))

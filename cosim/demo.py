@@ -15,6 +15,7 @@ from pathlib import Path
 from cosim.assembly import DEFAULT_TAU_RANGE, load_scenario
 from cosim.errors import RunFailed
 from cosim.paper_cases import CASES
+from cosim.report import mm
 from cosim.run import run
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "example1.toml"
@@ -43,7 +44,3 @@ def run_demo(out: Path = Path("out/demo"), duration: float = 10.0, interface: st
               f"{r['energy_J']:9.1f} {peak:>14} {r['frames_logged']:7d} {r['e2e_rejected']:8d}{note}")
         bus = r.get("interface", "")
     print(f"bus: {bus}; each run's CAN log and DBC are beside its report")
-
-
-def mm(metres: float | None) -> str:
-    return "-" if metres is None else f"{metres * 1e3:.2f}"

@@ -9,7 +9,6 @@ study. Writes example1.json, example1.md, example1.html and the figures.
 
 from __future__ import annotations
 
-import html
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from cosim.analyze import linear_law, linearise, operating_point
 from cosim.assembly import load_scenario, plant_spec
 from cosim.errors import RunFailed
 from cosim.paper_cases import CASES
+from cosim.report import markdown_to_html, mm, save_figure
 from cosim.results import read_ticks
 from cosim.run import run
 
@@ -190,8 +190,8 @@ def _why(claim: dict, r: dict) -> str:
         th = ev.get("thresholds", {})
         if th and fig == "fig4":
             parts.append("with e_max = ė_max = 10 (k ≈ 0.99) MTJ's steady RMS is "
-                         f"{_mm(th['e_max=10']['rms_error_steady_m'])} mm, with 1: "
-                         f"{_mm(th['e_max=1']['rms_error_steady_m'])} mm")
+                         f"{mm(th['e_max=10']['rms_error_steady_m'])} mm, with 1: "
+                         f"{mm(th['e_max=1']['rms_error_steady_m'])} mm")
     elif cid.startswith("energy_"):
         law = cid.split("_", 1)[1]
         rate = r["fig4"][law]["energy_J"] / max(r["fig4"][law]["sim_s"], 1e-9)
@@ -242,11 +242,7 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
                     ax.set_xlabel("t / s")
         omega = {"fig2": 0.05, "fig3": 2.0, "fig4": 1.0}[fig]
         f.suptitle(f"{fig.replace('fig', 'Fig. ')}: tracking errors, ω = {omega:g} rad/s")
-        name = f"{fig}_errors.png"
-        f.tight_layout()
-        f.savefig(out / name, dpi=100)
-        plt.close(f)
-        plots.append((name, f"{fig} errors"))
+        plots.append((save_figure(f, out / f"{fig}_errors.png", dpi=100), f"{fig} errors"))
     cols = list(CASES["fig4"])
     f, axes = plt.subplots(1, len(cols), sharey=True, figsize=(3.2 * len(cols), 3), squeeze=False)
     for j, law in enumerate(cols):
@@ -258,10 +254,7 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
         axes[0][j].grid(alpha=0.3)
     axes[0][0].set_ylabel("τ / N·m")
     axes[0][0].legend(fontsize=8)
-    f.tight_layout()
-    f.savefig(out / "fig4_torques.png", dpi=100)
-    plt.close(f)
-    plots.append(("fig4_torques.png", "Fig. 4 torques"))
+    plots.append((save_figure(f, out / "fig4_torques.png", dpi=100), "Fig. 4 torques"))
     f, ax = plt.subplots(figsize=(7, 2.8))
     for fig in CASES:
         t = read_ticks(out / "runs" / fig / "mtj" / "ticks.csv")
@@ -271,15 +264,8 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("MTJ regulating factor")
-    f.tight_layout()
-    f.savefig(out / "mtj_k.png", dpi=100)
-    plt.close(f)
-    plots.append(("mtj_k.png", "MTJ regulating factor"))
+    plots.append((save_figure(f, out / "mtj_k.png", dpi=100), "MTJ regulating factor"))
     return plots
-
-
-def _mm(metres: float | None) -> str:
-    return "–" if metres is None else f"{metres * 1e3:.3g}"
 
 
 def _fmt(v, unit: str = "") -> str:
@@ -319,8 +305,8 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
     for fig in CASES:
         for law, s in r[fig].items():
             peak = "/".join(f"{p:.0f}" for p in s.get("peak_tau", []))
-            lines.append(f"| {fig} | {LABELS[law]} | {_mm(s.get('rms_error_m'))} | "
-                         f"{_mm(s.get('rms_error_steady_m'))} | {_mm(s.get('max_error_m'))} | "
+            lines.append(f"| {fig} | {LABELS[law]} | {mm(s.get('rms_error_m'))} | "
+                         f"{mm(s.get('rms_error_steady_m'))} | {mm(s.get('max_error_m'))} | "
                          f"{_fmt(s.get('energy_J'))} | {peak} | {_fmt(s.get('k_min'))} |")
     if "evidence" in r:
         ev = r["evidence"]
@@ -328,7 +314,7 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
                   "|---|---|---|---|"]
         for fig, laws in ev["dt_1ms"].items():
             for law, s in laws.items():
-                lines.append(f"| {fig} | {LABELS[law]} | {_mm(s.get('rms_error_steady_m'))} | "
+                lines.append(f"| {fig} | {LABELS[law]} | {mm(s.get('rms_error_steady_m'))} | "
                              f"{_fmt(s.get('energy_J'))} |")
         lines += ["", "## Evidence: the linear analysis at 10 ms (spectral radius; ≥ 1 is unstable)", "",
                   "| case | law | spectral radius | MTJ k boundary |", "|---|---|---|---|"]
@@ -336,7 +322,7 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
             for law, e in laws.items():
                 lines.append(f"| {fig} | {LABELS[law]} | {e['spectral_radius']:.5f} | {_fmt(e.get('k_boundary'))} |")
         lines += ["", "MTJ with smaller thresholds (Fig. 4): "
-                  + "; ".join(f"{k}: steady RMS {_mm(v.get('rms_error_steady_m'))} mm, k_min "
+                  + "; ".join(f"{k}: steady RMS {mm(v.get('rms_error_steady_m'))} mm, k_min "
                               f"{_fmt(v.get('k_min'))}" for k, v in ev["thresholds"].items()) + ".",
                   "", "Not checked: the centres of mass (taken at mid-link, the paper gives none)."]
     if "noise_study" in r:
@@ -348,44 +334,11 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
                   "|---|---|---|---|---|"]
         for law, row in ns["laws"].items():
             c, n = row["clean"], row["noisy"]
-            lines.append(f"| {LABELS[law]} | {_mm(c['rms_error_steady_m'])} | "
-                         f"{_mm(n['rms_error_steady_m'])} | "
+            lines.append(f"| {LABELS[law]} | {mm(c['rms_error_steady_m'])} | "
+                         f"{mm(n['rms_error_steady_m'])} | "
                          f"{'/'.join(_fmt(v) for v in c['torque_rms_above_cutoff'])} | "
                          f"{'/'.join(_fmt(v) for v in n['torque_rms_above_cutoff'])} |")
     lines += ["", "## Figures", ""] + [f"![{alt}]({name})" for name, alt in plots]
     md = "\n".join(lines) + "\n"
     (out / "example1.md").write_text(md)
-    (out / "example1.html").write_text(_html(md, out))
-
-
-def _html(md: str, out: Path) -> str:
-    """A self-contained page: the Markdown's tables and text, the figures inlined as data URIs."""
-    import base64
-
-    body, table = [], False
-    for line in md.splitlines():
-        if line.startswith("|"):
-            if line.startswith("|---"):
-                continue
-            if not table:
-                body.append("<table border=1 cellpadding=4>")
-                table = True
-            cells = [html.escape(x.strip()).replace("**", "") for x in line.strip("|").split("|")]
-            body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
-            continue
-        if table:
-            body.append("</table>")
-            table = False
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.startswith("!["):
-            name = line[line.index("(") + 1:-1]
-            data = base64.b64encode((out / name).read_bytes()).decode()
-            body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{data}"></p>')
-        elif line:
-            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
-    if table:
-        body.append("</table>")
-    return ("<!doctype html><html><head><meta charset='utf-8'><title>Example 1</title></head><body>"
-            + "\n".join(body) + "</body></html>\n")
+    (out / "example1.html").write_text(markdown_to_html(md, out, "Example 1"))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import html
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +17,19 @@ from cosim.results import TickLog
 AXES = "xyz"
 
 
+def save_figure(fig, path: Path, dpi: int = 110) -> str:
+    """Lays out, writes and closes a figure; returns its file name (for the report)."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path.name
+
+
+def mm(metres: float | None) -> str:
+    """A length in metres shown in millimetres, or a dash when there is none."""
+    return "–" if metres is None else f"{metres * 1e3:.3g}"
+
+
 def plot_errors(log: TickLog, path: Path, title: str) -> None:
     n, d = log.rows, log.data
     fig, axes = plt.subplots(log.ntask, 1, sharex=True, figsize=(7, 1.6 + 1.6 * log.ntask))
@@ -25,9 +40,7 @@ def plot_errors(log: TickLog, path: Path, title: str) -> None:
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[-1].set_xlabel("t / s")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_torques(log: TickLog, path: Path, title: str) -> None:
@@ -43,9 +56,7 @@ def plot_torques(log: TickLog, path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def plot_k(log: TickLog, path: Path, title: str) -> None:
@@ -59,9 +70,7 @@ def plot_k(log: TickLog, path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str) -> None:
@@ -88,3 +97,35 @@ def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: 
     for section, values in scenario.items():
         lines += [f"| {section}.{k} | {fmt(v)} |" for k, v in values.items()]
     (out / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def markdown_to_html(md: str, out: Path, title: str) -> str:
+    """A self-contained page from the Markdown these reports write (headings, tables, paragraphs,
+    images): the figures in `out` inlined as data URIs."""
+    body, table = [], False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            if line.startswith("|---"):
+                continue
+            if not table:
+                body.append("<table border=1 cellpadding=4>")
+                table = True
+            cells = [html.escape(x.strip()).replace("**", "") for x in line.strip("|").split("|")]
+            body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
+            continue
+        if table:
+            body.append("</table>")
+            table = False
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+        elif line.startswith("!["):
+            name = line[line.index("(") + 1:-1]
+            data = base64.b64encode((out / name).read_bytes()).decode()
+            body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{data}"></p>')
+        elif line:
+            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
+    if table:
+        body.append("</table>")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title></head><body>"
+            + "\n".join(body) + "</body></html>\n")
