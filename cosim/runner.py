@@ -19,7 +19,6 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import can
@@ -160,8 +159,6 @@ def run_cosim(s: Scenario, spec: assembly.PlantSpec, out: Path, progress=None) -
     when it did not complete)."""
     codec = assembly.codec(s, spec)
     config = busmod.resolve(assembly.bus_config(s))
-    if s.bus.fd:
-        config = replace(config, fd=True)
     dbc_path = out / "bus.dbc"
     dbc_path.write_text(codec.text)
     nodes_dir = out / "nodes"
@@ -210,7 +207,7 @@ def run_cosim(s: Scenario, spec: assembly.PlantSpec, out: Path, progress=None) -
         recorder.stop()
         record_bus.shutdown()
     wall = time.perf_counter() - wall0
-    log, figures = _join(s, spec, nodes_dir, codec.layout.nv)
+    log, figures = _join(s, spec, nodes_dir)
     figures.update(_bus_figures(s, recorder, figures, log, config, wall))
     figures["interface"] = busmod.describe(config)
     figures["can_log"] = log_path.name
@@ -270,7 +267,7 @@ def _explain(plant: Node, ctrl: Node, plant_fig: dict, ctrl_fig: dict) -> str:
     return "; ".join(parts)
 
 
-def _join(s: Scenario, spec: assembly.PlantSpec, nodes_dir: Path, nv: int) -> tuple[TickLog, dict]:
+def _join(s: Scenario, spec: assembly.PlantSpec, nodes_dir: Path) -> tuple[TickLog, dict]:
     """The nodes' logs joined by tick into one TickLog (task columns filled by the caller)."""
     figures: dict = {}
     ntask = len(s.controller.task_axes)
@@ -286,7 +283,7 @@ def _join(s: Scenario, spec: assembly.PlantSpec, nodes_dir: Path, nv: int) -> tu
     d = log.data
     d["t"][:rows] = p["t"]
     for name, n in (("q", spec.nq), ("qd", spec.nv), ("q_meas", spec.nq), ("qd_meas", spec.nv),
-                    ("tau_cmd", nv), ("tau", nv)):
+                    ("tau_cmd", spec.nv), ("tau", spec.nv)):
         d[name][:rows] = stack(p, name, n)
     d["cmd_age"][:rows] = p["cmd_age"].astype(int)
     if ctrl_csv.exists():
