@@ -24,16 +24,15 @@ from pathlib import Path
 import can
 
 from bridge.recorder import frame_bits
-from cosim.assembly import load_scenario
-from cosim.run import run
+from cosim.execute import run
+from cosim.plan import load_scenario, make_plan
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "scenarios" / "example1.toml"
+SCENARIO = "example1"  # the shipped scenario, found by name
 
 
 def one(tmp: Path, name: str, *sets: str) -> dict:
     s = load_scenario(SCENARIO, list(sets))
-    return run(s, tmp / name, progress=False)
+    return run(make_plan(s), tmp / name, plots=False).summary
 
 
 def main() -> None:

@@ -21,11 +21,9 @@ from controller.law import LawConfig
 from controller.laws import LAWS, make_law
 from controller.robot_model import RobotModel
 from controller.trajectory import PaperEq31
-from cosim.assembly import load_scenario
-from cosim.run import run
+from cosim.execute import run
+from cosim.plan import load_scenario, make_plan
 from plant_fmu.build import model_xml
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> None:
@@ -36,8 +34,7 @@ def main() -> None:
     states = [(np.array([0.03, np.pi / 2]) + rng.normal(0, 0.3, 2), rng.normal(0, 1, 2)) for _ in range(args.steps)]
     traj = PaperEq31(1.0)
     refs = [traj.sample(0.01 * n) for n in range(args.steps)]
-    config = LawConfig(kp=np.array([30.0, 30.0]), kd=np.array([60.0, 60.0]), e_max=np.array([1e3, 1e3]),
-                       edot_max=np.array([1e3, 1e3]))
+    config = LawConfig(kp=np.array([30.0, 30.0]), kd=np.array([60.0, 60.0]))  # each law's default options
     print(f"µs per control step (law.compute incl. its model evaluation), {args.steps} steps x 5, median (best)")
     for name in LAWS:
         law = make_law(name, RobotModel(model_xml("two_link")), config)
@@ -54,9 +51,9 @@ def main() -> None:
         for name in LAWS:
             rtf, per_tick = [], []
             for i in range(3):
-                s = load_scenario(ROOT / "scenarios" / "example1.toml",
-                                  ["bus.interface=inproc", f"controller.law={name}"])
-                summary = run(s, Path(tmp) / f"{name}{i}")
+                s = load_scenario("example1",
+                                  ["engine=inproc", f"controller.law={name}"])
+                summary = run(make_plan(s), Path(tmp) / f"{name}{i}").summary
                 rtf.append(summary["real_time_factor"])
                 per_tick.append(summary["wall_s"] / summary["ticks"] * 1e6)
             print(f"  {name:4}: {statistics.median(rtf):5.0f}x real time, "

@@ -9,16 +9,12 @@ A run that diverges is reported as such (with the tick it failed at), not hidden
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 from pathlib import Path
 
-from cosim.assembly import load_scenario
-from cosim.errors import RunFailed
-from cosim.paper_cases import CASES
-from cosim.run import run
-
-ROOT = Path(__file__).resolve().parents[1]
+from cosim.execute import run
+from cosim.plan import load_scenario, make_plan
+from studies.paper_cases import CASES
 
 
 def main() -> None:
@@ -33,14 +29,13 @@ def main() -> None:
         for fig, laws in CASES.items():
             for law, sets in laws.items():
                 for dt in args.dt:
-                    s = load_scenario(ROOT / "scenarios" / "example1.toml",
-                                      ["bus.interface=inproc", f"timing.duration={args.duration}", f"timing.dt={dt}",
+                    s = load_scenario("example1",
+                                      ["engine=inproc", f"timing.duration={args.duration}", f"timing.dt={dt}",
                                        *sets])
                     out = Path(tmp) / f"{fig}-{law}-{dt}"
-                    try:
-                        r = run(s, out)
-                    except RunFailed:
-                        r = json.loads((out / "summary.json").read_text())
+                    result = run(make_plan(s), out, plots=False)
+                    r = result.summary
+                    if not result.ok:
                         print(f"{fig:5} {law:4} {dt * 1e3:5.0f}  DIVERGED at t = {r['ticks'] * dt:.2f} s "
                               f"(peak τ {max(r['peak_tau']):.0f} N·m before)")
                         continue

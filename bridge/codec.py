@@ -17,7 +17,7 @@ import can
 import numpy as np
 
 from bridge import dbc
-from bridge.e2e import counter_of, protect
+from bridge.protection import FrameProtection, make_protection
 
 
 @dataclass(frozen=True)
@@ -29,11 +29,26 @@ class Decoded:
     counter: int
     values: dict
     timestamp: float = 0.0  # when the frame was received (epoch seconds: the bus's, often the kernel's)
+    repeat: bool = False  # a byte-identical copy of the last frame accepted on this ID (a retransmission)
+
+    @property
+    def tick(self) -> int:
+        """SYNC's and the heartbeats' Tick signal."""
+        return int(self.values["Tick"])
+
+    @property
+    def state(self) -> dbc.NodeState:
+        return dbc.NodeState(int(self.values["State"]))
+
+    @property
+    def fault(self) -> dbc.NodeFault:
+        return dbc.NodeFault(int(self.values["Fault"]))
 
 
 class Codec:
-    def __init__(self, layout: dbc.Layout, text: str):
+    def __init__(self, layout: dbc.Layout, text: str, protection: FrameProtection | None = None):
         self.layout = layout
+        self.protection = protection or make_protection()
         self.text = text
         self.db = dbc.load(text)
         get = self.db.get_message_by_frame_id
@@ -66,7 +81,7 @@ class Codec:
         values["E2E_CRC"] = 0
         values["E2E_Counter"] = 0
         payload = message.encode(values, strict=True)
-        data = protect(message.frame_id, payload, counter) if e2e else payload
+        data = self.protection.protect(message.frame_id, payload, counter) if e2e else payload
         return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=self._fd,
                            bitrate_switch=self._fd)
 
@@ -85,10 +100,9 @@ class Codec:
         return [self._frame(message, {name: values[i] for name, i in signals}, tick, e2e)
                 for message, signals in zip(self.command_msgs, self._command_signals, strict=True)]
 
-    def status(self, node: str, state: str, fault: str, tick: int, counter: int) -> can.Message:
-        states = {v: k for k, v in dbc.STATES.items()}
-        faults = {v: k for k, v in dbc.FAULTS.items()}
-        return self._frame(self.status_msgs[node], {"State": states[state], "Fault": faults[fault],
+    def status(self, node: str, state: dbc.NodeState, fault: dbc.NodeFault, tick: int, counter: int) -> can.Message:
+        """A heartbeat of `node` (plant | ctrl)."""
+        return self._frame(self.status_msgs[node], {"State": int(state), "Fault": int(fault),
                                                     "Tick": tick & 0xFFFFFFFF}, counter)
 
     def clamp_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -116,7 +130,7 @@ class Codec:
             return None
         message = self.db.get_message_by_frame_id(msg.arbitration_id)
         values = message.decode(bytes(msg.data), decode_choices=False)
-        return Decoded(kind[0], kind[1], counter_of(msg.data), values, msg.timestamp or time.time())
+        return Decoded(kind[0], kind[1], self.protection.counter(msg.data), values, msg.timestamp or time.time())
 
     def sensor_values(self, frames: list[Decoded]) -> tuple[np.ndarray, np.ndarray]:
         q, qd = np.zeros(self.layout.nq), np.zeros(self.layout.nv)

@@ -24,6 +24,7 @@ and a command computed from them carries it back, so a receiver can match sets a
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -38,10 +39,39 @@ ID_CTRL_STATUS = 0x701
 Q_BITS, Q_SCALE = 28, 1e-6
 QD_BITS, QD_SCALE = 20, 1e-4
 TAU_BITS = 24
-HEADER_BITS = 16  # E2E CRC (8) + counter (4) + 4 spare
+E2E_HEADER = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))  # the default protection's (bridge.e2e)
 
-STATES = {0: "INIT", 1: "READY", 2: "RUNNING", 3: "DONE", 4: "FAULT", 5: "STOPPED"}
-FAULTS = {0: "NONE", 1: "WATCHDOG", 2: "SENSORS_STALE", 3: "SENSOR_RANGE", 4: "PLANT_ERROR", 5: "INTERNAL"}
+
+
+class NodeState(enum.IntEnum):
+    """A node's lifecycle, as its heartbeat (PLANT_STATUS / CTRL_STATUS ``State``) carries it."""
+
+    INIT = 0
+    READY = 1
+    RUNNING = 2
+    DONE = 3
+    FAULT = 4
+    STOPPED = 5
+
+    @property
+    def over(self) -> bool:
+        """The node has finished, one way or another."""
+        return self in (NodeState.DONE, NodeState.FAULT, NodeState.STOPPED)
+
+
+class NodeFault(enum.IntEnum):
+    """Why a node is unhappy (heartbeat ``Fault``). NO_COMMAND is the controller's word, with the tick in
+    the heartbeat's ``Tick``, that it sends no command for that tick (a non-finite one it dropped, or one
+    the modelled bus lost): in lockstep the plant then applies its hold policy instead of waiting."""
+
+    NONE = 0
+    WATCHDOG = 1
+    SENSORS_STALE = 2
+    SENSOR_RANGE = 3
+    PLANT_ERROR = 4
+    INTERNAL = 5
+    NO_COMMAND = 6
+
 FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)
 
 
@@ -53,13 +83,14 @@ class Layout:
     nv: int
     fd: bool
     tau_range: tuple[float, ...]
+    header_bits: int = 16  # reserved for the frame protection at the start of each payload
 
     @property
     def frame_bytes(self) -> int:
         return 64 if self.fd else 8
 
     def _chunks(self, count: int, bits: int) -> list[range]:
-        per = max(1, (self.frame_bytes * 8 - HEADER_BITS) // bits)
+        per = max(1, (self.frame_bytes * 8 - self.header_bits) // bits)
         return [range(i, min(i + per, count)) for i in range(0, count, per)]
 
     @property
@@ -104,13 +135,12 @@ def _signal(name: str, start: int, bits: int, scale: float, unit: str, receiver:
             f'[{lo * scale!r}|{hi * scale!r}] "{unit}" {receiver}')
 
 
-def _header(receiver: str) -> list[str]:
-    return [_signal("E2E_CRC", 0, 8, 1, "", receiver, signed=False),
-            _signal("E2E_Counter", 8, 4, 1, "", receiver, signed=False)]
+def _header(receiver: str, signals: tuple[tuple[str, int, int], ...]) -> list[str]:
+    return [_signal(name, start, bits, 1, "", receiver, signed=False) for name, start, bits in signals]
 
 
 def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau: list[str],
-             name: str = "mtjsim") -> str:
+             name: str = "mtjsim", header: tuple[tuple[str, int, int], ...] = E2E_HEADER) -> str:
     """The DBC for `layout` (units per coordinate, "" for none)."""
     fd = layout.fd
     lines = ['VERSION "mtjsim"', "", "NS_ :", "", "BS_:", "", "BU_: PLANT CONTROLLER", ""]
@@ -118,14 +148,14 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
 
     def message(frame_id: int, mname: str, sender: str, receiver: str, body: list[str], bits: int) -> None:
         lines.append(f"BO_ {frame_id} {mname}: {_dlc(bits, fd)} {sender}")
-        lines.extend(_header(receiver) + body)
+        lines.extend(_header(receiver, header) + body)
         lines.append("")
         messages.append((frame_id, mname))
 
     message(ID_SYNC, "SYNC", "PLANT", "CONTROLLER",
             [_signal("Tick", 16, 32, 1, "", "CONTROLLER", signed=False)], 48)
     for k, coords in enumerate(layout.sensor_frames, 1):
-        body, bit = [], HEADER_BITS
+        body, bit = [], layout.header_bits
         for i in coords:
             if i < layout.nq:
                 body.append(_signal(f"q{i + 1}", bit, Q_BITS, Q_SCALE, units_q[i], "CONTROLLER"))
@@ -135,7 +165,7 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
             bit += QD_BITS
         message(ID_SENSOR + k, f"SENSOR_{k}", "PLANT", "CONTROLLER", body, bit)
     for k, joints in enumerate(layout.command_frames, 1):
-        body, bit = [], HEADER_BITS
+        body, bit = [], layout.header_bits
         for i in joints:
             body.append(_signal(f"tau{i + 1}", bit, TAU_BITS, layout.tau_scale(i), units_tau[i], "PLANT"))
             bit += TAU_BITS
@@ -160,8 +190,8 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
     lines.append(f'BA_ "BusType" "{"CAN FD" if fd else "CAN"}";')
     for frame_id, _ in messages:
         lines.append(f'BA_ "VFrameFormat" BO_ {frame_id} {14 if fd else 0};')
-    states = " ".join(f'{k} "{v}"' for k, v in STATES.items())
-    faults = " ".join(f'{k} "{v}"' for k, v in FAULTS.items())
+    states = " ".join(f'{int(v)} "{v.name}"' for v in NodeState)
+    faults = " ".join(f'{int(v)} "{v.name}"' for v in NodeFault)
     for frame_id in (ID_PLANT_STATUS, ID_CTRL_STATUS):
         lines.append(f"VAL_ {frame_id} State {states} ;")
         lines.append(f"VAL_ {frame_id} Fault {faults} ;")

@@ -11,7 +11,11 @@ byte 1) and its supervision are ours, as no Python library has them:
 - counter 1..MAX_DELTA ahead     → accepted; ``lost`` counts the frames skipped
 - anything else                  → rejected, ``wrong_sequence``; the next frame that continues from it
                                    resynchronises (so one replayed old frame costs one rejection, and a
-                                   real gap costs one)
+                                   real gap costs one), as does the same frame sent again (a lockstep
+                                   retransmission after a gap)
+
+A receiver that knows a slot has passed without a frame (lockstep: a tick without a command) says so
+with :meth:`E2EMonitor.advance`, so that the next frame continues from it.
 
 Timeouts are the nodes' to detect (they know what they wait for); they count them here as ``timeout``.
 """
@@ -24,6 +28,23 @@ from bridge.dbc import data_id
 
 MAX_DELTA = 3
 REASONS = ("crc", "repeated", "wrong_sequence", "timeout", "invalid")
+COUNTER_MODULUS = 16  # profile 2's 4-bit counter
+RECENT = COUNTER_MODULUS // 2  # a counter this close behind another belongs to a recent tick
+
+
+def counter_for(tick: int) -> int:
+    """The counter of the frames of tick n: n mod 16."""
+    return tick % COUNTER_MODULUS
+
+
+def tick_of(counter: int, newest_tick: int) -> int:
+    """The most recent tick at or before `newest_tick` whose frames carry `counter`."""
+    return newest_tick - ((newest_tick - counter) % COUNTER_MODULUS)
+
+
+def counter_recent(counter: int, reference: int) -> bool:
+    """`counter` is at most RECENT − 1 ticks behind `reference` (both mod 16)."""
+    return (reference - counter) % COUNTER_MODULUS < RECENT
 
 
 def _table(poly: int) -> bytes:
@@ -56,7 +77,7 @@ def profile2_crc(frame_id: int, payload: bytes | bytearray) -> int:
 def protect(frame_id: int, payload: bytes, counter: int) -> bytearray:
     """Puts `counter` (mod 16) in byte 1's low nibble and the profile 2 CRC in byte 0."""
     data = bytearray(payload)
-    data[1] = (data[1] & 0xF0) | (counter & 0x0F)
+    data[1] = (data[1] & 0xF0) | counter_for(counter)
     data[0] = profile2_crc(frame_id, data)
     return data
 
@@ -73,7 +94,7 @@ class E2EMonitor:
         self.lost = 0
         self.accepted = 0
         self._last: dict[int, int] = {}
-        self._candidate: dict[int, int] = {}
+        self._candidate: dict[int, tuple[int, bytes]] = {}
 
     def check(self, frame_id: int, payload: bytes) -> bool:
         if len(payload) < 2 or payload[0] != profile2_crc(frame_id, payload):
@@ -82,14 +103,15 @@ class E2EMonitor:
         c = counter_of(payload)
         last = self._last.get(frame_id)
         if last is not None:
-            delta = (c - last) % 16
+            delta = (c - last) % COUNTER_MODULUS
             if delta == 0:
                 self.rejected["repeated"] += 1
                 return False
             if delta > MAX_DELTA:
                 candidate = self._candidate.get(frame_id)
-                self._candidate[frame_id] = c
-                if candidate is None or (c - candidate) % 16 != 1:
+                self._candidate[frame_id] = (c, bytes(payload))
+                continues = candidate is not None and (c - candidate[0]) % COUNTER_MODULUS == 1
+                if not continues and candidate != (c, bytes(payload)):
                     self.rejected["wrong_sequence"] += 1
                     return False
             else:
@@ -98,6 +120,12 @@ class E2EMonitor:
         self._last[frame_id] = c
         self.accepted += 1
         return True
+
+    def advance(self, frame_ids, counter: int) -> None:
+        """The slot of `counter` has passed on these IDs without a frame: the next continues from it."""
+        for frame_id in frame_ids:
+            self._last[frame_id] = counter % COUNTER_MODULUS
+            self._candidate.pop(frame_id, None)
 
     def reject(self, reason: str, n: int = 1) -> None:
         self.rejected[reason] += n
@@ -109,3 +137,23 @@ class E2EMonitor:
     def figures(self) -> dict:
         return {"accepted": self.accepted, "lost": self.lost, "rejected": dict(self.rejected),
                 "rejected_total": self.total_rejected}
+
+
+class E2EProfile2:
+    """The frame protection ``e2e``: AUTOSAR E2E profile 2 (CRC-8 in byte 0, counter in byte 1's low
+    nibble), with the supervision above. Detects corruption, repetition and loss; it is not
+    authentication (anyone on the bus can compute the CRC)."""
+
+    name = "e2e"
+    header_bits = 16  # CRC (8) + counter (4) + 4 spare
+    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))
+    description = "AUTOSAR E2E profile 2: CRC-8 and a 4-bit counter (integrity, freshness; not authenticity)"
+
+    def protect(self, frame_id: int, payload: bytes, counter: int) -> bytearray:
+        return protect(frame_id, payload, counter)
+
+    def counter(self, payload: bytes) -> int:
+        return counter_of(payload)
+
+    def supervisor(self) -> E2EMonitor:
+        return E2EMonitor()

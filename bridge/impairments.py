@@ -60,8 +60,11 @@ class FrameFaults:
         self._rng = np.random.default_rng(seed)
         self._history: dict[int, list[can.Message]] = {}
         self.injected = {"corrupt": 0, "drop": 0, "duplicate": 0, "replay": 0}
+        self.last_damaged = False  # the last apply() dropped or corrupted one of its frames
 
     def apply(self, frames: list[can.Message]) -> list[can.Message]:
+        """The frames as the (modelled) bus carries them; sets :attr:`last_damaged`."""
+        self.last_damaged = False
         if not self.rates.any:
             return frames
         out: list[can.Message] = []
@@ -73,6 +76,7 @@ class FrameFaults:
             u = self._rng.random(4)
             if u[0] < r.drop:
                 self.injected["drop"] += 1
+                self.last_damaged = True
                 continue
             if u[1] < r.corrupt:
                 msg = copy.copy(msg)
@@ -81,6 +85,7 @@ class FrameFaults:
                 data[bit // 8] ^= 1 << (bit % 8)
                 msg.data = data
                 self.injected["corrupt"] += 1
+                self.last_damaged = True
             out.append(msg)
             if u[2] < r.duplicate:
                 out.append(msg)

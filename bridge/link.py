@@ -1,9 +1,15 @@
-"""One node's end of the bus: send frames, receive the other side's frames checked (E2E) and decoded.
+"""One node's end of the bus: send frames, receive the other side's frames checked and decoded.
 
-Counts what it sends and receives and, through its :class:`~bridge.e2e.E2EMonitor`, every frame it
-rejects and why. A node takes only the other side's IDs (`accept_ids`): its own frames, which
+Counts what it sends and receives and, through its protection's supervisor (E2E: CRC, counter), every
+frame it rejects and why. A node takes only the other side's IDs (`accept_ids`): its own frames, which
 ``udp_multicast`` loops back, are skipped here. (Not with python-can's software filters: with a zero
 timeout ``BusABC.recv`` gives up at the first frame that does not match, leaving the rest queued.)
+
+A frame byte-identical to the last one accepted on its ID is a *repeat* (a retransmission, or a
+duplicate on the bus): it carries no new data, is not passed to the supervisor (it would count it as a
+repeated counter) and is counted apart (``repeats``); the node still sees it, flagged, because a
+repeated SYNC is the plant asking again (lockstep recovery, see plant_fmu.node). Every frame sent and
+every frame of the peer's IDs received is recorded (:class:`~bridge.framelog.FrameRecords`).
 """
 
 from __future__ import annotations
@@ -11,9 +17,10 @@ from __future__ import annotations
 import time
 
 import can
+import numpy as np
 
 from bridge.codec import Codec, Decoded
-from bridge.e2e import E2EMonitor
+from bridge.framelog import FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
 
 
@@ -21,25 +28,63 @@ class NodeStop(Exception):
     """Raised (from a signal handler) to stop a node cleanly: its log is flushed, marked partial."""
 
 
+class LossyBus:
+    """Wraps a bus and discards a seeded share of what it receives: datagrams lost below the codec, as
+    an overloaded transport loses them (``bus.rx_loss``; for testing the lockstep recovery)."""
+
+    def __init__(self, bus: can.BusABC, share: float, seed: int):
+        self.inner, self.share = bus, share
+        self._rng = np.random.default_rng(seed)
+        self.discarded = 0
+
+    def send(self, msg: can.Message) -> None:
+        self.inner.send(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        deadline = None if timeout is None else time.perf_counter() + timeout
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.perf_counter())
+            msg = self.inner.recv(timeout=left)
+            if msg is None or self._rng.random() >= self.share:
+                return msg
+            self.discarded += 1
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+
+
 class Link:
     def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
-                 faults: FrameFaults | None = None):
+                 faults: FrameFaults | None = None, records: FrameRecords | None = None):
         self.bus = bus
         self.codec = codec
         self.accept_ids = accept_ids
         self.faults = faults or FrameFaults(FrameFaultRates(), 0)
-        self.monitor = E2EMonitor()
+        self.monitor = codec.protection.supervisor()
+        self.records = records or FrameRecords()
         self.tx = 0
         self.rx = 0
+        self.repeats = 0
+        self.retransmitted = 0
         self.last_rx_time = 0.0
+        self._last_accepted: dict[int, bytes] = {}
 
-    def send(self, messages: list[can.Message], inject: bool = True) -> None:
-        """Sends the frames (through the fault injector, unless `inject` is False: heartbeats)."""
+    def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False) -> bool:
+        """Sends the frames (through the fault injector unless `inject` is False: heartbeats and
+        retransmissions, whose originals already met the modelled bus). True if the injector dropped or
+        corrupted one of them."""
+        damaged = False
         if inject:
             messages = self.faults.apply(messages)
+            damaged = self.faults.last_damaged
         for m in messages:
+            # stamped before sending: a frame this one causes (the peer's answer) is stamped after it
+            self.records.add(m, tx=True, timestamp=time.time())
             self.bus.send(m)
         self.tx += len(messages)
+        if retransmission:
+            self.retransmitted += len(messages)
+        return damaged
 
     def receive(self, timeout: float) -> Decoded | None:
         """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped."""
@@ -48,31 +93,24 @@ class Link:
             msg = self.bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
             if msg is None:
                 return None
-            if msg.arbitration_id not in self.accept_ids or msg.is_error_frame or msg.is_remote_frame:
+            ident = msg.arbitration_id
+            if ident not in self.accept_ids or msg.is_error_frame or msg.is_remote_frame:
                 continue
             self.rx += 1
             self.last_rx_time = time.perf_counter()
-            if self.monitor.check(msg.arbitration_id, msg.data):
+            data = bytes(msg.data)
+            self.records.add(msg, tx=False, timestamp=msg.timestamp or time.time())
+            if self._last_accepted.get(ident) == data:
+                self.repeats += 1
+                decoded = self.codec.decode(msg)
+                return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
+                                                            decoded.values, decoded.timestamp, repeat=True)
+            if self.monitor.check(ident, data):
+                self._last_accepted[ident] = data
                 return self.codec.decode(msg)
 
     def figures(self) -> dict:
         return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(),
+                "repeats_rx": self.repeats, "retransmitted_tx": self.retransmitted,
+                "transport_discarded": getattr(self.bus, "discarded", 0),
                 "faults_injected": dict(self.faults.injected)}
-
-
-HEARTBEAT_S = 0.1  # while waiting for the other node: a heartbeat every 100 ms
-
-
-def await_peer(done, beat, poll, timeout: float, what: str) -> None:
-    """Until `done()`: `beat()` every HEARTBEAT_S, `poll(wait)` in between (it handles what arrives);
-    TimeoutError naming `what` after `timeout` seconds."""
-    deadline = time.perf_counter() + timeout
-    next_beat = 0.0
-    while not done():
-        now = time.perf_counter()
-        if now > deadline:
-            raise TimeoutError(f"no {what} within {timeout:g} s")
-        if now >= next_beat:
-            beat()
-            next_beat = now + HEARTBEAT_S
-        poll(0.02)

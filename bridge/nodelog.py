@@ -39,8 +39,8 @@ class ColumnLog:
         return names
 
     def _rows(self, start: int, stop: int):
-        parts = [(a[start:stop].reshape(stop - start, -1), np.issubdtype(a.dtype, np.integer))
-                 for a in self.data.values()]
+        parts = [(a[start:stop].reshape(stop - start, 1 if a.ndim == 1 else a.shape[1]),
+                  np.issubdtype(a.dtype, np.integer)) for a in self.data.values()]
         for r in range(stop - start):
             row: list[str] = []
             for arr, is_int in parts:
@@ -74,11 +74,20 @@ class ColumnLog:
 
 
 def read_columns(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a node's CSV log; a node that died mid-write leaves a last row cut short: skipped."""
     with path.open() as f:
         reader = csv.reader(f)
-        header = next(reader)
-        rows = [[float(v) for v in row] for row in reader]
-    table = np.array(rows).reshape(len(rows), len(header))
+        header = next(reader, [])
+        rows = []
+        for row in reader:
+            try:
+                values = [float(v) for v in row]
+            except ValueError:
+                break
+            if len(values) != len(header):
+                break
+            rows.append(values)
+    table = np.array(rows, dtype=float).reshape(len(rows), len(header))
     return {name: table[:, i] for i, name in enumerate(header)}
 
 

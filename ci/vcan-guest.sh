@@ -3,7 +3,8 @@
 # vcan1, a multicast-capable dummy interface for udp_multicast, then the vcan tests. Skips fail.
 set -euo pipefail
 python=$1
-shift
+root=$2
+shift 2
 modprobe vcan
 for dev in vcan0 vcan1; do
   ip link add "$dev" type vcan
@@ -14,4 +15,8 @@ ip link add dummy0 type dummy
 ip link set dummy0 multicast on up
 ip -br link
 export MTJSIM_REQUIRE_VCAN=1 MTJSIM_CACHE="${MTJSIM_CACHE:-/tmp/mtjsim-cache}"
-exec "$python" -m pytest -m vcan -p no:cacheprovider -rA "$@"
+# from outside the checkout (MTJSIM_TEST_INSTALLED=1: the package installed beside $python, as
+# ci/wheel-stage.sh tests it; conftest checks it does not come from the checkout)
+cd /tmp
+exec "$python" -m pytest --import-mode=importlib -m vcan -p no:cacheprovider -rA --rootdir "$root" \
+  -c "$root/pyproject.toml" "$root/tests" "$@"

@@ -14,7 +14,8 @@ if ((${#missing[@]})); then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
 fi
-python=$(python3 -c 'import sys; print(sys.executable)')
+# the tests run with MTJSIM_PYTHON (ci/test.sh: the venv of the installed wheel), else this python
+python=${MTJSIM_PYTHON:-$(python3 -c 'import sys; print(sys.executable)')}
 vng="$(dirname "$python")/vng"  # beside the interpreter: pyenv's shims may not know a new script yet
 [[ -x $vng ]] || "$python" -m pip install --quiet "virtme-ng>=1.30"
 [[ -x $vng ]] || vng=$(command -v vng)
@@ -26,7 +27,7 @@ MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.b
 # Its console goes through a pipe: written straight to a log file, it truncated what came before.
 status=0
 timeout 1800 "$vng" --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
-  "cd $PWD && MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash ci/vcan-guest.sh $python $*" </dev/null 2>&1 \
+  "MTJSIM_TEST_INSTALLED=${MTJSIM_PYTHON:+1} MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash $PWD/ci/vcan-guest.sh $python $PWD $*" </dev/null 2>&1 \
   | cat || status=$?
 if [[ $status -ne 0 ]]; then
   echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2

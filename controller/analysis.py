@@ -25,17 +25,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-
-@dataclass(frozen=True)
-class LinearLaw:
-    """What the analysis needs of a law: its kind and gains (per task axis)."""
-
-    law: str  # tj | mtj | ct
-    kp: np.ndarray
-    kd: np.ndarray
-    k: float = 1.0  # MTJ: constant regulating factor
-    accel_term: bool = False
-    m_hat: np.ndarray | None = None  # CT: the model's task-space inertia
+from controller.law import LinearForm
 
 
 @dataclass
@@ -46,7 +36,7 @@ class LoopModel:
     closed: control.StateSpace
     n_task: int
     dt: float
-    law: LinearLaw
+    law: LinearForm
     loops: list = field(default_factory=list)  # loop-at-a-time open loops L_j
 
 
@@ -57,27 +47,10 @@ def plant_zoh(minv: np.ndarray, dt: float) -> control.StateSpace:
     return control.sample_system(control.ss(a, b, np.eye(2 * n), np.zeros((2 * n, n))), dt, method="zoh")
 
 
-def controller_matrices(law: LinearLaw, n: int, dt: float) -> tuple[np.ndarray, ...]:
-    """(Ac, Bc, Cc, Dc) of the law as ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w, with w = [e, ė] (2n)."""
-    kp, kd = np.diag(law.kp), np.diag(law.kd)
-    pd = np.hstack([kp, kd])
-    if law.law == "ct":
-        m_hat = law.m_hat if law.m_hat is not None else np.eye(n)
-        return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), m_hat @ pd
-    if law.law == "tj" or (law.law == "mtj" and law.k == 0 and not law.accel_term):
-        return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), pd
-    # MTJ: ξ = [F_{n−1}] (+ [ė_{n−1}] with the acceleration term)
-    dc = pd.copy()
-    cc = law.k * np.eye(n)
-    ac = law.k * np.eye(n)
-    bc = pd.copy()
-    if law.accel_term:
-        ev = np.hstack([np.zeros((n, n)), np.eye(n)])  # picks ė out of w
-        dc = dc + ev / dt
-        cc = np.hstack([cc, -np.eye(n) / dt])
-        ac = np.block([[law.k * np.eye(n), -np.eye(n) / dt], [np.zeros((n, n)), np.zeros((n, n))]])
-        bc = np.vstack([pd + ev / dt, ev])
-    return ac, bc, cc, dc
+def controller_matrices(law: LinearForm, n: int, dt: float) -> tuple[np.ndarray, ...]:
+    """(Ac, Bc, Cc, Dc) of the law as ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w, with w = [e, ė] (2n): the
+    law's own linear form (each law module defines it)."""
+    return law.matrices(n, dt)
 
 
 def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,7 +64,7 @@ def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.nda
     return a, b, np.hstack([np.eye(n2), np.zeros((n2, n))])
 
 
-def _loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool, broken: int | None):
+def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None):
     """The loop's matrices. Plant x⁺ = Ap x + Bp u; law ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w with
     w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v."""
     n = minv.shape[0]
@@ -111,7 +84,7 @@ def _loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool, broken: int 
     return a, b, f_state, f_in, bp, npl, nc
 
 
-def closed_loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool = False) -> LoopModel:
+def closed_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> LoopModel:
     n = minv.shape[0]
     a, b, f_state, f_in, _bp, npl, _nc = _loop(minv, law, dt, delay, None)
     size = a.shape[0]
@@ -131,7 +104,7 @@ def closed_loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool = False
     return model
 
 
-def open_loop(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool, j: int) -> control.StateSpace:
+def open_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, j: int) -> control.StateSpace:
     """L_j: the loop broken at force channel j, the others closed, in the negative-feedback sign
     convention of python-control's margins (closing it means v = computed F_j)."""
     n = minv.shape[0]
@@ -217,11 +190,14 @@ def noise_gains(model: LoopModel, cov_y: np.ndarray, cov_yd: np.ndarray, jt: np.
             "force_rms": np.sqrt(np.diag(cov_f)).tolist(), "torque_rms": np.sqrt(np.diag(cov_tau)).tolist()}
 
 
-def mtj_k_boundary(minv: np.ndarray, law: LinearLaw, dt: float, delay: bool = False) -> float:
-    """The largest constant k in [0, 2] for which the sampled MTJ loop is stable (bisection)."""
+def k_boundary(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
+    """The largest constant regulating factor k in [0, 2] for which the sampled loop of a law with one
+    (MTJ) is stable (bisection)."""
+    if law.k is None:
+        raise ValueError(f"{law.name} has no regulating factor")
 
     def stable(k: float) -> bool:
-        return spectral_radius(closed_loop(minv, LinearLaw("mtj", law.kp, law.kd, k, law.accel_term), dt, delay)) < 1
+        return spectral_radius(closed_loop(minv, law.replace(k=k), dt, delay)) < 1
 
     if not stable(0.0):
         return float("nan")

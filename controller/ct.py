@@ -11,18 +11,41 @@ Needs J square and well conditioned: when cond(J) exceeds `ct_cond_max`, the tic
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from controller.law import ControlLaw, LawOutput, task_error
+from bridge.params import param
+from controller.errors import ConfigError
+from controller.law import ControlLaw, LawOutput, register, task_error
 
 
+@dataclass(frozen=True)
+class CtOptions:
+    ct_cond_max: float = param(1e6, "float", low=1.0, doc="CT: cond(J) above this is flagged, damped solve")
+
+
+@register
 class ComputedTorque(ControlLaw):
     name = "ct"
+    description = "computed torque (model-based, MB), eqs. (4)-(6), with the controller's own model"
+    Options = CtOptions
 
     def __init__(self, model, config):
         super().__init__(model, config)
         if model.ntask != model.nv:
-            raise ValueError(f"ct needs a square task Jacobian: {model.ntask} task axes for {model.nv} joints")
+            raise ConfigError("controller.law", f"ct needs as many task axes as joints ({model.nv}), got "
+                                                f"{model.ntask}: a square task Jacobian")
+
+    def linear_form(self, m_hat):
+        return super().linear_form(m_hat).replace(m_hat=m_hat)
+
+    @classmethod
+    def linear_matrices(cls, form, n, dt):
+        """F = M̂ (Kp e + Kd ė): Ĉ and J̇q̇ vanish at rest."""
+        m_hat = form.m_hat if form.m_hat is not None else np.eye(n)
+        pd = np.hstack([np.diag(form.kp), np.diag(form.kd)])
+        return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), m_hat @ pd
 
     def compute(self, t, q, qd, ref, memory):
         ev = self.model.evaluate(q, qd, dynamics=True)
@@ -30,10 +53,10 @@ class ComputedTorque(ControlLaw):
         u = ref.xdd + self.kd * ed + self.kp * e
         rhs = u - ev.Jdot_qd
         cond = np.linalg.cond(ev.J)
-        ill = not cond <= self.config.ct_cond_max
+        ill = not cond <= self.config.options.ct_cond_max
         if ill:
             s = np.linalg.svd(ev.J, compute_uv=False)
-            damping = (s[0] / self.config.ct_cond_max) ** 2
+            damping = (s[0] / self.config.options.ct_cond_max) ** 2
             a = ev.J.T @ np.linalg.solve(ev.J @ ev.J.T + damping * np.eye(len(rhs)), rhs)
         else:
             a = np.linalg.solve(ev.J, rhs)

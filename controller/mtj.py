@@ -25,10 +25,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.law import ControlLaw, LawOutput, task_error
+from bridge.params import param
+from controller.errors import ConfigError
+from controller.law import ControlLaw, LawOutput, register, task_error
 
 K_MODES = ("exp", "switch", "one", "zero")
 MEMORY_MODES = ("force", "torque")
+
+
+@dataclass(frozen=True)
+class MtjOptions:
+    k_mode: str = param("exp", "str", choices=K_MODES, doc="MTJ regulating factor: eq. (15b), (14), k ≡ 1, k ≡ 0")
+    e_max: list = param([1e3], "floats", size="ntask", low=0.0, low_open=True, unit="m",
+                        doc="MTJ threshold on |e| (eq. 15b)")
+    edot_max: list = param([1e3], "floats", size="ntask", low=0.0, low_open=True, unit="m/s",
+                           doc="MTJ threshold on |ė| (eq. 15b)")
+    mtj_memory: str = param("force", "str", choices=MEMORY_MODES,
+                            doc="MTJ stored quantity: task force F or joint torque Q")
+    accel_term: bool = param(False, "bool", doc="MTJ with eq. (12a)'s finite-difference ë")
 
 
 @dataclass(frozen=True)
@@ -51,33 +65,61 @@ def regulating_factor(mode: str, e: np.ndarray, ed: np.ndarray, e_max: np.ndarra
     raise ValueError(f"unknown k_mode {mode!r}; valid: {', '.join(K_MODES)}")
 
 
+@register
 class ModifiedTransposeJacobian(ControlLaw):
     name = "mtj"
+    description = "modified transpose Jacobian, eq. (16): TJ plus k times the last task force"
+    Options = MtjOptions
+    has_regulating_factor = True
 
     def __init__(self, model, config):
         super().__init__(model, config)
-        if config.k_mode not in K_MODES:
-            raise ValueError(f"unknown k_mode {config.k_mode!r}; valid: {', '.join(K_MODES)}")
-        if config.mtj_memory not in MEMORY_MODES:
-            raise ValueError(f"unknown mtj_memory {config.mtj_memory!r}; valid: {', '.join(MEMORY_MODES)}")
+        o = config.options
+        if o.k_mode not in K_MODES:
+            raise ConfigError("controller.k_mode", f"unknown k_mode {o.k_mode!r}; valid: {', '.join(K_MODES)}")
+        if o.mtj_memory not in MEMORY_MODES:
+            raise ConfigError("controller.mtj_memory",
+                              f"unknown mtj_memory {o.mtj_memory!r}; valid: {', '.join(MEMORY_MODES)}")
         n = model.ntask
-        self.e_max = np.broadcast_to(np.asarray(config.e_max, dtype=float), (n,))
-        self.edot_max = np.broadcast_to(np.asarray(config.edot_max, dtype=float), (n,))
+        self.e_max = np.broadcast_to(np.asarray(o.e_max, dtype=float), (n,))
+        self.edot_max = np.broadcast_to(np.asarray(o.edot_max, dtype=float), (n,))
         if np.any(self.e_max <= 0) or np.any(self.edot_max <= 0):
-            raise ValueError("e_max and edot_max must be > 0")
+            raise ConfigError("controller.e_max", "e_max and edot_max must be > 0")
+        self.k_mode, self.memory_mode, self.accel_term = o.k_mode, o.mtj_memory, o.accel_term
+
+    def linear_form(self, m_hat):
+        """k at e = 0: exp and switch are 1 there (δk multiplies F = 0, so it drops out); zero is 0."""
+        return super().linear_form(m_hat).replace(k=0.0 if self.k_mode == "zero" else 1.0)
+
+    @classmethod
+    def linear_matrices(cls, form, n, dt):
+        """ξ = [F_{n−1}] (+ [ė_{n−1}] with the acceleration term): F_n = Kp e + Kd ė (+ ë) + k F_{n−1}."""
+        pd = np.hstack([np.diag(form.kp), np.diag(form.kd)])
+        accel = form.options.accel_term
+        if form.k == 0 and not accel:
+            return np.zeros((0, 0)), np.zeros((0, 2 * n)), np.zeros((n, 0)), pd
+        k = form.k
+        dc, cc, ac, bc = pd.copy(), k * np.eye(n), k * np.eye(n), pd.copy()
+        if accel:
+            ev = np.hstack([np.zeros((n, n)), np.eye(n)])  # picks ė out of w
+            dc = dc + ev / dt
+            cc = np.hstack([cc, -np.eye(n) / dt])
+            ac = np.block([[k * np.eye(n), -np.eye(n) / dt], [np.zeros((n, n)), np.zeros((n, n))]])
+            bc = np.vstack([pd + ev / dt, ev])
+        return ac, bc, cc, dc
 
     def compute(self, t, q, qd, ref, memory: MtjMemory | None):
         ev = self.model.evaluate(q, qd)
         e, ed = task_error(ev, ref)
         bracket = self.kp * e + self.kd * ed
-        if self.config.accel_term and memory is not None:
+        if self.accel_term and memory is not None:
             bracket = bracket + (ed - memory.ed) / self.config.dt
         if memory is None:  # first step: k = 0, the TJ command
             k = self.zero_k
             force, tau = bracket, ev.J.T @ bracket
         else:
-            k = regulating_factor(self.config.k_mode, e, ed, self.e_max, self.edot_max)
-            if self.config.mtj_memory == "force":
+            k = regulating_factor(self.k_mode, e, ed, self.e_max, self.edot_max)
+            if self.memory_mode == "force":
                 force = bracket + k * memory.force
                 tau = ev.J.T @ force
             else:

@@ -14,6 +14,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from controller.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class ModelEval:
@@ -41,17 +43,20 @@ class RobotModel:
         try:
             self.model = mujoco.MjModel.from_xml_path(str(self.path))
         except ValueError as exc:
-            raise ValueError(f"{self.path}: MuJoCo cannot load the controller's model: {exc}") from exc
+            raise ConfigError("controller.model", f"{self.path}: MuJoCo cannot load the controller's model: {exc}"
+                              ) from exc
         m = self.model
         self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, site)
         if self.site_id < 0:
             sites = [m.site(i).name for i in range(m.nsite)]
-            raise ValueError(f"{self.path}: no site {site!r} for the task point (sites: {sites})")
+            raise ConfigError("controller.site", f"{self.path}: no site {site!r} for the task point (sites: {sites})")
         if not task_axes or any(a not in (0, 1, 2) for a in task_axes):
-            raise ValueError(f"task axes must be a subset of 0, 1, 2 (x, y, z), got {task_axes}")
+            raise ConfigError("controller.task_axes",
+                              f"task axes must be a subset of 0, 1, 2 (x, y, z), got {task_axes}")
         self.task_axes = tuple(task_axes)
         if mass_error <= -1.0:
-            raise ValueError(f"mass_error must be > -1 (a body cannot have negative mass), got {mass_error}")
+            raise ConfigError("controller.model_error",
+                              f"mass_error must be > -1 (a body cannot have negative mass), got {mass_error}")
         self.mass_error = float(mass_error)
         m.body_mass[1:] *= 1.0 + mass_error
         m.body_inertia[1:] *= 1.0 + mass_error

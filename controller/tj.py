@@ -9,11 +9,13 @@ Memoryless.
 
 from __future__ import annotations
 
-from controller.law import ControlLaw, LawOutput, task_error
+from controller.law import ControlLaw, LawOutput, register, task_error
 
 
+@register
 class TransposeJacobian(ControlLaw):
     name = "tj"
+    description = "transpose Jacobian, eq. (8): Q = Jᵀ(Kp e + Kd ė)"
 
     def compute(self, t, q, qd, ref, memory):
         ev = self.model.evaluate(q, qd)

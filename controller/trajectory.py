@@ -1,17 +1,22 @@
 """Reference trajectories in task space: x_des(t), ẋ_des(t), ẍ_des(t), all analytic.
 
-A trajectory is anything with ``sample(t) -> Reference``; :func:`make_trajectory` builds one from a
-kind name and its parameters (``trajectory.*`` in a scenario).
+A trajectory is anything with ``sample(t) -> Reference``. Each kind is registered by name with its own
+keys (``trajectory.<key>`` in a scenario, a dataclass of :func:`bridge.params.param` fields) and a
+factory ``build(options, ntask)`` that checks them against the task; :func:`make_trajectory` builds one
+from a kind name and its options. A new kind is a class and one :func:`register` call.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
 
 import numpy as np
+
+from bridge.params import param
+from controller.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -65,12 +70,57 @@ class Hold:
         return Reference(np.array(self.point, dtype=float), z, z.copy())
 
 
-TRAJECTORIES: dict[str, Callable[..., Trajectory]] = {"eq31": PaperEq31, "hold": Hold}
+@dataclass(frozen=True)
+class Eq31Options:
+    omega: float = param(1.0, "float", unit="rad/s", doc="eq. (31)'s ω")
 
 
-def make_trajectory(kind: str, **params) -> Trajectory:
+@dataclass(frozen=True)
+class HoldOptions:
+    point: list = param([1.0], "floats", size="ntask", unit="m", doc="the fixed point of kind = hold")
+
+
+def _eq31(o: Eq31Options, ntask: int | None) -> Trajectory:
+    if ntask not in (None, 2):
+        raise ConfigError("trajectory.kind", f"eq31 is a planar path: needs 2 task axes, got {ntask}")
+    return PaperEq31(omega=o.omega)
+
+
+def _hold(o: HoldOptions, ntask: int | None) -> Trajectory:
+    point = tuple(o.point) * ntask if len(o.point) == 1 and ntask else tuple(o.point)
+    if ntask is not None and len(point) != ntask:
+        raise ConfigError("trajectory.point", f"needs {ntask} values (one per task axis), got {len(point)}")
+    return Hold(point=point)
+
+
+@dataclass(frozen=True)
+class TrajectoryKind:
+    name: str
+    Options: type
+    build: Callable[[Any, int | None], Trajectory]  # options, task size (None: unchecked)
+    description: str
+
+
+TRAJECTORIES: dict[str, TrajectoryKind] = {}
+
+
+def register(kind: TrajectoryKind) -> TrajectoryKind:
+    TRAJECTORIES[kind.name] = kind
+    return kind
+
+
+register(TrajectoryKind("eq31", Eq31Options, _eq31, "the paper's eq. (31): a circle with a 5ω ripple (Example 1)"))
+register(TrajectoryKind("hold", HoldOptions, _hold, "a fixed point (regulation)"))
+
+
+def make_trajectory(kind: str, options: Any = None, ntask: int | None = None, **params) -> Trajectory:
+    """A trajectory of `kind` from its options (or keyword parameters, the others at their defaults)."""
     try:
-        factory = TRAJECTORIES[kind]
+        k = TRAJECTORIES[kind]
     except KeyError:
-        raise ValueError(f"unknown trajectory kind {kind!r}; valid: {', '.join(TRAJECTORIES)}") from None
-    return factory(**params)
+        raise ConfigError("trajectory.kind", f"unknown trajectory kind {kind!r}; valid: {', '.join(TRAJECTORIES)}"
+                          ) from None
+    if options is None:
+        names = {f.name for f in fields(k.Options)}
+        options = k.Options(**{n: (list(v) if isinstance(v, tuple) else v) for n, v in params.items() if n in names})
+    return k.build(options, ntask)

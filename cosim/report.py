@@ -73,11 +73,11 @@ def plot_k(log: TickLog, path: Path, title: str) -> None:
     save_figure(fig, path)
 
 
-def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str) -> None:
+def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str, has_k: bool = False) -> None:
     plot_errors(log, out / "errors.png", f"{title}: task-space error")
     plot_torques(log, out / "torques.png", f"{title}: joint torques")
     images = ["errors.png", "torques.png"]
-    if summary["law"] == "mtj":
+    if has_k:
         plot_k(log, out / "k.png", f"{title}: MTJ regulating factor")
         images.append("k.png")
 
@@ -95,7 +95,10 @@ def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: 
     lines += ["", "## Plots", ""] + [f"![{name}]({name})" for name in images]
     lines += ["", "## Scenario (resolved)", "", "| key | value |", "|---|---|"]
     for section, values in scenario.items():
-        lines += [f"| {section}.{k} | {fmt(v)} |" for k, v in values.items()]
+        if isinstance(values, dict):
+            lines += [f"| {section}.{k} | {fmt(v)} |" for k, v in values.items()]
+        else:
+            lines.append(f"| {section} | {fmt(values)} |")
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 

@@ -9,6 +9,7 @@ over [t_n, t_n + dt), the MTJ regulating factor and cmd_age (ticks since the las
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,7 @@ def read_ticks(path: Path) -> dict[str, np.ndarray]:
 
 
 def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial: bool = False,
-              bus: dict[str, float] | None = None, extra: dict | None = None) -> dict:
+              has_k: bool = False, bus: dict[str, float] | None = None, extra: dict | None = None) -> dict:
     """summary.json: the contract keys (DESIGN.md) and a few more."""
     n, d = log.rows, log.data
     t = d["t"][:n]
@@ -65,8 +66,8 @@ def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial
         "energy_J": energy,
         "peak_tau": np.abs(tau).max(axis=0).tolist() if n else [],
         "peak_tau_cmd": np.abs(d["tau_cmd"][:n]).max(axis=0).tolist() if n else [],
-        "k_min": float(k[1:].min()) if n > 1 and law == "mtj" else None,
-        "k_mean": float(k[1:].mean()) if n > 1 and law == "mtj" else None,
+        "k_min": float(k[1:].min()) if n > 1 and has_k else None,
+        "k_mean": float(k[1:].mean()) if n > 1 and has_k else None,
         "dt": log.dt,
         "partial": partial,
     }
@@ -91,3 +92,24 @@ def fill_task_columns(log: TickLog, truth, trajectory) -> None:
         x = truth.evaluate(d["q"][n], d["qd"][n]).x
         x_des = trajectory.sample(d["t"][n]).x
         d["x"][n], d["x_des"][n], d["e"][n] = x, x_des, x_des - x
+
+
+@dataclass
+class RunResult:
+    """What a run gave, completed or not: its summary (``summary.json``), its log, where it was written,
+    and why it did not complete (``failure``; None for a completed run)."""
+
+    summary: dict
+    log: TickLog
+    out: Path
+    failure: str | None = None
+    interrupted: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+    @property
+    def completed_s(self) -> float:
+        """Simulated seconds completed."""
+        return self.log.rows * self.log.dt

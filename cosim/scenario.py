@@ -1,14 +1,19 @@
-"""Scenarios: TOML files of sections and keys (DESIGN.md's contract names), ``--set`` overrides, and
-validation that names the file, the key and the reason.
+"""Scenarios: TOML files of sections and keys (the contract names of docs/architecture.md), ``--set``
+overrides, the resolved JSON form (``scenario.json``), and validation that names the file, the key and
+the reason.
 
-Each section is a dataclass; a field's metadata says what a valid value is (type, choices, bounds,
-and for vectors whose length follows the plant — ``nq``, ``nv`` or the task dimension — that rule).
-A vector key also takes a single number, meaning the same value on every axis.
+Each section is a dataclass; a field's metadata (:func:`bridge.params.param`) says what a valid value
+is (type, choices, bounds, unit, and for vectors whose length follows the plant — ``nq``, ``nv`` or the
+task dimension — that rule). A vector key also takes a single number, meaning the same value on every
+axis. The schema is derived from the registries: ``[controller]`` holds the common keys and every
+registered law's own (``controller.law`` chooses among them), ``[trajectory]`` every trajectory kind's,
+``bus.protection`` the registered frame protections. ``engine`` is a top-level key.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import tomllib
@@ -16,6 +21,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import scenarios
+from bridge.params import param, params_of
+from bridge.protection import DEFAULT as DEFAULT_PROTECTION
+from bridge.protection import PROTECTIONS
+from controller.law import DT
+from controller.laws import LAWS
+from controller.trajectory import TRAJECTORIES
+from plant_fmu.model_description import DEFAULT_H
+
+ENGINES = ("can", "inproc")
 
 
 class ScenarioError(ValueError):
@@ -26,16 +42,7 @@ class ScenarioError(ValueError):
         super().__init__(f"{source}: {key}: {reason}" if key else f"{source}: {reason}")
 
 
-def _key(default: Any, kind: str, *, choices: Sequence[str] = (), size: str = "", low: float | None = None,
-         low_open: bool = False, high: float | None = None, doc: str = "") -> Any:
-    """A scenario key: kind is float | int | str | bool | floats | ints | table; size is nq | nv | ntask."""
-    meta = {"kind": kind, "choices": tuple(choices), "size": size, "low": low, "low_open": low_open, "high": high,
-            "doc": doc}
-    if isinstance(default, list | dict):
-        return field(default_factory=lambda: type(default)(default), metadata=meta)
-    return field(default=default, metadata=meta)
-
-
+_key = param  # the scenario's own keys are declared like every component's (bridge.params)
 INF = math.inf
 
 
@@ -45,56 +52,68 @@ class Plant:
     model: str = _key("", "str", doc="MJCF of the plant (for the true task position; default: the model's)")
     q0: list = _key([], "floats", size="nq", doc="initial q (default: the FMU's, the paper's state)")
     qd0: list = _key([], "floats", size="nv", doc="initial q̇ (default: the FMU's)")
-    h: float = _key(1e-3, "float", low=0.0, low_open=True, doc="the FMU's internal RK4 step, s")
+    h: float = _key(DEFAULT_H, "float", low=0.0, low_open=True, unit="s", doc="the FMU's internal RK4 step")
 
 
-@dataclass
-class Controller:
-    law: str = _key("mtj", "str", choices=("tj", "mtj", "ct"))
-    kp: list = _key([30.0], "floats", size="ntask", low=0.0, doc="diag(Kp)")
-    kd: list = _key([60.0], "floats", size="ntask", low=0.0, doc="diag(Kd)")
-    k_mode: str = _key("exp", "str", choices=("exp", "switch", "one", "zero"), doc="MTJ regulating factor")
-    e_max: list = _key([1e3], "floats", size="ntask", low=0.0, low_open=True, doc="MTJ threshold on |e|, m")
-    edot_max: list = _key([1e3], "floats", size="ntask", low=0.0, low_open=True,
-                          doc="MTJ threshold on |ė|, m/s")
-    mtj_memory: str = _key("force", "str", choices=("force", "torque"), doc="MTJ stored quantity")
-    accel_term: bool = _key(False, "bool", doc="MTJ with eq. (12a)'s finite-difference ë")
-    model_error: float = _key(0.0, "float", low=-1.0, low_open=True,
-                              doc="CT model: every body's mass and inertia × (1 + model_error)")
-    ct_cond_max: float = _key(1e6, "float", low=1.0, doc="CT: cond(J) above this is flagged, damped solve")
-    model: str = _key("", "str", doc="MJCF the controller knows (default: the plant's)")
-    site: str = _key("end_effector", "str", doc="MuJoCo site of the task point")
-    task_axes: list = _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")
+def _section(name: str, common: list[tuple[str, type, Any]], components: list[type]) -> type:
+    """A section dataclass: its common keys, then every component's own (declared once, or alike)."""
+    fields_: list[tuple[str, type, Any]] = list(common)
+    seen: dict[str, dataclasses.Field] = {}
+    for options in components:
+        for f in params_of(options):
+            if f.name in seen:
+                if seen[f.name].metadata != f.metadata:
+                    raise TypeError(f"{name}.{f.name} is declared twice, differently ({options.__name__})")
+                continue
+            seen[f.name] = f
+            fields_.append((f.name, f.type, dataclasses.field(default=f.default, default_factory=f.default_factory,
+                                                              metadata=f.metadata)))
+    return dataclasses.make_dataclass(name, fields_)
 
 
-@dataclass
-class Trajectory:
-    kind: str = _key("eq31", "str", choices=("eq31", "hold"))
-    omega: float = _key(1.0, "float", doc="eq. (31)'s ω, rad/s")
-    point: list = _key([1.0], "floats", size="ntask", doc="the fixed point of kind = hold, m")
+Controller = _section("Controller", [
+    ("law", str, _key("mtj", "str", choices=LAWS, doc="the control law")),
+    ("kp", list, _key([30.0], "floats", size="ntask", low=0.0, doc="diag(Kp), task stiffness")),
+    ("kd", list, _key([60.0], "floats", size="ntask", low=0.0, doc="diag(Kd), task damping")),
+    ("model_error", float, _key(0.0, "float", low=-1.0, low_open=True,
+                                doc="the controller's model: every body's mass and inertia × (1 + model_error)")),
+    ("model", str, _key("", "str", doc="MJCF the controller knows (default: the plant's)")),
+    ("site", str, _key("end_effector", "str", doc="MuJoCo site of the task point")),
+    ("task_axes", list, _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")),
+], [law.Options for law in LAWS.values()])
+
+Trajectory = _section("Trajectory", [
+    ("kind", str, _key("eq31", "str", choices=TRAJECTORIES, doc="the reference trajectory")),
+], [kind.Options for kind in TRAJECTORIES.values()])
 
 
 @dataclass
 class Timing:
-    dt: float = _key(0.01, "float", low=0.0, low_open=True, doc="control period, s")
-    duration: float = _key(10.0, "float", low=0.0, low_open=True, doc="simulated time, s")
+    dt: float = _key(DT, "float", low=0.0, low_open=True, unit="s", doc="control period")
+    duration: float = _key(10.0, "float", low=0.0, low_open=True, unit="s", doc="simulated time")
     mode: str = _key("lockstep", "str", choices=("lockstep", "realtime"))
     watchdog_ticks: int = _key(5, "int", low=1.0, doc="ticks without a valid command before zero torque")
-    cmd_timeout: float = _key(0.2, "float", low=0.0, low_open=True,
-                              doc="lockstep: wall seconds the plant waits for one tick's command")
+    cmd_timeout: float = _key(20.0, "float", low=0.0, low_open=True, unit="s",
+                              doc="lockstep: wall seconds either node waits for its peer's answer to one tick "
+                                  "before the run fails (a slow peer costs time, never a stale step)")
+    resend_after: float = _key(0.05, "float", low=0.0, low_open=True, unit="s",
+                               doc="lockstep: wall seconds before the plant sends an unanswered tick again "
+                                   "(doubling up to 0.5 s): recovers frames the transport lost")
     stale_timeout: float = _key(1.0, "float", low=0.0, low_open=True,
                                 doc="wall seconds without sensor frames before the controller stops")
     startup_timeout: float = _key(60.0, "float", low=0.0, low_open=True,
                                   doc="wall seconds for both nodes to report ready")
     rt_wait: float = _key(0.5, "float", low=0.0, doc="realtime: fraction of dt the plant waits for the "
                                                       "answer to its tick (0: apply the newest, one tick late)")
+    strict: bool = _key(False, "bool", doc="a degraded run (realtime: deadline misses, late commands, a watchdog "
+                                           "trip; any: an incomplete CAN log) fails (exit 1) instead of a warning")
     rt_phase: float = _key(0.25, "float", low=0.0, doc="realtime: the controller's ticks, as a fraction of dt "
                                                         "after the plant's")
 
 
 @dataclass
 class Bus:
-    interface: str = _key("auto", "str", doc="auto | inproc | virtual | udp_multicast | socketcan | <python-can>")
+    interface: str = _key("auto", "str", doc="auto | virtual | udp_multicast | socketcan | <any python-can interface>")
     channel: str = _key("", "str", doc="vcan0, an ff11:: group, … (default: chosen per run)")
     port: int = _key(0, "int", low=0.0, doc="udp_multicast port (0: chosen per run)")
     bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True, doc="nominal bitrate, bit/s (for bus load)")
@@ -103,7 +122,13 @@ class Bus:
                            doc="command frame range ±tau_range (0: twice actuators.tau_max, or 1000)")
     options: dict = _key({}, "table", doc="extra keyword arguments for a python-can interface")
     log: str = _key("blf", "str", choices=("blf", "asc", "log", "mf4", "trc", "csv"), doc="CAN log format")
-    ideal: bool = _key(False, "bool", doc="inproc only: no quantisation or range limits (an ideal channel)")
+    ideal: bool = _key(False, "bool", doc="engine = inproc only: no quantisation or range limits (an ideal channel)")
+    protection: str = _key(DEFAULT_PROTECTION, "str", choices=PROTECTIONS,
+                           doc="frame protection: " + "; ".join(f"{k}: {v.description}"
+                                                                for k, v in PROTECTIONS.items()))
+    rx_loss: float = _key(0.0, "float", low=0.0, high=0.9,
+                          doc="testing: share of received datagrams each node's transport discards below the codec "
+                              "(a lossy transport; lockstep recovers them)")
 
 
 @dataclass
@@ -153,6 +178,8 @@ SECTIONS: dict[str, type] = {
 @dataclass
 class Scenario:
     source: str
+    engine: str = "can"
+    description: str = ""
     plant: Plant = field(default_factory=Plant)
     controller: Controller = field(default_factory=Controller)
     trajectory: Trajectory = field(default_factory=Trajectory)
@@ -168,8 +195,27 @@ class Scenario:
     def ticks(self) -> int:
         return round(self.timing.duration / self.timing.dt)
 
-    def to_dict(self) -> dict[str, dict[str, Any]]:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scenario (``scenario.json``): the top-level keys and every section."""
+        sections = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        return {"engine": self.engine, "description": self.description, **sections}
+
+    def law_options(self, law_cls: type) -> Any:
+        """The law's own options, from ``[controller]``."""
+        keys = params_of(law_cls.Options)
+        return law_cls.Options(**{f.name: _frozen(getattr(self.controller, f.name)) for f in keys})
+
+    def trajectory_options(self, kind_options: type) -> Any:
+        return kind_options(**{f.name: _frozen(getattr(self.trajectory, f.name)) for f in params_of(kind_options)})
+
+
+TOP_LEVEL = {"engine": _key("can", "str", choices=ENGINES, doc="can: two nodes over a bus; inproc: the "
+                                                            "in-process reference loop, no bus"),
+             "description": _key("", "str", doc="one line on what the scenario is (mtjsim scenarios lists it)")}
+
+
+def _frozen(value: Any) -> Any:
+    return list(value) if isinstance(value, list) else value
 
 
 # -- reading ---------------------------------------------------------------------------------------
@@ -202,18 +248,33 @@ def load(path: str | Path, overrides: Sequence[str] = (), dims: Callable[[Scenar
     """
     path = Path(path)
     source = str(path)
+    resolved = path.suffix == ".json"
     try:
-        raw = tomllib.loads(path.read_text())
+        text = path.read_text()
+        raw = json.loads(text) if resolved else tomllib.loads(text)
     except FileNotFoundError:
-        raise ScenarioError(source, "", "no such file") from None
+        raise ScenarioError(source, "", "no such file, and no shipped scenario of that name (shipped: "
+                                        f"{', '.join(scenarios.shipped())})") from None
+    except IsADirectoryError:
+        raise ScenarioError(source, "", "is a directory, not a scenario file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, "", f"not valid TOML: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(source, "", f"not valid JSON (a resolved scenario.json): {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(source, "", f"cannot read: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ScenarioError(source, "", "expected a table of sections")
     scenario = Scenario(source=source, overrides=list(overrides))
     for section, values in raw.items():
+        if section in TOP_LEVEL:
+            _assign(scenario, source, section, values)
+            continue
         if not isinstance(values, dict):
-            raise ScenarioError(source, section, f"expected a [{section}] table of keys")
+            if section in SECTIONS:
+                raise ScenarioError(source, section, f"expected a [{section}] table of keys")
+            valid = ", ".join([*TOP_LEVEL, *SECTIONS])
+            raise ScenarioError(source, section, f"unknown key {section!r}; valid: {valid}")
         for key, value in values.items():
             _assign(scenario, source, f"{section}.{key}", value)
     for text in overrides:
@@ -235,6 +296,8 @@ def _resolve_paths(scenario: Scenario, base: Path) -> None:
 
 def _field(source: str, dotted: str) -> tuple[str, dataclasses.Field]:
     section, _, key = dotted.partition(".")
+    if not key and section in TOP_LEVEL:
+        return "", TOP_LEVEL[section]
     if section not in SECTIONS:
         raise ScenarioError(source, dotted, f"unknown section {section!r}; valid: {', '.join(SECTIONS)}")
     fields = {f.name: f for f in dataclasses.fields(SECTIONS[section])}
@@ -244,7 +307,13 @@ def _field(source: str, dotted: str) -> tuple[str, dataclasses.Field]:
 
 
 def _assign(scenario: Scenario, source: str, dotted: str, value: Any) -> None:
+    if dotted == "bus.interface" and value == "inproc":
+        raise ScenarioError(source, dotted, "inproc is an engine, not a bus: use engine = \"inproc\" "
+                                            "(--set engine=inproc)")
     section, f = _field(source, dotted)
+    if not section:
+        setattr(scenario, dotted, _coerce(source, dotted, f.metadata, value))
+        return
     setattr(getattr(scenario, section), f.name, _coerce(source, dotted, f.metadata, value))
 
 
@@ -315,3 +384,35 @@ def source_of(scenario: Scenario, key: str) -> str:
         if text.split("=", 1)[0].strip() == key:
             return f"--set {text}"
     return scenario.source
+
+
+def schema() -> list[dict[str, Any]]:
+    """Every key, in order: name, kind, default, unit, choices, size rule, doc (for --help and the docs)."""
+    rows = [{"key": name, **_describe(f)} for name, f in TOP_LEVEL.items()]
+    for section, cls in SECTIONS.items():
+        rows += [{"key": f"{section}.{f.name}", **_describe(f)} for f in dataclasses.fields(cls)]
+    return rows
+
+
+def _describe(f: dataclasses.Field) -> dict[str, Any]:
+    m = f.metadata
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    return {"kind": m["kind"], "default": default, "unit": m.get("unit", ""), "choices": list(m["choices"]),
+            "size": m["size"], "doc": m["doc"]}
+
+
+def keys_text() -> str:
+    """The keys as a plain-text list."""
+    lines = []
+    for r in schema():
+        default = r["default"]
+        shown = "" if default in ("", [], {}) else f" = {default!r}"
+        extra = []
+        if r["choices"]:
+            extra.append("|".join(r["choices"]))
+        if r["size"]:
+            extra.append(f"one per {r['size']}")
+        if r["unit"]:
+            extra.append(r["unit"])
+        lines.append(f"  {r['key']}{shown}  ({', '.join([r['kind'], *extra])}) {r['doc']}".rstrip())
+    return "\n".join(lines)

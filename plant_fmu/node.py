@@ -4,14 +4,26 @@ Each tick n, with the true state at t_n = n·dt:
 
 1. sensor readings = state + seeded noise, clamped to what the frames carry; SYNC(n) and the sensor
    frames of tick n go out (their E2E counter is n mod 16);
-2. the command: in ``lockstep`` the node waits (up to ``cmd_timeout`` s) for the complete, valid set of
-   command frames answering tick n; in ``realtime`` it waits until ``rt_wait``·dt after its deadline
-   for that answer and otherwise takes the newest complete valid set (with ``rt_wait = 0``: always the
-   newest, computed from an earlier tick: one tick of transport delay);
-3. no valid command: the last one is held, and after ``watchdog_ticks`` ticks without one the plant
-   applies zero torque with fault WATCHDOG (``cmd_age`` counts the ticks since the last valid command);
-   in lockstep, where nothing can go on without the controller, the run then ends; in realtime the rig
-   keeps running in that safe state;
+2. the command for tick n:
+
+   - ``lockstep`` (strict): the plant steps tick n only with tick n's complete, valid command set, or
+     with the controller's word that there is none for tick n (heartbeat fault NO_COMMAND: it dropped
+     a non-finite command, or the modelled bus lost one of its frames — ``faults.*``), in which case
+     the hold policy applies. Frames the transport loses are recovered: when the answer is overdue
+     (``timing.resend_after``, doubling up to RESEND_MAX_S) the plant sends tick n's frames again,
+     unchanged, and the controller answers a repeated SYNC(n) again. If the answer has not come after
+     ``timing.cmd_timeout`` wall seconds, or the controller reports it has ended, the run fails (never
+     a step on a stale command). When the modelled bus loses one of the plant's own frames of tick n
+     (``faults.sensor_*``), the sensor set of tick n never reaches the controller: the plant applies
+     the hold policy for that tick without waiting. A lossy transport costs time; the results are
+     those of the same seed on any transport and under any load.
+   - ``realtime``: the node waits until ``rt_wait``·dt after its deadline for the answer to tick n and
+     otherwise takes the newest complete valid set (with ``rt_wait = 0``: always the newest, one tick
+     late); no fresh command → the hold policy.
+
+3. the hold policy (:class:`bridge.hold.CommandHold`, the in-process loop's too): the last valid
+   command is held and after ``watchdog_ticks`` ticks without one the plant applies zero torque
+   (fault WATCHDOG) until a valid command comes again;
 4. the command is saturated at ``tau_max`` (what is applied is logged as ``tau``) and the FMU steps
    from t_n to t_n+1.
 
@@ -20,7 +32,6 @@ Invalid frames (E2E: CRC, repeated or wrong-sequence counter) are rejected and c
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import time
@@ -31,11 +42,16 @@ import numpy as np
 
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
-from bridge.dbc import STATES
+from bridge.dbc import NodeFault, NodeState
+from bridge.e2e import counter_for, counter_recent, tick_of
+from bridge.hold import CommandHold
 from bridge.impairments import SensorNoise, saturate
-from bridge.link import Link, NodeStop, await_peer
-from bridge.nodelog import FLUSH_EVERY, ColumnLog, percentiles_us, write_figures
+from bridge.link import Link
+from bridge.node import HEARTBEAT_TICKS, NodeShell
+from bridge.nodelog import ColumnLog, percentiles_us
 from plant_fmu.stepper import FmuStepper, PlantError
+
+RESEND_MAX_S = 0.5
 
 
 @dataclass
@@ -51,86 +67,82 @@ class PlantNodeConfig:
     mode: str = "lockstep"
     rt_wait: float = 0.5  # realtime: fraction of dt to wait for the answer to this tick's sensors
     watchdog_ticks: int = 5
-    cmd_timeout: float = 0.2  # lockstep: wall seconds to wait for the command of one tick
+    cmd_timeout: float = 20.0  # lockstep: wall seconds to wait for one tick's answer before the run fails
+    resend_after: float = 0.05  # lockstep: wall seconds before tick n's frames are sent again
     startup_timeout: float = 60.0
-    status_every: int = 10  # ticks between heartbeats
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
     out: Path | None = None
     figures: dict = field(default_factory=dict)
 
 
-class PlantNode:
+class LivenessError(RuntimeError):
+    """Lockstep cannot go on: the controller does not answer (or has ended)."""
+
+
+class PlantNode(NodeShell):
+    role, peer_name = "plant", "controller"
+
     def __init__(self, cfg: PlantNodeConfig, codec: Codec, link: Link):
-        self.cfg, self.codec, self.link = cfg, codec, link
         nq, nv = codec.layout.nq, codec.layout.nv
-        self.log = ColumnLog(cfg.ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv,
-                                         "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
+        log = ColumnLog(cfg.ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv,
+                                    "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
+        super().__init__(codec, link, log, cfg.out, "plant")
+        self.cfg = cfg
         self.final_qd: np.ndarray | None = None
         self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed)
-        self.state, self.fault = "INIT", "NONE"
-        self.status_count = 0
-        self.controller_state = "INIT"
+        self.hold = CommandHold(nv, cfg.watchdog_ticks)
         self.pending: dict[int, dict[int, Decoded]] = {}  # command counter -> frames by index
-        self.last_cmd = np.zeros(nv)
-        self.last_cmd_tick = -1
-        self.last_cmd_at = -1  # plant tick at which the last valid command arrived
+        self.newest_cmd = np.zeros(nv)
+        self.newest_cmd_tick = -1  # the sensor tick the newest complete command set answers
+        self.no_command_tick = -1  # the newest tick the controller said it sends no command for
+        self.tick = 0
         self.latency: list[float] = []
         self.lateness: list[float] = []
         self.deadline_misses = 0
         self.sensor_clipped = 0
-        self.watchdog_trips = 0
         self.late_commands = 0
+        self.no_command_ticks = 0
+        self.sensor_sets_lost = 0
+        self.resends = 0
         self._sync_sent: dict[int, float] = {}
-        self.loop_start = time.perf_counter()
         self.loop_wall = 0.0
 
     # -- frames -----------------------------------------------------------------------------------
 
-    def heartbeat(self, tick: int) -> None:
-        self.link.send([self.codec.status("plant", self.state, self.fault, tick, self.status_count)], inject=False)
-        self.status_count += 1
+    def on_status(self, frame: Decoded) -> None:
+        if frame.fault == NodeFault.NO_COMMAND:
+            self.no_command_tick = max(self.no_command_tick, frame.tick)
 
-    def handle(self, frame: Decoded, tick: int) -> None:
-        if frame.kind == "ctrl_status":
-            self.controller_state = STATES.get(int(frame.values["State"]), "INIT")
-        elif frame.kind == "command":
-            group = self.pending.setdefault(frame.counter, {})
-            group[frame.index] = frame
-            if len(group) == len(self.codec.command_msgs):
-                self.complete_command(frame.counter, group, tick)
+    def handle(self, frame: Decoded) -> None:
+        if frame.kind != "command" or frame.repeat:
+            return
+        group = self.pending.setdefault(frame.counter, {})
+        group[frame.index] = frame
+        if len(group) == len(self.codec.command_msgs):
+            self.complete_command(frame.counter, group)
 
-    def complete_command(self, counter: int, frames: dict[int, Decoded], tick: int) -> None:
+    def complete_command(self, counter: int, frames: dict[int, Decoded]) -> None:
         """A full command set arrived; it answers the most recent sensor tick with this counter."""
         del self.pending[counter]
-        based_on = tick - ((tick - counter) % 16)
-        if based_on <= self.last_cmd_tick:
+        based_on = tick_of(counter, self.tick)
+        if based_on <= self.newest_cmd_tick:
             self.link.monitor.reject("repeated")  # an older set completing late: never go back in time
             return
         tau = self.codec.command_values(list(frames.values()))
         if not np.all(np.isfinite(tau)):
             self.link.monitor.reject("invalid")
             return
-        self.last_cmd, self.last_cmd_tick, self.last_cmd_at = tau, based_on, tick
+        self.newest_cmd, self.newest_cmd_tick = tau, based_on
         sent = self._sync_sent.pop(based_on, None)
         if sent is not None:
             self.latency.append(time.perf_counter() - sent)
-        self.pending = {c: g for c, g in self.pending.items() if (counter - c) % 16 < 8}  # drop stale halves
-
-    def drain(self, tick: int, timeout: float = 0.0) -> None:
-        frame = self.link.receive(timeout)
-        while frame is not None:
-            self.handle(frame, tick)
-            frame = self.link.receive(0.0)
+        self.pending = {c: g for c, g in self.pending.items() if counter_recent(c, counter)}  # drop stale halves
 
     # -- the run ----------------------------------------------------------------------------------
 
-    def wait_for_controller(self) -> None:
-        self.state = "READY"
-        await_peer(lambda: self.controller_state in ("READY", "RUNNING"), lambda: self.heartbeat(0),
-                   lambda wait: self.drain(0, timeout=wait), self.cfg.startup_timeout, "controller heartbeat")
-        self.state = "RUNNING"
-
-    def publish(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def publish(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[list, bool, tuple[np.ndarray, np.ndarray]]:
+        """Sends tick n's frames; returns them (clean, for a resend), whether the modelled bus damaged
+        them, and what the controller receives: the quantised readings, decoded from these frames."""
         qn, qdn = self.noise.apply(q, qd)
         qn, qdn, clipped = self.codec.clamp_sensors(qn, qdn)
         self.sensor_clipped += clipped
@@ -138,45 +150,78 @@ class PlantNode:
         self._sync_sent[n] = time.perf_counter()
         if len(self._sync_sent) > 64:
             self._sync_sent.pop(min(self._sync_sent))
-        self.link.send(frames)
-        # what the controller receives: the quantised readings, decoded from these very frames
-        return self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+        damaged = self.link.send(frames)
+        return frames, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
 
-    def command_for(self, n: int, deadline: float) -> tuple[np.ndarray, int]:
-        """The command to apply over tick n and its age (ticks since the last valid command arrived).
+    def answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
+        """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
+        tau = self._answer_lockstep(n, frames, damaged)
+        if tau is None:  # tick n's command slot has passed: the next set continues from it
+            self.pending.pop(counter_for(n), None)
+            self.link.monitor.advance([m.frame_id for m in self.codec.command_msgs], counter_for(n))
+        return tau
 
-        Waits for the answer to tick n until `deadline` (perf_counter seconds)."""
-        if self.cfg.mode == "lockstep" or self.cfg.rt_wait > 0:
-            while self.last_cmd_tick < n:
+    def _answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
+        if damaged:
+            self.sensor_sets_lost += 1
+            return None
+        start = time.perf_counter()
+        resend_at, backoff = start + self.cfg.resend_after, self.cfg.resend_after
+        while True:
+            if self.newest_cmd_tick == n:
+                return self.newest_cmd
+            if self.no_command_tick == n:
+                self.no_command_ticks += 1
+                return None
+            if self.peer_state.over:
+                raise LivenessError(f"the controller ended ({self.peer_state.name}) before answering tick {n}")
+            now = time.perf_counter()
+            if now - start > self.cfg.cmd_timeout:
+                raise LivenessError(f"no answer to tick {n} from the controller within {self.cfg.cmd_timeout:g} s "
+                                    f"({self.resends} resends in the run)")
+            if now >= resend_at:
+                self.link.send(frames, inject=False, retransmission=True)
+                self.resends += 1
+                backoff = min(2 * backoff, RESEND_MAX_S)
+                resend_at = now + backoff
+            self.drain(min(resend_at, start + self.cfg.cmd_timeout) - now)
+
+    def answer_realtime(self, n: int, deadline: float) -> np.ndarray | None:
+        """The newest command set if one arrived since the last tick (waiting for tick n's until `deadline`)."""
+        before = self.newest_cmd_tick
+        if self.cfg.rt_wait > 0:
+            while self.newest_cmd_tick < n:
                 remaining = deadline - time.perf_counter()
-                if remaining <= 0 or self.controller_state in ("STOPPED", "FAULT", "DONE"):
-                    if self.cfg.mode == "lockstep":
-                        self.link.monitor.reject("timeout")
-                    else:
-                        self.late_commands += 1
+                if remaining <= 0 or self.peer_state.over:
+                    self.late_commands += 1
                     break
-                self.drain(n, timeout=remaining)
-        self.drain(n)
-        age = n - self.last_cmd_at if self.last_cmd_at >= 0 else n + 1
-        if self.last_cmd_tick == n:
-            age = 0
-        if age >= self.cfg.watchdog_ticks:
-            if self.fault != "WATCHDOG":
-                self.watchdog_trips += 1
-            self.fault = "WATCHDOG"
-            return np.zeros_like(self.last_cmd), age
-        return self.last_cmd, age
+                self.drain(remaining)
+        self.drain()
+        return self.newest_cmd if self.newest_cmd_tick > before else None
 
-    def run(self, plant: FmuStepper) -> str:
-        """Runs all ticks; returns how it ended: done | watchdog | plant_error: … | stopped."""
+    def main(self) -> str:
+        """Runs all ticks; returns how it ended: done | plant_error: … | liveness: …"""
+        try:
+            fmu = FmuStepper(self.cfg.fmu, self.cfg.dt, start_values=self.cfg.start_values, instance_name="plant")
+        except PlantError as exc:
+            self.fault, self.state = NodeFault.PLANT_ERROR, NodeState.FAULT
+            return f"plant_error: {exc}"
+        with fmu:
+            return self._loop(fmu)
+
+    def _loop(self, plant: FmuStepper) -> str:
         cfg = self.cfg
-        self.wait_for_controller()
+        self.state = NodeState.READY
+        self.await_peer(lambda: self.peer_state in (NodeState.READY, NodeState.RUNNING), cfg.startup_timeout,
+                        "controller heartbeat")
+        self.state = NodeState.RUNNING
         clock = WallClock(cfg.dt) if cfg.mode == "realtime" else None
         out = plant.outputs()
         ending = "done"
-        self.loop_start = time.perf_counter()
+        loop_start = time.perf_counter()
         try:
             for n in range(cfg.ticks):
+                self.tick = n
                 if n == cfg.kill_at:
                     os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
                 if clock is not None:
@@ -184,80 +229,50 @@ class PlantNode:
                     self.lateness.append(late)
                     self.deadline_misses += late > cfg.dt
                 q, qd = out["q"], out["qd"]
-                q_meas, qd_meas = self.publish(n, q, qd)
+                frames, damaged, (q_meas, qd_meas) = self.publish(n, q, qd)
                 if clock is None:
-                    wait_until = time.perf_counter() + cfg.cmd_timeout
+                    fresh = self.answer_lockstep(n, frames, damaged)
                 else:
-                    wait_until = clock.deadline(n) + cfg.rt_wait * cfg.dt
-                tau_cmd, age = self.command_for(n, wait_until)
+                    fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
+                tau_cmd, age = self.hold.update(n, fresh)
+                self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
                 tau = saturate(tau_cmd, cfg.tau_max)
-                self.record(n, q, qd, q_meas, qd_meas, tau_cmd, tau, age)
-                if n % cfg.status_every == 0:
+                self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
+                            cmd_age=age, cmd_tick=self.newest_cmd_tick)
+                if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
                 plant.set_inputs(tau=tau)
                 plant.do_step(n)
                 out = plant.outputs()
-                if self.fault == "WATCHDOG" and cfg.mode == "lockstep":
-                    # no controller to step with: the safe state is applied for this tick and the run ends
-                    ending = f"watchdog: no valid command for {age} ticks at tick {n}; zero torque applied"
-                    break
-            else:
-                self.final_qd = out["qd"]
+            self.final_qd = out["qd"]
         except PlantError as exc:
-            self.fault = "PLANT_ERROR"
+            self.fault = NodeFault.PLANT_ERROR
             ending = f"plant_error: {exc}"
-        self.loop_wall = time.perf_counter() - self.loop_start
-        self.state = "FAULT" if self.fault != "NONE" else "DONE"
-        for _ in range(3):  # the end of the run, said more than once: frames can be lost
-            self.heartbeat(self.rows)
-            time.sleep(0.002)
+        except LivenessError as exc:
+            self.fault = NodeFault.INTERNAL
+            ending = f"liveness: {exc}"
+        self.loop_wall = time.perf_counter() - loop_start
+        if ending != "done":
+            self.state = NodeState.FAULT
         return ending
-
-    @property
-    def rows(self) -> int:
-        return self.log.rows
-
-    def record(self, n, q, qd, q_meas, qd_meas, tau_cmd, tau, age) -> None:
-        self.log.record(n, t=n * self.cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
-                        cmd_age=age, cmd_tick=self.last_cmd_tick)
-        if n % FLUSH_EVERY == FLUSH_EVERY - 1:
-            self.log.flush()
 
     def figures(self) -> dict:
         return {
-            **self.link.figures(),
-            "rows": self.rows,
+            **super().figures(),
             "loop_wall_s": self.loop_wall,
             "deadline_misses": self.deadline_misses,
             "sensor_clipped_ticks": self.sensor_clipped,
-            "watchdog_trips": self.watchdog_trips,
+            "watchdog_trips": self.hold.trips,
             "late_commands": self.late_commands,
+            "no_command_ticks": self.no_command_ticks,
+            "sensor_sets_lost": self.sensor_sets_lost,
+            "resends": self.resends,
             "latency_us": percentiles_us(self.latency),
             "tick_lateness_us": percentiles_us(self.lateness),
             "final_qd": None if self.final_qd is None else self.final_qd.tolist(),
         }
 
 
-
 def run_plant_node(cfg: PlantNodeConfig, codec: Codec, link: Link) -> tuple[str, dict]:
-    """Runs the node to the end (or until stopped) and writes its log; returns (ending, figures)."""
-    node = PlantNode(cfg, codec, link)
-    if cfg.out is not None:
-        cfg.out.mkdir(parents=True, exist_ok=True)
-        node.log.stream(cfg.out / "plant_ticks.csv")
-    ending = "stopped"
-    try:
-        with FmuStepper(cfg.fmu, cfg.dt, start_values=cfg.start_values, instance_name="plant") as plant:
-            ending = node.run(plant)
-    except (NodeStop, KeyboardInterrupt):
-        ending = f"stopped at tick {node.rows}"
-        node.state = "STOPPED"
-        with contextlib.suppress(Exception):  # the bus may be gone already: the log matters more
-            node.heartbeat(node.rows)
-    except TimeoutError as exc:
-        ending = f"startup: {exc}"
-    node.log.close()
-    figures = {**node.figures(), "ending": ending}
-    if cfg.out is not None:
-        write_figures(cfg.out / "plant.json", figures)
-    return ending, figures
+    """Runs the node to the end (or until stopped) and writes its logs; returns (ending, figures)."""
+    return PlantNode(cfg, codec, link).run()

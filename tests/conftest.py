@@ -12,6 +12,16 @@ import pytest
 from plant_fmu.build import build_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+# The helpers beside the tests import by name under --import-mode=importlib too; the package itself comes
+# from wherever it is installed (the checkout is never put on the path: the wheel stage tests the wheel).
+if str(TESTS) not in sys.path:
+    sys.path.insert(0, str(TESTS))
+if os.environ.get("MTJSIM_TEST_INSTALLED") == "1":
+    import cosim
+
+    assert not Path(cosim.__file__).resolve().is_relative_to(ROOT), (
+        f"the installed package was to be tested, but cosim comes from the checkout: {cosim.__file__}")
 
 
 @pytest.fixture(scope="session")
@@ -21,6 +31,6 @@ def two_link_fmu(tmp_path_factory) -> Path:
 
 def run_python(code: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
     """Runs `code` in a fresh interpreter (a crash there fails the test, not the test run)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = dict(os.environ, PYTHONPATH=str(TESTS))  # the helpers only; the package as installed
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout,
                           env=env, check=False)

@@ -1,19 +1,46 @@
-"""Running scenarios in-process from tests."""
+"""Running scenarios from tests, against the installed package (no paths into the checkout)."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
-from cosim.assembly import load_scenario
+import scenarios
+from cosim.errors import RunFailed
+from cosim.execute import run as execute
+from cosim.plan import load_scenario, make_plan
 from cosim.results import read_ticks
-from cosim.run import run
+from cosim.scenario import Scenario
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE1 = ROOT / "scenarios" / "example1.toml"
+EXAMPLE1 = scenarios.path("example1")
+MTJSIM = [sys.executable, "-m", "mtjsim"]
+
+
+def run(s: Scenario, out: Path, progress: bool = False, plots: bool = True) -> dict:
+    """One run through the engine's entry point; its summary, or RunFailed (the CLI's exit 1)."""
+    r = execute(make_plan(s), out, plots=plots)
+    if not r.ok:
+        raise RunFailed(f"{r.failure}; partial results ({r.log.rows} ticks) written to {out}")
+    return r.summary
 
 
 def run_case(out: Path, *overrides: str, scenario: Path = EXAMPLE1) -> tuple[dict, dict]:
-    """Runs a scenario in the in-process loop; returns (summary, ticks columns)."""
-    s = load_scenario(scenario, ["bus.interface=inproc", *overrides])
+    """Runs a scenario in the in-process engine; returns (summary, ticks columns)."""
+    s = load_scenario(scenario, ["engine=inproc", *overrides])
     summary = run(s, out)
     return summary, read_ticks(out / "ticks.csv")
+
+
+def mtjsim(*args: str, timeout: float = 600, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    """The command line as users get it (the installed package; no PYTHONPATH)."""
+    return subprocess.run([*MTJSIM, *args], capture_output=True, text=True, timeout=timeout,
+                          env=user_env(**(env or {})), **kw)
+
+
+def user_env(**extra: str) -> dict:
+    """The environment of a user's shell: no PYTHONPATH into the checkout."""
+    environ = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    environ.update(extra)
+    return environ

@@ -10,15 +10,25 @@ import pytest
 from inproc_helpers import EXAMPLE1
 
 from controller import analysis as an
-from cosim.analyze import analyse, linearise, operating_point
-from cosim.assembly import load_scenario, plant_spec
+from controller.law import LinearForm
+from controller.laws import LAWS
+from cosim.plan import load_scenario, plant_spec
+from studies.analyze import analyse, linearise, operating_point
 
 DT = 0.01
 
 
+
+def form(law: str, kp, kd, k=None, m_hat=None) -> LinearForm:
+    """A law's linear form as the law module defines it (gains per task axis)."""
+    cls = LAWS[law]
+    if law == "mtj" and k is None:
+        k = 1.0
+    return LinearForm(cls, np.asarray(kp, dtype=float), np.asarray(kd, dtype=float), cls.Options(), k=k, m_hat=m_hat)
+
 def test_tj_on_a_double_integrator_has_the_sampled_pd_polynomial():
     m, kp, kd = 2.0, 30.0, 60.0
-    model = an.closed_loop(np.array([[1 / m]]), an.LinearLaw("tj", np.array([kp]), np.array([kd])), DT)
+    model = an.closed_loop(np.array([[1 / m]]), form("tj", np.array([kp]), np.array([kd])), DT)
     # ZOH double integrator x⁺ = x + dt v + dt²/(2m) F, v⁺ = v + dt/m F with F = −Kp x − Kd v:
     # z² − (2 − Kp dt²/(2m) − Kd dt/m) z + (1 − Kd dt/m + Kp dt²/(2m))
     a1 = -(2 - kp * DT**2 / (2 * m) - kd * DT / m)
@@ -38,11 +48,11 @@ def independent_mtj_radius(m: float, kp: float, kd: float, k: float, dt: float) 
 
 @pytest.mark.parametrize("m,kp,kd", [(2.0, 30.0, 60.0), (0.5, 100.0, 40.0), (5.0, 8.0, 4.0)])
 def test_mtj_k_boundary_against_an_independent_eigenvalue_computation(m, kp, kd):
-    law = an.LinearLaw("mtj", np.array([kp]), np.array([kd]), k=1.0)
-    kb = an.mtj_k_boundary(np.array([[1 / m]]), law, DT)
+    law = form("mtj", np.array([kp]), np.array([kd]), k=1.0)
+    kb = an.k_boundary(np.array([[1 / m]]), law, DT)
     assert independent_mtj_radius(m, kp, kd, kb - 1e-6, DT) < 1 < independent_mtj_radius(m, kp, kd, kb + 1e-6, DT)
     for k in (0.0, 0.5, 0.9, 1.0):
-        model = an.closed_loop(np.array([[1 / m]]), an.LinearLaw("mtj", np.array([kp]), np.array([kd]), k), DT)
+        model = an.closed_loop(np.array([[1 / m]]), form("mtj", np.array([kp]), np.array([kd]), k), DT)
         assert an.spectral_radius(model) == pytest.approx(independent_mtj_radius(m, kp, kd, k, DT), abs=1e-12)
 
 
@@ -57,11 +67,11 @@ def test_ct_with_the_exact_model_puts_the_poles_where_they_were_designed():
     s = load_scenario(EXAMPLE1, ["controller.law=ct", "controller.kp=8", "controller.kd=4"])
     spec = plant_spec(s, build=False)
     kp, kd = np.array([8.0, 8.0]), np.array([4.0, 4.0])
-    unit = an.closed_loop(np.eye(2), an.LinearLaw("ct", kp, kd, m_hat=np.eye(2)), DT)
+    unit = an.closed_loop(np.eye(2), form("ct", kp, kd, m_hat=np.eye(2)), DT)
     target = np.sort_complex(np.linalg.eigvals(unit.closed.A))
     for q0 in (operating_point(s, spec), np.array([0.7, 2.1])):
         minv, m_hat, _, _ = linearise(s, spec, q0)
-        model = an.closed_loop(minv, an.LinearLaw("ct", kp, kd, m_hat=m_hat), DT)
+        model = an.closed_loop(minv, form("ct", kp, kd, m_hat=m_hat), DT)
         poles = np.linalg.eigvals(model.closed.A)
         assert len(poles) == len(target)
         for p in poles:  # the same set as the unit double integrator's: the arm's inertia is cancelled
@@ -73,7 +83,7 @@ def test_ct_with_the_exact_model_puts_the_poles_where_they_were_designed():
 
 def test_noise_gain_of_tj_against_a_simulation_of_the_linear_loop():
     m, kp, kd, sq, sqd = 2.0, 30.0, 60.0, 1e-4, 1e-3
-    model = an.closed_loop(np.array([[1 / m]]), an.LinearLaw("tj", np.array([kp]), np.array([kd])), DT)
+    model = an.closed_loop(np.array([[1 / m]]), form("tj", np.array([kp]), np.array([kd])), DT)
     gains = an.noise_gains(model, np.array([[sq**2]]), np.array([[sqd**2]]), np.eye(1))
     rng = np.random.default_rng(0)
     x, v, forces = 0.0, 0.0, []

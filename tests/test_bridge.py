@@ -137,15 +137,37 @@ def test_counter_is_the_tick():
     assert protect(ID_SYNC, bytes(8), 3)[1] & 0x0F == 3
 
 
+def _reference_frame_bits(ident: int, data: bytes) -> int:
+    """Bits of a classical base frame, written independently of bridge.recorder: the frame as a string of
+    '0'/'1', its CRC-15 by polynomial long division, stuffing by scanning runs of five."""
+    body = "0" + format(ident, "011b") + "000" + format(len(data), "04b") + "".join(format(b, "08b") for b in data)
+    poly = format(0xC599, "016b")  # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1
+    rem = list(body + "0" * 15)
+    for i in range(len(body)):
+        if rem[i] == "1":
+            for j, p in enumerate(poly):
+                rem[i + j] = str(int(rem[i + j]) ^ int(p))
+    stuffed, run, last = 0, 0, ""
+    for bit in body + "".join(rem[-15:]):
+        run = run + 1 if bit == last else 1
+        last = bit
+        if run == 5:
+            stuffed += 1
+            last = "1" if bit == "0" else "0"
+            run = 1
+    return len(body) + 15 + stuffed + 13  # + CRC delimiter, ACK slot and delimiter, EOF, intermission
+
+
 def test_frame_bits():
-    # 111 bits without stuffing for 8 data bytes (47 + 64); stuffing only adds; 0x55 bytes need little
-    msg = can.Message(arbitration_id=0x2AA, data=bytes([0x55] * 8), is_extended_id=False)
-    assert 111 <= frame_bits(msg) <= 135
-    zeros = can.Message(arbitration_id=0x000, data=bytes(8), is_extended_id=False)
-    assert frame_bits(zeros) > frame_bits(msg)  # runs of zeros are stuffed
-    assert frame_bits(zeros) <= 135  # the worst case Linux's can/length.h allows
-    empty = can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False)
-    assert 47 <= frame_bits(empty) <= 47 + 10
+    rng = np.random.default_rng(4)
+    randoms = [(int(rng.integers(0x800)), bytes(rng.integers(0, 256, int(rng.integers(9))).tolist()))
+               for _ in range(200)]
+    cases = [(0x2AA, bytes([0x55] * 8)), (0x000, bytes(8)), (0x7FF, b""), (0x7FF, bytes([0xFF] * 8)), *randoms]
+    for ident, data in cases:
+        msg = can.Message(arbitration_id=ident, data=data, is_extended_id=False)
+        assert frame_bits(msg) == _reference_frame_bits(ident, data), (hex(ident), data.hex())
+    assert frame_bits(can.Message(arbitration_id=0x2AA, data=bytes([0x55] * 8), is_extended_id=False)) >= 111
+    assert max(_reference_frame_bits(i, d) for i, d in cases if len(d) == 8) <= 135  # Linux's worst case
 
 
 def test_auto_picks_udp_multicast_on_an_interface_local_group(monkeypatch):

@@ -4,20 +4,13 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
-from conftest import ROOT
+from inproc_helpers import mtjsim as _mtjsim
 
 
 def mtjsim(*args: str, env_cache: Path | None = None) -> subprocess.CompletedProcess:
-    import os
-
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    if env_cache:
-        env["MTJSIM_CACHE"] = str(env_cache)
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True, env=env,
-                          timeout=300, check=False)
+    return _mtjsim(*args, env={"MTJSIM_CACHE": str(env_cache)} if env_cache else None, timeout=300, check=False)
 
 
 def test_fmu_build_prints_the_path(tmp_path):

@@ -14,11 +14,10 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, ROOT, run_case
+from inproc_helpers import EXAMPLE1, run, run_case, user_env
 
-from cosim.assembly import load_scenario
 from cosim.errors import RunFailed
-from cosim.run import run
+from cosim.plan import load_scenario
 
 SHORT = ("timing.duration=2",)
 
@@ -47,8 +46,8 @@ def test_lockstep_over_the_bus_is_identical_to_inproc(tmp_path, inproc_reference
 
 def test_can_log_reads_back_and_decodes_with_the_exported_dbc(tmp_path):
     summary = cosim(tmp_path)
-    dbc = subprocess.run([sys.executable, "-m", "cosim.cli", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
-                         check=True, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout
+    dbc = subprocess.run([sys.executable, "-m", "mtjsim", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
+                         check=True, env=user_env()).stdout
     assert dbc == (tmp_path / "bus.dbc").read_text()
     db = cantools.database.load_string(dbc, "dbc", strict=True)
     frames = list(can.LogReader(str(tmp_path / "bus.blf")))
@@ -73,15 +72,25 @@ def test_fd_frames(tmp_path, inproc_reference):
     assert summary["frames_tx"] < 3.5 * 200  # SYNC + one sensor frame + one command frame per tick
 
 
-def test_realtime_run_reports_its_timing(tmp_path):
+def test_realtime_run_accounts_for_its_timing(tmp_path):
     summary = cosim(tmp_path, "timing.mode=realtime")
     assert summary["ticks"] == 200 and not summary["partial"]
+    plant = np.genfromtxt(tmp_path / "nodes" / "plant_ticks.csv", delimiter=",", names=True)
+    # a tick whose answer was late ran on the newest earlier command: the count and the rows agree
+    late_rows = int(np.sum(plant["cmd_tick"] < np.arange(200)))
+    assert summary["late_commands"] == late_rows
+    assert summary["deadline_misses"] == summary["plant"]["deadline_misses"] + summary["controller"]["deadline_misses"]
     timing = summary["timing"]
     for key in ("latency_us", "plant_tick_lateness_us", "controller_wake_lateness_us", "sample_age_us"):
-        assert {"p50", "p99", "max"} <= set(timing[key]), key  # figures only: no assertion on their values
-    assert "deadline_misses" in summary
+        p = timing[key]
+        assert 0 <= p["p50"] <= p["p99"] <= p["max"], key
+    assert len(summary["plant"]["tick_lateness_us"]) and summary["plant"]["rows"] == 200
+    # degraded exactly when the documented thresholds say so (the figures depend on the machine's load)
+    expect = (summary["deadline_misses"] > 2 or late_rows > 10 or summary["watchdog_trips"] > 0
+              or timing["controller_skipped_ticks"] > 10)
+    assert summary["degraded"] == expect, summary["degraded_reasons"]
     print({k: timing[k].get("p99") for k in ("latency_us", "plant_tick_lateness_us", "sample_age_us")},
-          "misses", summary["deadline_misses"])
+          "misses", summary["deadline_misses"], "late", late_rows)
 
 
 def test_seeds(tmp_path):
@@ -95,37 +104,56 @@ def test_seeds(tmp_path):
     assert a == (tmp_path / "i" / "ticks.csv").read_bytes()
 
 
-def test_injected_frame_faults_are_rejected_and_counted(tmp_path):
-    summary = cosim(tmp_path, "faults.seed=2", "faults.command_corrupt=0.03", "faults.command_duplicate=0.03",
-                    "faults.command_replay=0.03", "faults.sensor_drop=0.02", "timing.cmd_timeout=0.05")
-    injected = summary["controller"]["faults_injected"]
+def test_injected_frame_faults_are_rejected_counted_and_deterministic(tmp_path):
+    faults = ("faults.seed=2", "faults.command_corrupt=0.03", "faults.command_duplicate=0.03",
+              "faults.command_replay=0.03", "faults.sensor_drop=0.02")
+    summary = cosim(tmp_path / "udp", *faults)
+    plant, ctrl = summary["plant"], summary["controller"]
+    injected = ctrl["faults_injected"]
     by = summary["e2e_rejected_by_reason"]
     assert injected["corrupt"] > 0 and injected["duplicate"] > 0 and injected["replay"] > 0
-    # every corrupted frame and every second copy is rejected exactly once (a copy of a corrupted frame: crc)
-    assert by["crc"] + by["repeated"] == injected["corrupt"] + injected["duplicate"]
-    assert by["crc"] >= injected["corrupt"] and 0 < by["repeated"] <= injected["duplicate"]
-    # every replayed old frame is rejected; gaps of more than 3 ticks (lost answers in a row) add to it
+    # every corrupted frame is rejected (crc, its copy too); every second copy of a good one is a repeat,
+    # not new data (the controller's own answers sent again are repeats as well)
+    repeats = plant["repeats_rx"] - ctrl["retransmitted_tx"]
+    assert by["crc"] + repeats == injected["corrupt"] + injected["duplicate"]
+    assert by["crc"] >= injected["corrupt"] and 0 < repeats <= injected["duplicate"]
+    # every replayed old frame is rejected
     assert by["wrong_sequence"] >= injected["replay"]
-    assert summary["plant"]["faults_injected"]["drop"] > 0 and by["timeout"] > 0
+    # a command set the modelled bus damaged, or a sensor set it lost, is a tick without a command
+    assert plant["faults_injected"]["drop"] > 0 and summary["sensor_sets_lost"] > 0
+    assert summary["no_command_ticks"] > 0 and summary["watchdog_trips"] == 0
     assert summary["e2e_rejected"] == sum(by.values()) and not summary["partial"]
+    assert summary["frames_logged"] == summary["frames_tx"] and summary["log_complete"]
+    # lockstep: the same faults give the same run on another transport
+    cosim(tmp_path / "virtual", *faults, interface="virtual")
+    assert (tmp_path / "udp" / "ticks.csv").read_bytes() == (tmp_path / "virtual" / "ticks.csv").read_bytes()
 
 
-def test_killed_controller_trips_the_watchdog_and_fails_the_run(tmp_path):
+def test_killed_controller_ends_a_lockstep_run_without_a_stale_step(tmp_path):
     with pytest.raises(RunFailed, match=r"controller node killed by SIGKILL"):
-        cosim(tmp_path, "faults.kill_controller_at=100", "timing.cmd_timeout=0.05")
+        cosim(tmp_path, "faults.kill_controller_at=100")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["partial"] and summary["watchdog_trips"] == 0
+    ticks = np.genfromtxt(tmp_path / "ticks.csv", delimiter=",", names=True)
+    assert len(ticks) == 100 and np.all(ticks["cmd_age"] == 0)  # ticks 0..99, each with its own command
+    assert _children(os.getpid()) == []  # nothing left running
+
+
+def test_killed_controller_in_realtime_trips_the_watchdog(tmp_path):
+    with pytest.raises(RunFailed, match=r"controller node killed by SIGKILL"):
+        cosim(tmp_path, "faults.kill_controller_at=100", "timing.mode=realtime", "timing.duration=10")
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["partial"] and summary["watchdog_trips"] == 1
     ticks = np.genfromtxt(tmp_path / "ticks.csv", delimiter=",", names=True)
-    assert ticks["cmd_age"][99] == 0 and ticks["cmd_age"][-1] == 5  # watchdog_ticks = 5
-    last = ticks[-1]
-    assert last["tau1"] == 0.0 and last["tau2"] == 0.0  # zero torque within the watchdog limit
-    assert len(ticks) == 100 + 5
-    assert _children(os.getpid()) == []  # nothing left running
+    zero = ticks["cmd_age"] >= 5  # watchdog_ticks = 5
+    assert zero.sum() > 20 and np.all(ticks["tau1"][zero] == 0.0) and np.all(ticks["tau2"][zero] == 0.0)
+    assert np.all(ticks["cmd_age"][zero] == np.arange(5, 5 + zero.sum()))  # from the kill on, never a command
+    assert _children(os.getpid()) == []
 
 
 def test_killed_plant_stops_the_controller(tmp_path):
     with pytest.raises(RunFailed, match=r"plant node killed by SIGKILL") as err:
-        cosim(tmp_path, "faults.kill_plant_at=80", "timing.stale_timeout=0.5")
+        cosim(tmp_path, "faults.kill_plant_at=80", "timing.cmd_timeout=0.5")
     assert "sensors stale" in str(err.value)  # the controller stopped by itself
     assert _children(os.getpid()) == []
 
@@ -155,8 +183,8 @@ def _children(pid: int) -> list[int]:
 
 
 def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli", "run", str(EXAMPLE1), "--out", str(tmp_path),
+    env = user_env()
+    proc = subprocess.Popen([sys.executable, "-m", "mtjsim", "run", str(EXAMPLE1), "--out", str(tmp_path),
                              "--set", "bus.interface=udp_multicast", "--set", "timing.mode=realtime",
                              "--set", "timing.duration=60"], env=env, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
@@ -167,7 +195,7 @@ def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
     time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 1, err
+    assert proc.returncode == 130, err
     assert "interrupted" in err
     assert not any(_alive(pid) for pid in nodes)  # no orphan, wherever it might have been reparented
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -7,13 +7,12 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg
-from inproc_helpers import EXAMPLE1, run_case
+from inproc_helpers import EXAMPLE1, run, run_case
 
 from controller.robot_model import RobotModel
 from controller.trajectory import PaperEq31
-from cosim.assembly import load_scenario
 from cosim.errors import RunFailed
-from cosim.run import run
+from cosim.plan import load_scenario
 from plant_fmu.build import model_xml
 
 SUMMARY_KEYS = {"law", "ticks", "sim_s", "wall_s", "rms_error_m", "max_error_m", "final_error_m",
@@ -139,7 +138,7 @@ def test_diverging_run_writes_partial_results_and_fails(tmp_path):
     """TJ with Table II's gains at a 10 ms zero-order hold is unstable (Kd·dt/m > 2 along the arm's
     light direction): on an ideal channel (no command range to clip at) the plant diverges, the run
     fails, and what was computed is kept, marked partial."""
-    s = load_scenario(EXAMPLE1, ["bus.interface=inproc", "bus.ideal=true", "controller.law=tj", "controller.kp=150",
+    s = load_scenario(EXAMPLE1, ["engine=inproc", "bus.ideal=true", "controller.law=tj", "controller.kp=150",
                                  "controller.kd=300"])
     with pytest.raises(RunFailed, match=r"the plant failed at tick .*diverged"):
         run(s, tmp_path)

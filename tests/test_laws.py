@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from two_link_reference import bias, jacobian, jdot_qd, mass_matrix, tip
 
+from bridge.params import NoOptions
+from controller.ct import CtOptions
+from controller.errors import ConfigError
 from controller.law import LawConfig
 from controller.laws import LAWS, make_law
-from controller.mtj import regulating_factor
+from controller.mtj import MtjOptions, regulating_factor
 from controller.robot_model import RobotModel
 from controller.trajectory import Hold, PaperEq31, Reference
 from plant_fmu.build import model_xml
@@ -23,7 +27,13 @@ KP, KD = np.array([30.0, 20.0]), np.array([60.0, 45.0])
 
 
 def config(**kw) -> LawConfig:
-    return LawConfig(kp=kw.pop("kp", KP), kd=kw.pop("kd", KD), **kw)
+    """A law's configuration: gains, dt, and the keyword options of the law they belong to."""
+    kp, kd, dt = kw.pop("kp", KP), kw.pop("kd", KD), kw.pop("dt", 0.01)
+    options = NoOptions()
+    for cls in (MtjOptions, CtOptions):
+        if kw and set(kw) <= {f.name for f in dataclasses.fields(cls)}:
+            options = cls(**{k: list(v) if isinstance(v, np.ndarray) else v for k, v in kw.items()})
+    return LawConfig(kp=kp, kd=kd, dt=dt, options=options)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +47,7 @@ def hand_error(q=Q, qd=QD, ref=REF):
 
 def test_registry_lists_valid_names(arm):
     assert set(LAWS) == {"tj", "mtj", "ct"}
-    with pytest.raises(ValueError, match="unknown control law 'pid'; valid: tj, mtj, ct"):
+    with pytest.raises(ConfigError, match=r"controller\.law: unknown control law 'pid'; valid: ct, mtj, tj"):
         make_law("pid", arm, config())
 
 
@@ -153,9 +163,9 @@ def test_ct_reports_singularity_instead_of_garbage(arm):
 
 
 def test_gain_validation(arm):
-    with pytest.raises(ValueError, match="kp needs 2 values"):
+    with pytest.raises(ValueError, match=r"controller\.kp: needs 2 values"):
         make_law("tj", arm, config(kp=np.array([1.0, 2.0, 3.0])))
-    with pytest.raises(ValueError, match="kd must be ≥ 0"):
+    with pytest.raises(ValueError, match=r"controller\.kd: must be ≥ 0"):
         make_law("tj", arm, config(kd=np.array([1.0, -2.0])))
     with pytest.raises(ValueError, match="unknown k_mode 'half'"):
         make_law("mtj", arm, config(k_mode="half"))

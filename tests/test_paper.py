@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from cosim.paper import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
+from studies.paper_example1 import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
 
 LAWS = {"fig2": ("tj", "mtj"), "fig3": ("tj", "mtj"), "fig4": ("tj", "mtj", "mb1", "mb2")}
 
@@ -73,3 +73,33 @@ def test_high_frequency_rms_separates_noise_from_motion():
     fast = 0.1 * np.sin(2 * np.pi * 20 * t)
     rms = high_frequency_rms(np.column_stack([slow, slow + fast]), 0.01, 10.0)
     assert rms[0] < 1e-6 and rms[1] == pytest.approx(0.1 / np.sqrt(2), rel=1e-3)
+
+
+def test_a_case_that_did_not_complete_is_said_and_used_nowhere():
+    r = fake_results(0.05, 0.01)
+    r["fig4"]["tj"].update(partial=True, failure="controller node killed by SIGKILL", sim_s=2.47, energy_J=12.0)
+    by_id = {c["id"]: c for c in claims(r)}
+    for cid in ("fig4", "energy_tj"):
+        c = by_id[cid]
+        assert c["measured"] is None and c["holds"] is None
+        assert "did not complete (controller node killed by SIGKILL, at t = 2.47 s)" in c["incomplete"]
+    assert by_id["fig3"]["holds"] and by_id["fig4_mb2"]["measured"] is not None  # the others stand
+    from studies.paper_example1 import claims_table
+
+    row = next(line for line in claims_table(list(by_id.values())) if "five times" in line)
+    assert "did not complete" in row and "not measured" in row
+
+
+def test_reproduction_with_a_case_forced_to_fail(tmp_path, monkeypatch):
+    import studies.paper_example1 as paper
+
+    cases = {fig: dict(laws) for fig, laws in paper.CASES.items()}
+    cases["fig4"]["tj"] = (*cases["fig4"]["tj"], "controller.kp=[1e12, 1e12]", "bus.ideal=true")  # diverges
+    monkeypatch.setattr(paper, "CASES", cases)
+    r = reproduce(tmp_path, Options(duration=1.0, interface="inproc", evidence=False, noise=False))
+    assert any(line.startswith("fig4 TJ: did not complete") for line in r["incomplete"])
+    by_id = {c["id"]: c for c in r["claims"]}
+    assert by_id["fig4"]["measured"] is None and by_id["energy_tj"]["measured"] is None
+    assert "tj" not in r["energy_rate_J_per_s"] and "tj" not in r["implied_duration_s"]
+    md = (tmp_path / "example1.md").read_text()
+    assert "did not complete" in md

@@ -7,9 +7,9 @@ import math
 import pytest
 from inproc_helpers import EXAMPLE1
 
-from cosim.assembly import load_scenario
-from cosim.cli import main
+from cosim.plan import load_scenario
 from cosim.scenario import parse_override
+from mtjsim.cli import main
 
 
 def test_example1_is_the_fig4_case():
@@ -42,7 +42,7 @@ BAD = [
     # (file text or None for example1.toml, overrides, words the message must contain)
     ("[controler]\nlaw = 'tj'\n", [], ["controler", "unknown section"]),
     ("[controller]\nlaws = 'tj'\n", [], ["controller.laws", "unknown key"]),
-    ("[controller]\nlaw = 'pid'\n", [], ["controller.law", "'pid' is not one of tj, mtj, ct"]),
+    ("[controller]\nlaw = 'pid'\n", [], ["controller.law", "'pid' is not one of ct, mtj, tj"]),
     ("[controller]\nkp = 'high'\n", [], ["controller.kp", "expected a number"]),
     ("[controller]\nkp = [30, 30, 30]\n", [], ["controller.kp", "needs 2 values", "got 3"]),
     ("[controller]\nkd = [60, -1]\n", [], ["controller.kd", "must be ≥ 0"]),
@@ -69,7 +69,7 @@ BAD = [
 @pytest.mark.parametrize("text,overrides,words", BAD, ids=[str(i) for i in range(len(BAD))])
 def test_bad_input_exits_2_naming_the_key(tmp_path, capsys, text, overrides, words):
     path = write(tmp_path, text) if text is not None else str(EXAMPLE1)
-    args = ["run", path, "--out", str(tmp_path / "out"), "--set", "bus.interface=inproc"]
+    args = ["run", path, "--out", str(tmp_path / "out"), "--set", "engine=inproc"]
     for o in overrides:
         args += ["--set", o]
     assert main(args) == 2

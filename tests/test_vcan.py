@@ -20,13 +20,12 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, ROOT, run_case
+from inproc_helpers import EXAMPLE1, run, run_case, user_env
 
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
 from bridge.e2e import protect
-from cosim.assembly import load_scenario
-from cosim.run import run
+from cosim.plan import load_scenario
 
 pytestmark = pytest.mark.vcan
 SHORT = ("timing.duration=2",)
@@ -109,9 +108,16 @@ def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0,
     frames = cap.stop()
     logged = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(tmp_path / "run" / "bus.blf"))]
     assert len(frames) == len(logged) == summary["frames_logged"]
-    assert frames == logged  # same frames, same order, same bytes
-    dbc = subprocess.run([sys.executable, "-m", "cosim.cli", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
-                         check=True, env={**os.environ, "PYTHONPATH": str(ROOT)}).stdout
+    # the same frames, byte for byte, and each node's in the order it sent them (the log is merged from
+    # the nodes' own records: two senders' frames close in time may interleave differently)
+    assert sorted(frames) == sorted(logged)
+    plant_ids = {0x080, 0x700} | {0x100 + k for k in range(1, 32)}
+    for ids in (plant_ids, None):
+        def mine(seq, ids=ids):
+            return [f for f in seq if (f[0] in plant_ids) == (ids is not None)]
+        assert mine(frames) == mine(logged)
+    dbc = subprocess.run([sys.executable, "-m", "mtjsim", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
+                         check=True, env=user_env()).stdout
     db = cantools.database.load_string(dbc, "dbc", strict=True)
     decoded = [db.decode_message(fid, data) for fid, data in frames]
     ticks = [d["Tick"] for (fid, _), d in zip(frames, decoded, strict=True) if fid == 0x080]
@@ -125,7 +131,7 @@ def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, v
     if shutil.which("cansend") is None:
         pytest.fail("cansend (can-utils) is not installed")
     s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=4"])
-    from cosim import assembly
+    from cosim import plan as assembly
 
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
     genuine = codec.commands(3, np.array([1.0, 2.0]))[0]
@@ -175,11 +181,11 @@ def test_can_fd_over_vcan(tmp_path, vcan0, candump):
 
 def test_split_set_up_on_vcan1(tmp_path, vcan0):
     _require("vcan1")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = user_env()
     sets = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan1", "--set", "timing.duration=1"]
-    ctrl = subprocess.Popen([sys.executable, "-m", "cosim.cli", "controller", str(EXAMPLE1), *sets,
+    ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets,
                              "--node-out", str(tmp_path)], env=env, stderr=subprocess.PIPE, text=True)
-    plant = subprocess.run([sys.executable, "-m", "cosim.cli", "plant", str(EXAMPLE1), *sets,
+    plant = subprocess.run([sys.executable, "-m", "mtjsim", "plant", str(EXAMPLE1), *sets,
                             "--node-out", str(tmp_path)], env=env, capture_output=True, text=True, timeout=120)
     _, ctrl_err = ctrl.communicate(timeout=60)
     assert plant.returncode == 0, plant.stderr

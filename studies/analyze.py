@@ -20,8 +20,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from controller import analysis as an
-from controller.robot_model import RobotModel
-from cosim import assembly
+from controller.law import LinearForm
+from cosim import plan as assembly
 from cosim.report import markdown_to_html, save_figure
 from cosim.scenario import Scenario
 from plant_fmu.model_description import read_interface
@@ -37,18 +37,15 @@ def operating_point(s: Scenario, spec: assembly.PlantSpec) -> np.ndarray:
     return np.array(read_interface(s.plant.fmu, spec.mjcf).q0)
 
 
-def linear_law(s: Scenario, m_hat: np.ndarray) -> an.LinearLaw:
-    c = s.controller
-    k = 0.0 if c.k_mode == "zero" else 1.0  # exp and switch are 1 at e = 0, where the loop is linearised
-    return an.LinearLaw(c.law, np.array(c.kp), np.array(c.kd), k, c.accel_term, m_hat if c.law == "ct" else None)
+def linear_law(s: Scenario, m_hat: np.ndarray | None) -> LinearForm:
+    """The scenario's law, linearised at e = 0 by the law itself."""
+    return assembly.make_law(s, assembly.plant_spec(s, build=False)).linear_form(m_hat)
 
 
 def linearise(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray):
     """(M⁻¹ of the true plant in task space, the model's M̂, J) at q0, at rest."""
-    c = s.controller
-    truth = RobotModel(spec.mjcf, site=c.site, task_axes=tuple(c.task_axes))
-    model = RobotModel(assembly.controller_mjcf(s, spec), site=c.site, task_axes=tuple(c.task_axes),
-                       mass_error=c.model_error)
+    truth = assembly.truth_model(s, spec)
+    model = assembly.controller_model(s, spec)
     zero = np.zeros(spec.nv)
     t, m = truth.evaluate(q0, zero, dynamics=True), model.evaluate(q0, zero, dynamics=True)
     minv = t.J @ np.linalg.solve(t.H, t.J.T)
@@ -76,15 +73,15 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
     result: dict = {
         "law": s.controller.law, "dt": dt, "delay_ticks": int(delay), "operating_point_q": q0.tolist(),
         "operating_point_x": x0.tolist(), "task_inverse_inertia": minv.tolist(),
-        "k": law.k if law.law == "mtj" else None,
+        "k": law.k,
         "poles": [[p.z.real, p.z.imag] for p in figures],
         "poles_s": [[p.s.real, p.s.imag] for p in figures],
         "damping": [p.damping for p in figures], "natural_frequency_rad_s": [p.wn for p in figures],
         "spectral_radius": rho, "stable": bool(rho < 1.0), "settling_time_s": an.settling_time(model),
         "margins": an.margins(model), "noise_gains": noise,
     }
-    if law.law == "mtj":
-        kb = an.mtj_k_boundary(minv, law, dt, delay)
+    if law.k is not None:
+        kb = an.k_boundary(minv, law, dt, delay)
         ratio = dt * np.array(s.controller.kp) / np.array(s.controller.kd)
         cond = law.k * ratio
         result["k_boundary"] = kb
@@ -114,17 +111,15 @@ def _json(v):
 
 
 def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
-    from cosim.assembly import make_controller
-    from cosim.inproc import run_inproc
-    from cosim.results import fill_task_columns
+    from cosim.execute import run
 
-    def simulate(*sets: str):
-        t = assembly.load_scenario(s.source, [*s.overrides, "bus.interface=inproc", "bus.ideal=true",
+    def simulate(name: str, *sets: str):
+        t = assembly.load_scenario(s.source, [*s.overrides, "engine=inproc", "bus.ideal=true",
                                               "timing.mode=lockstep", *sets])
-        law, traj = make_controller(t, spec)
-        log, figures = run_inproc(t, spec, law, traj, None)
-        fill_task_columns(log, assembly.truth_model(t, spec), traj)
-        return log, figures
+        r = run(assembly.make_plan(t), out / "checks" / name, plots=False)
+        if r.interrupted:
+            raise KeyboardInterrupt(r.failure)
+        return r.log, r.summary
 
     point = ", ".join(repr(float(v)) for v in result["operating_point_x"])
     hold = ("trajectory.kind=hold", f"trajectory.point=[{point}]")
@@ -134,8 +129,8 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
     dominant = result["poles_s"][0]
     sigma_pred = dominant[0]
     duration = min(20.0, max(2.0, 6.0 / max(abs(sigma_pred), 1e-3)))
-    log, _ = simulate(*hold, f"plant.q0=[{pert}]", f"plant.qd0=[{', '.join('0.0' for _ in range(spec.nv))}]",
-                      f"timing.duration={duration}")
+    rest = ", ".join("0.0" for _ in range(spec.nv))
+    log, _ = simulate("perturbation", *hold, f"plant.q0=[{pert}]", f"plant.qd0=[{rest}]", f"timing.duration={duration}")
     t = log.data["t"][: log.rows]
     e = np.linalg.norm(log.data["e"][: log.rows], axis=1)
     sigma_meas = _decay_rate(t, e, oscillating=abs(dominant[1]) > 1e-9)
@@ -149,7 +144,7 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
     noise = result["noise_gains"]
     if noise.get("stable"):
         sq, sqd = noise["sigma_q"], noise["sigma_qd"]
-        log, _ = simulate(*hold, f"noise.q_std={sq}", f"noise.qd_std={sqd}", "noise.seed=11",
+        log, _ = simulate("noise", *hold, f"noise.q_std={sq}", f"noise.qd_std={sqd}", "noise.seed=11",
                           "timing.duration=30")
         tau = log.data["tau"][: log.rows][log.data["t"][: log.rows] >= 2.0]
         measured = np.sqrt(np.mean((tau - tau.mean(axis=0)) ** 2, axis=0))
@@ -180,7 +175,7 @@ def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
 # -- plots -----------------------------------------------------------------------------------------
 
 
-def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Scenario) -> list:
+def _plots(model: an.LoopModel, minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scenario) -> list:
     names = []
     poles = np.linalg.eigvals(model.closed.A)
     fig, ax = plt.subplots(figsize=(5, 5))
@@ -195,7 +190,7 @@ def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool,
     ax.set_ylabel("Im z")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"{law.law.upper()} poles, dt = {dt * 1e3:g} ms")
+    ax.set_title(f"{law.name.upper()} poles, dt = {dt * 1e3:g} ms")
     names.append(save_figure(fig, out / "poles.png"))
 
     omega = np.logspace(-2, np.log10(np.pi / dt), 400)
@@ -229,19 +224,19 @@ def _plots(model: an.LoopModel, minv, law: an.LinearLaw, dt: float, delay: bool,
     ax.set_title("step response of the sampled loop")
     names.append(save_figure(fig, out / "step.png"))
 
-    if law.law == "mtj":
+    if law.k is not None:
         names.append(_mtj_maps(minv, law, dt, delay, out, s))
     return names
 
 
-def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Scenario) -> str:
+def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scenario) -> str:
     kd = np.array(s.controller.kd)
     ks = np.linspace(0.0, 1.05, 43)
     ratios = np.logspace(-3.5, 0.5, 41)  # dt·Kp/Kd
     rho = np.zeros((len(ks), len(ratios)))
     for i, k in enumerate(ks):
         for j, r in enumerate(ratios):
-            trial = an.LinearLaw("mtj", r * kd / dt, kd, k, law.accel_term)
+            trial = law.replace(kp=r * kd / dt, kd=kd, k=k)
             rho[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
     kps = np.logspace(0, 3.5, 36)
     kds = np.logspace(0, 3.5, 36)
@@ -250,7 +245,7 @@ def _mtj_maps(minv, law: an.LinearLaw, dt: float, delay: bool, out: Path, s: Sce
     k_map = law.k if law.k < 1.0 else 0.99
     for i, kp in enumerate(kps):
         for j, kdv in enumerate(kds):
-            trial = an.LinearLaw("mtj", np.full(len(kd), kp), np.full(len(kd), kdv), k_map, law.accel_term)
+            trial = law.replace(kp=np.full(len(kd), kp), kd=np.full(len(kd), kdv), k=k_map)
             rho2[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     m = a1.pcolormesh(ratios, ks, np.log10(np.maximum(rho, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
@@ -319,7 +314,7 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
     lines += ["", f"Sensor noise σ_q = {ng['sigma_q']}, σ_q̇ = {ng['sigma_qd']} (white, per tick): "
               + (f"torque RMS {[f(v) for v in ng['torque_rms']]}, task error RMS {[f(v) for v in ng['error_rms_m']]} m."
                  if ng.get("stable") else "no stationary value (the loop is unstable).")]
-    if r["law"] == "mtj":
+    if "paper_condition" in r:
         pc = r["paper_condition"]
         eq = r["classical_equivalent"]
         lines += ["", "## MTJ", "",

@@ -16,35 +16,35 @@ from collections.abc import Callable
 
 import numpy as np
 
-from bridge.codec import Codec
+from bridge.hold import CommandHold
 from bridge.impairments import saturate
-from controller.law import ControlLaw
-from controller.trajectory import Trajectory
-from cosim import assembly
+from cosim.plan import RunPlan
 from cosim.results import TickLog
-from cosim.scenario import Scenario
 from plant_fmu.stepper import FmuStepper, PlantError
 
 
-def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajectory: Trajectory,
-               codec: Codec | None, progress: Callable[[int], None] | None = None) -> tuple[TickLog, dict]:
-    """Runs the scenario; returns the log and figures for the summary: wall_s (the ticks' wall time),
+def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, ideal: bool | None = None,
+               ) -> tuple[TickLog, dict]:
+    """Runs the plan; returns the log and figures for the summary: wall_s (the ticks' wall time),
     setup_s (unpacking and initialising the FMU), ct_ill_conditioned_ticks.
 
     A failure of the plant (a diverging simulation) or Ctrl-C ends the loop early: the log holds the
     ticks done so far and the figures say why (``failure``), so that the caller can flush and mark
     partial results. The task columns (x, x_des, e) are filled by the caller.
     """
-    noise = assembly.sensor_noise(s)
+    s, spec = plan.scenario, plan.spec
+    law, trajectory = plan.controller()
+    codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec()
+    noise = plan.sensor_noise()
     tau_max = np.array(s.actuators.tau_max)
     dt = s.timing.dt
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
-                     "nonfinite_commands": 0, "watchdog_trips": 0}
-    last_cmd, age = np.zeros(spec.nv), 0
+                     "nonfinite_commands": 0}
+    hold = CommandHold(spec.nv, s.timing.watchdog_ticks)
     memory = law.initial_memory()
     setup = time.perf_counter()
-    with FmuStepper(spec.fmu, dt, start_values=assembly.start_values(s)) as plant:
+    with FmuStepper(spec.fmu, dt, start_values=plan.start_values()) as plant:
         out = plant.outputs()
         wall = time.perf_counter()
         figures["setup_s"] = wall - setup
@@ -58,18 +58,15 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
                     figures["sensor_clipped_ticks"] += clipped
                     q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
                 cmd, memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory)
-                tau_cmd = cmd.tau
-                if not np.all(np.isfinite(tau_cmd)):  # dropped, as the controller node drops it
+                fresh = cmd.tau
+                if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
                     figures["nonfinite_commands"] += 1
-                    age += 1
-                    figures["watchdog_trips"] += age == s.timing.watchdog_ticks
-                    tau_cmd = np.zeros(spec.nv) if age >= s.timing.watchdog_ticks else last_cmd
-                else:
-                    if codec is not None:
-                        tau_cmd, clipped = codec.clamp_commands(tau_cmd)
-                        figures["cmd_clipped_ticks"] += clipped
-                        tau_cmd = codec.quantise_commands(tau_cmd)
-                    last_cmd, age = tau_cmd, 0
+                    fresh = None
+                elif codec is not None:
+                    fresh, clipped = codec.clamp_commands(fresh)
+                    figures["cmd_clipped_ticks"] += clipped
+                    fresh = codec.quantise_commands(fresh)
+                tau_cmd, age = hold.update(n, fresh)
                 tau = saturate(tau_cmd, tau_max)
                 log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
                            cmd_age=age)
@@ -84,5 +81,7 @@ def run_inproc(s: Scenario, spec: assembly.PlantSpec, law: ControlLaw, trajector
             figures["failure"] = f"the plant failed at tick {log.rows}: {exc}"
         except KeyboardInterrupt:
             figures["failure"] = f"interrupted at tick {log.rows}"
+            figures["interrupted"] = True
         figures["wall_s"] = time.perf_counter() - wall
+    figures["watchdog_trips"] = hold.trips
     return log, figures

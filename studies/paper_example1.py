@@ -19,16 +19,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+import scenarios
 from controller import analysis as an
-from cosim.analyze import linear_law, linearise, operating_point
-from cosim.assembly import load_scenario, plant_spec
-from cosim.errors import RunFailed
-from cosim.paper_cases import CASES
+from cosim.execute import run
+from cosim.plan import load_scenario, make_plan, plant_spec
 from cosim.report import markdown_to_html, mm, save_figure
 from cosim.results import read_ticks
-from cosim.run import run
+from studies.analyze import linear_law, linearise, operating_point
+from studies.paper_cases import CASES
 
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "example1.toml"
+SCENARIO = scenarios.path("example1")
 PAPER_ENERGY_J = {"tj": 153.0, "mtj": 156.0, "mb1": 153.0, "mb2": 154.0}
 LABELS = {"tj": "TJ", "mtj": "MTJ", "mb1": "MB, case 1", "mb2": "MB, case 2"}
 NOISE = ("noise.q_std=2e-5", "noise.qd_std=2e-3")  # an encoder of ~18 bits a turn, a velocity from it
@@ -43,13 +43,28 @@ class Options:
     noise: bool = True
 
 
+def _transport(interface: str) -> str:
+    """The --set that puts a case on `interface` (``inproc``: the in-process engine, no bus)."""
+    return "engine=inproc" if interface == "inproc" else f"bus.interface={interface}"
+
+
 def _run(out: Path, sets: tuple[str, ...], interface: str, duration: float) -> dict:
-    s = load_scenario(SCENARIO, [f"bus.interface={interface}", f"timing.duration={duration}", *sets])
-    try:
-        summary = run(s, out, progress=False)
-    except RunFailed:
-        summary = json.loads((out / "summary.json").read_text())
-    return summary
+    """One case's summary. A case that did not complete keeps its summary (marked ``partial``, with
+    ``failure``) so that the report can say so; no figure is taken from it. Ctrl-C stops the study."""
+    s = load_scenario(SCENARIO, [_transport(interface), f"timing.duration={duration}", *sets])
+    r = run(make_plan(s), out, plots=False)
+    if r.interrupted:
+        raise KeyboardInterrupt(f"interrupted in {out}: partial results there")
+    return r.summary
+
+
+def completed(summary: dict) -> bool:
+    return not summary.get("partial")
+
+
+def did_not_complete(summary: dict) -> str:
+    """ "did not complete (reason, at t = …)" for a case that failed."""
+    return f"did not complete ({summary.get('failure', 'unknown reason')}, at t = {summary.get('sim_s', 0):.2f} s)"
 
 
 def high_frequency_rms(tau: np.ndarray, dt: float, cutoff_hz: float) -> list[float]:
@@ -69,7 +84,12 @@ def claims(results: dict) -> list[dict]:
     """The paper's statements, the measured figures and whether they hold: from the runs only."""
 
     def steady(fig: str, law: str) -> float | None:
-        return results[fig][law].get("rms_error_steady_m")
+        s = results[fig][law]
+        return s.get("rms_error_steady_m") if completed(s) else None
+
+    def incomplete(*cases: tuple[str, str]) -> str:
+        return "; ".join(f"{LABELS[law]} of {fig}: {did_not_complete(results[fig][law])}" for fig, law in cases
+                         if not completed(results[fig][law]))
 
     def ratio(fig: str) -> float | None:
         a, b = steady(fig, "tj"), steady(fig, "mtj")
@@ -90,31 +110,44 @@ def claims(results: dict) -> list[dict]:
     out.append({"id": "fig4_mb2", "statement": "Fig. 4: MTJ better than MB case 2 (10 % mass error)",
                 "measured": None if not mtj or not mb2 else mb2 / mtj, "unit": "MB2/MTJ steady RMS",
                 "holds": bool(mtj and mb2 and mtj < mb2), "criterion": "ratio > 1"})
+    for c, cases in zip(out, ((("fig2", "tj"), ("fig2", "mtj")), (("fig3", "tj"), ("fig3", "mtj")),
+                              (("fig4", "tj"), ("fig4", "mtj")), (("fig4", "mtj"), ("fig4", "mb2"))), strict=True):
+        reason = incomplete(*cases)
+        if reason:
+            c.update(measured=None, holds=None, incomplete=reason)
     for law, paper in PAPER_ENERGY_J.items():
-        e = results["fig4"][law].get("energy_J")
+        s = results["fig4"][law]
+        e = s.get("energy_J") if completed(s) else None
         out.append({"id": f"energy_{law}", "statement": f"Fig. 4 energy ∫(|τ1 q̇1| + |τ2 q̇2|)dt of {LABELS[law]}: "
                     f"{paper:g} J", "measured": e, "unit": "J",
                     "holds": e is not None and abs(e - paper) <= 0.1 * paper, "criterion": "within 10 %"})
+        if not completed(s):
+            out[-1].update(holds=None, incomplete=incomplete(("fig4", law)))
     return out
 
 
 def reproduce(out: Path, opts: Options = Options()) -> dict:
     out.mkdir(parents=True, exist_ok=True)
-    results: dict = {"duration_s": opts.duration, "dt": 0.01, "interface_requested": opts.interface}
+    results: dict = {"duration_s": opts.duration, "dt": load_scenario(SCENARIO).timing.dt,
+                     "interface_requested": opts.interface}
+    incomplete = []
     for fig, laws in CASES.items():
         results[fig] = {}
         for law, sets in laws.items():
             results[fig][law] = _run(out / "runs" / fig / law, sets, opts.interface, opts.duration)
+            if not completed(results[fig][law]):
+                incomplete.append(f"{fig} {LABELS[law]}: {did_not_complete(results[fig][law])}")
+    results["incomplete"] = incomplete
     results["claims"] = claims(results)
     if opts.evidence:
         results["evidence"] = _evidence(out, opts)
         for c in results["claims"]:
-            if not c["holds"]:
+            if c["holds"] is False:
                 c["why"] = _why(c, results)
     if opts.noise:
         results["noise_study"] = _noise_study(out, opts)
     results["energy_rate_J_per_s"] = {law: s["energy_J"] / s["sim_s"] for law, s in results["fig4"].items()
-                                      if s.get("sim_s")}
+                                      if s.get("sim_s") and completed(s)}
     results["implied_duration_s"] = {law: PAPER_ENERGY_J[law] / rate
                                      for law, rate in results["energy_rate_J_per_s"].items() if rate > 0}
     plots = _figures(out, results)
@@ -140,16 +173,20 @@ def _evidence(out: Path, opts: Options) -> dict:
     for fig, laws in CASES.items():
         ev["linear"][fig] = {}
         for law, sets in laws.items():
-            s = load_scenario(SCENARIO, ["bus.interface=inproc", *sets])
+            s = load_scenario(SCENARIO, ["engine=inproc", *sets])
             spec = plant_spec(s, build=False)
             minv, m_hat, _, _ = linearise(s, spec, operating_point(s, spec))
             lin = linear_law(s, m_hat)
             model = an.closed_loop(minv, lin, s.timing.dt)
             entry = {"spectral_radius": an.spectral_radius(model)}
-            if lin.law == "mtj":
-                entry["k_boundary"] = an.mtj_k_boundary(minv, lin, s.timing.dt)
+            if lin.k is not None:
+                entry["k_boundary"] = an.k_boundary(minv, lin, s.timing.dt)
             ev["linear"][fig][law] = entry
     return ev
+
+
+def results_dt(summary: dict) -> float:
+    return summary["dt"]
 
 
 def _short(s: dict) -> dict:
@@ -214,7 +251,7 @@ def _noise_study(out: Path, opts: Options) -> dict:
             ticks = read_ticks(folder / "ticks.csv")
             tau = np.column_stack([ticks["tau[1]"], ticks["tau[2]"]])
             row[label] = {"rms_error_steady_m": s.get("rms_error_steady_m"),
-                          "torque_rms_above_cutoff": high_frequency_rms(tau, 0.01, CUTOFF_HZ)}
+                          "torque_rms_above_cutoff": high_frequency_rms(tau, results_dt(s), CUTOFF_HZ)}
         study["laws"][law] = row
     return study
 
@@ -279,6 +316,9 @@ def _fmt(v, unit: str = "") -> str:
 def claims_table(claims_list: list[dict]) -> list[str]:
     lines = ["| paper | measured | holds |", "|---|---|---|"]
     for c in claims_list:
+        if c.get("incomplete"):
+            lines.append(f"| {c['statement']} | – ({c['incomplete']}) | not measured |")
+            continue
         lines.append(f"| {c['statement']} | {_fmt(c['measured'])} {c['unit']} ({c['criterion']}) | "
                      f"{'yes' if c['holds'] else '**no**'} |")
     return lines

@@ -1,24 +1,21 @@
-"""The embedded default job (``mtjsim`` with no arguments): the paper's Example 1, Fig. 4 / Table II.
+"""``mtjsim demo``: a short table of the paper's Example 1, Fig. 4 / Table II cases over the bus.
 
 Runs the four laws of Fig. 4 (TJ 150/300, MTJ 30/60, MB case 1 with the exact model, MB case 2 with
-10 % mass error) on ``scenarios/example1.toml`` as two processes over a real bus (``bus.interface =
-auto``: SocketCAN vcan0 if it is up, else udp_multicast on an interface-local IPv6 group), lockstep,
-and prints the figures side by side. Each run's ticks.csv, summary.json, report.md, plots, CAN log
-and DBC go to ``out/demo/<law>/``.
+10 % mass error) on the shipped ``example1`` scenario as two processes over a real bus
+(``bus.interface = auto``: SocketCAN vcan0 if it is up, else udp_multicast on an interface-local IPv6
+group), lockstep, and prints the figures side by side. Each run's ticks.csv, summary.json, report.md,
+plots, CAN log and DBC go to ``out/demo/<law>/``. (The full reproduction is ``mtjsim paper example1``.)
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from cosim.assembly import DEFAULT_TAU_RANGE, load_scenario
-from cosim.errors import RunFailed
-from cosim.paper_cases import CASES
+import scenarios
+from cosim.execute import run
+from cosim.plan import DEFAULT_TAU_RANGE, load_scenario, make_plan
 from cosim.report import mm
-from cosim.run import run
-
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "example1.toml"
+from studies.paper_cases import CASES
 
 
 def run_demo(out: Path = Path("out/demo"), duration: float = 10.0, interface: str = "auto") -> None:
@@ -28,12 +25,14 @@ def run_demo(out: Path = Path("out/demo"), duration: float = 10.0, interface: st
           f"{'frames':>7} {'rejected':>8}")
     bus = ""
     for law, sets in CASES["fig4"].items():
-        s = load_scenario(SCENARIO, [f"bus.interface={interface}", f"timing.duration={duration}", *sets])
-        try:
-            r = run(s, out / law, progress=False)
-        except RunFailed:
-            r = json.loads((out / law / "summary.json").read_text())
-            print(f"{law:4} failed at t = {r['ticks'] * s.timing.dt:.2f} s: {r.get('failure', '?')}")
+        s = load_scenario(scenarios.path("example1"), [f"bus.interface={interface}", f"timing.duration={duration}",
+                                                       *sets])
+        result = run(make_plan(s), out / law)
+        r = result.summary
+        if result.interrupted:
+            raise KeyboardInterrupt(f"interrupted during {law}: partial results in {out / law}")
+        if not result.ok:
+            print(f"{law:4} did not complete (at t = {result.completed_s:.2f} s): {result.failure}")
             continue
         peak = "/".join(f"{p:.0f}" for p in r["peak_tau"])
         note = ""

@@ -1,0 +1,136 @@
+"""What the plant node and the controller node share: the node shell.
+
+A node has a role (``plant`` or ``ctrl``), a state and a fault (:class:`~bridge.dbc.NodeState`,
+:class:`~bridge.dbc.NodeFault`) that its heartbeat carries every ``HEARTBEAT_TICKS`` ticks (and every
+``HEARTBEAT_S`` while it waits for its peer), the peer's last heartbeat, a drain loop that hands every
+valid frame to :meth:`NodeShell.handle`, a per-tick column log and its frame records, both streamed to
+its output folder, and one way to end: :meth:`NodeShell.run` calls :meth:`NodeShell.main` and turns a
+stop (SIGTERM → :class:`~bridge.link.NodeStop`, Ctrl-C) or a start-up timeout into an ending, says
+the end on the bus, flushes the logs and writes its figures. The ending is ``done`` or the reason.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+from bridge.codec import Codec, Decoded
+from bridge.dbc import NodeFault, NodeState
+from bridge.framelog import FrameRecords
+from bridge.link import Link, NodeStop
+from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
+
+HEARTBEAT_TICKS = 10  # a heartbeat every 10 ticks while running
+HEARTBEAT_S = 0.1  # and every 100 ms while waiting for the peer
+END_REPEATS = 3  # the end of the run is said this often: a frame can be lost
+
+
+class StartupTimeout(TimeoutError):
+    """The peer did not show up in time."""
+
+
+class NodeShell(ABC):
+    role: str  # plant | ctrl
+    peer_name: str  # for messages: "controller" | "plant"
+
+    def __init__(self, codec: Codec, link: Link, log: ColumnLog, out: Path | None, name: str):
+        self.codec, self.link, self.log, self.out, self.name = codec, link, log, out, name
+        self.state, self.fault = NodeState.INIT, NodeFault.NONE
+        self.peer_state = NodeState.INIT
+        self.peer_fault = NodeFault.NONE
+        self.peer_tick = -1
+        self.peer_seen = False
+        self.status_count = 0
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            self.log.stream(out / f"{name}_ticks.csv")
+            self.link.records = FrameRecords(out / f"{name}_frames.bin")
+
+    # -- frames -----------------------------------------------------------------------------------
+
+    def heartbeat(self, tick: int, fault: NodeFault | None = None) -> None:
+        self.link.send([self.codec.status(self.role, self.state, self.fault if fault is None else fault, tick,
+                                          self.status_count)], inject=False)
+        self.status_count += 1
+
+    def drain(self, timeout: float = 0.0) -> bool:
+        """Handles every frame that arrives within `timeout` (then whatever is queued); True if any came."""
+        frame = self.link.receive(timeout)
+        got = frame is not None
+        while frame is not None:
+            if frame.kind.endswith("status"):
+                if not frame.repeat:
+                    self.peer_state, self.peer_fault, self.peer_tick = frame.state, frame.fault, frame.tick
+                    self.peer_seen = True
+                    self.on_status(frame)
+            else:
+                self.handle(frame)
+            frame = self.link.receive(0.0)
+        return got
+
+    def on_status(self, frame: Decoded) -> None:  # noqa: B027 (a hook; most nodes need nothing more)
+        """A heartbeat of the peer arrived (its state is in peer_state already)."""
+
+    @abstractmethod
+    def handle(self, frame: Decoded) -> None:
+        """A valid data frame of the peer arrived."""
+
+    def await_peer(self, done, timeout: float, what: str) -> None:
+        """Until `done()`: a heartbeat every HEARTBEAT_S and the frames in between;
+        StartupTimeout naming `what` after `timeout` seconds."""
+        deadline = time.perf_counter() + timeout
+        next_beat = 0.0
+        while not done():
+            now = time.perf_counter()
+            if now > deadline:
+                raise StartupTimeout(f"no {what} within {timeout:g} s")
+            if now >= next_beat:
+                self.heartbeat(0)
+                next_beat = now + HEARTBEAT_S
+            self.drain(0.02)
+
+    # -- logs -------------------------------------------------------------------------------------
+
+    def record(self, row: int, **values) -> None:
+        self.log.record(row, **values)
+        if row % FLUSH_EVERY == FLUSH_EVERY - 1:
+            self.log.flush()
+            self.link.records.flush()
+
+    # -- the run ------------------------------------------------------------------------------------
+
+    @abstractmethod
+    def main(self) -> str:
+        """The node's run; returns its ending: ``done`` or why it ended."""
+
+    @property
+    def progress_tick(self) -> int:
+        return self.log.rows
+
+    def figures(self) -> dict:
+        return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name}
+
+    def run(self) -> tuple[str, dict]:
+        """Runs the node to its end (or until stopped) and writes its logs; returns (ending, figures)."""
+        try:
+            ending = self.main()
+            if self.state not in (NodeState.FAULT, NodeState.STOPPED):
+                self.state = NodeState.DONE if ending == "done" else NodeState.FAULT
+        except (NodeStop, KeyboardInterrupt):
+            ending = f"stopped at tick {self.progress_tick}"
+            self.state = NodeState.STOPPED
+        except StartupTimeout as exc:
+            ending = f"startup: {exc}"
+            self.state = NodeState.FAULT
+        with contextlib.suppress(Exception):  # the bus may be gone already: the logs matter more
+            for _ in range(END_REPEATS):
+                self.heartbeat(self.progress_tick)
+                time.sleep(0.002)
+        self.log.close()
+        self.link.records.close()
+        figures = {**self.figures(), "ending": ending}
+        if self.out is not None:
+            write_figures(self.out / f"{self.name}.json", figures)
+        return ending, figures

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The product as users get it: builds the wheel, installs it (not editable) with its test extra into a
+# fresh venv, and from a folder outside the checkout, with no PYTHONPATH, runs the README's commands and
+# then the test suite against the installed package (pytest --import-mode=importlib on the checkout's
+# tests/; conftest checks the package does not come from the checkout). Prints the venv's python on the
+# last line of stdout for the VM stage. Arguments go to pytest.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+work=${MTJSIM_WHEEL_WORK:-$(mktemp -d /tmp/mtjsim-wheel.XXXXXX)}
+python3 -m pip wheel --quiet --no-deps -w "$work/dist" "$root" >&2
+wheel=$(ls "$work"/dist/mtjsim-*.whl)
+python3 -m venv "$work/venv"
+"$work/venv/bin/python" -m pip install --quiet --upgrade pip >&2
+"$work/venv/bin/python" -m pip install --quiet "$wheel[test]" >&2
+cd "$work"
+unset PYTHONPATH
+export PATH="$work/venv/bin:$PATH" MTJSIM_CACHE="$work/cache"
+echo "wheel-stage: $(mtjsim --version) from $wheel, in $work" >&2
+mtjsim --help >/dev/null
+mtjsim scenarios >&2
+mtjsim run example1 --set timing.duration=2 --out "$work/out/run" >&2
+mtjsim paper example1 --quick --out "$work/out/paper" >&2
+MTJSIM_TEST_INSTALLED=1 python -m pytest --import-mode=importlib -p no:cacheprovider --rootdir "$root" \
+  -c "$root/pyproject.toml" "$root/tests" "$@" >&2
+echo "$work/venv/bin/python"

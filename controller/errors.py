@@ -1,0 +1,11 @@
+"""Typed configuration errors of the controller side: which key is wrong and why."""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A controller-side setting is wrong. `key` is its scenario name (``controller.site``, …)."""
+
+    def __init__(self, key: str, reason: str):
+        self.key, self.reason = key, reason
+        super().__init__(f"{key}: {reason}")

@@ -1,0 +1,47 @@
+"""One node of the CAN engine, from a plan: open its end of the bus and run it.
+
+The CAN engine runs both nodes this way (as child processes given the resolved ``scenario.json``, or
+as threads over the ``virtual`` bus); ``mtjsim plant`` / ``mtjsim controller`` run one of them alone,
+for a split HIL set-up.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bridge import bus as busmod
+from bridge.link import Link, LossyBus
+from controller.node import run_controller_node
+from cosim.errors import BadInput
+from cosim.plan import RunPlan
+from plant_fmu.node import run_plant_node
+
+ROLES = ("plant", "controller")
+
+
+def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) -> Link:
+    """This node's end of the (resolved) bus: it receives the other side's IDs. BusError if it cannot."""
+    codec = plan.codec()
+    if config is None:
+        config = busmod.resolve(plan.bus_config(), fresh=False)
+    receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
+    bus = busmod.open_bus(config, receive)
+    loss = plan.scenario.bus.rx_loss
+    if loss > 0:
+        bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
+    return Link(bus, codec, receive, plan.frame_faults(role))
+
+
+def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,
+             ) -> tuple[str, dict]:
+    """Runs the `role` node of the plan to its end; returns (ending, figures). The bus is closed after."""
+    if role not in ROLES:
+        raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
+    link = open_link(plan, role, config)
+    try:
+        if role == "plant":
+            return run_plant_node(plan.plant_node_config(out), link.codec, link)
+        law, trajectory = plan.controller()
+        return run_controller_node(plan.controller_node_config(out), link.codec, link, law, trajectory)
+    finally:
+        link.bus.shutdown()

@@ -1,0 +1,310 @@
+"""From a scenario to one immutable run plan: the plant FMU and its MJCF, the controller's law with its
+own robot model, the trajectory, the frames, the impairments. The one place that knows both sides.
+
+:func:`load_scenario` reads and validates a scenario (sizes for its plant included); :func:`make_plan`
+checks everything a run needs before anything is written (the law, the trajectory, the frames, the
+engine's constraints) and returns a :class:`RunPlan`, which both engines consume.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from fmpy import read_model_description
+
+import scenarios
+from bridge.bus import BusConfig
+from bridge.codec import Codec
+from bridge.dbc import Layout, dbc_text
+from bridge.impairments import FrameFaultRates, FrameFaults, SensorNoise
+from bridge.protection import make_protection
+from controller.errors import ConfigError
+from controller.law import ControlLaw, LawConfig
+from controller.laws import law_class
+from controller.node import ControllerNodeConfig
+from controller.robot_model import RobotModel
+from controller.trajectory import TRAJECTORIES, Trajectory, make_trajectory
+from cosim import scenario as scn
+from plant_fmu.build import available_models, fmu_path, model_xml
+from plant_fmu.model_description import read_interface
+from plant_fmu.node import PlantNodeConfig
+
+DEFAULT_TAU_RANGE = 1000.0  # N·m or N: the command frames' range when the actuators have no limit
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    fmu: Path
+    mjcf: Path
+    nq: int
+    nv: int
+    units_q: tuple[str, ...] = ()
+    units_qd: tuple[str, ...] = ()
+    units_tau: tuple[str, ...] = ()
+
+
+def scenario_error(s: scn.Scenario, key: str, reason: str) -> scn.ScenarioError:
+    """An error about `key`, attributed to the --set that gave it, or else to the scenario file."""
+    return scn.ScenarioError(scn.source_of(s, key), key, reason)
+
+
+def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
+    """Resolves plant.fmu (a model name, built and cached, or an .fmu file) and the plant's MJCF."""
+    name = s.plant.fmu
+    if name.endswith(".fmu"):
+        fmu = Path(name)
+        if not fmu.is_file():
+            raise scenario_error(s, "plant.fmu", f"no such FMU file {name!r}")
+        try:
+            md = read_model_description(str(fmu))
+        except Exception as exc:  # FMPy raises plain exceptions for broken archives
+            raise scenario_error(s, "plant.fmu", f"{name!r} is not a readable FMU: {exc}") from None
+        unit = {v.name: v.unit or "" for v in md.modelVariables}
+        nq = sum(n.startswith("q[") for n in unit)
+        nv = sum(n.startswith("qd[") for n in unit)
+        units = tuple(tuple(unit.get(f"{g}[{i}]", "") for i in range(1, n + 1))
+                      for g, n in (("q", nq), ("qd", nv), ("tau", nv)))
+        if not s.plant.model:
+            raise scenario_error(s, "plant.model",
+                                 "needed when plant.fmu is an FMU file (the MJCF, for task positions)")
+        mjcf = Path(s.plant.model)
+    else:
+        if name not in available_models():
+            raise scenario_error(s, "plant.fmu", f"unknown model {name!r}; valid: {', '.join(available_models())} "
+                                         "or a path to an .fmu file")
+        mjcf = Path(s.plant.model) if s.plant.model else model_xml(name)
+        fmu = fmu_path(name) if build else Path()
+        nq = nv = -1
+    if not mjcf.is_file():
+        raise scenario_error(s, "plant.model", f"no such MJCF file {str(mjcf)!r}")
+    if nq < 0:
+        try:
+            iface = read_interface(name, mjcf)
+        except ValueError as exc:
+            raise scenario_error(s, "plant.model", str(exc)) from None
+        nq, nv = iface.nq, iface.nv
+        units = (tuple(c.unit for c in iface.positions), tuple(c.unit for c in iface.velocities),
+                 tuple(c.force_unit for c in iface.velocities))
+    return PlantSpec(fmu, mjcf, nq, nv, *units)
+
+
+def dims(s: scn.Scenario) -> dict[str, int]:
+    spec = plant_spec(s, build=False)
+    return {"nq": spec.nq, "nv": spec.nv, "ntask": len(s.controller.task_axes)}
+
+
+def load_scenario(path: str | Path, overrides=()) -> scn.Scenario:
+    """Reads and validates a scenario (a path, or the name of a shipped one), sizes for its plant included."""
+    s = scn.load(scenarios.resolve(path), overrides, dims=dims)
+    c = s.controller
+    ntask = len(c.task_axes)
+    if any(a not in (0, 1, 2) for a in c.task_axes) or len(set(c.task_axes)) != ntask:
+        raise scenario_error(s, "controller.task_axes", f"must be distinct axes among 0, 1, 2; got {c.task_axes}")
+    if s.timing.duration < s.timing.dt:
+        raise scenario_error(s, "timing.duration", f"shorter than one tick (dt = {s.timing.dt})")
+    return s
+
+
+# -- the parts ---------------------------------------------------------------------------------------
+
+
+def _config_error(s: scn.Scenario, exc: ConfigError) -> scn.ScenarioError:
+    return scenario_error(s, exc.key, exc.reason)
+
+
+def law_config(s: scn.Scenario) -> LawConfig:
+    c = s.controller
+    try:
+        cls = law_class(c.law)
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
+    return LawConfig(kp=np.array(c.kp), kd=np.array(c.kd), dt=s.timing.dt, options=s.law_options(cls))
+
+
+def controller_mjcf(s: scn.Scenario, spec: PlantSpec) -> Path:
+    return Path(s.controller.model) if s.controller.model else spec.mjcf
+
+
+def controller_model(s: scn.Scenario, spec: PlantSpec, *, exact: bool = False) -> RobotModel:
+    """The robot model the controller knows (with its mass error unless `exact`)."""
+    c = s.controller
+    try:
+        return RobotModel(controller_mjcf(s, spec), site=c.site, task_axes=tuple(c.task_axes),
+                          mass_error=0.0 if exact else c.model_error)
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
+
+
+def make_law(s: scn.Scenario, spec: PlantSpec) -> ControlLaw:
+    try:
+        return law_class(s.controller.law)(controller_model(s, spec), law_config(s))
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
+
+
+def make_reference(s: scn.Scenario) -> Trajectory:
+    t = s.trajectory
+    try:
+        kind = TRAJECTORIES[t.kind]
+        return make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=len(s.controller.task_axes))
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
+
+
+def make_controller(s: scn.Scenario, spec: PlantSpec) -> tuple[ControlLaw, Trajectory]:
+    return make_law(s, spec), make_reference(s)
+
+
+def truth_model(s: scn.Scenario, spec: PlantSpec) -> RobotModel:
+    """The plant's own kinematics, exact: where the task point really is (for x and e in ticks.csv)."""
+    return RobotModel(spec.mjcf, site=s.controller.site, task_axes=tuple(s.controller.task_axes))
+
+
+def start_values(s: scn.Scenario) -> dict[str, object]:
+    values: dict[str, object] = {"h": s.plant.h}
+    if s.plant.q0:
+        values["q0"] = s.plant.q0
+    if s.plant.qd0:
+        values["qd0"] = s.plant.qd0
+    return values
+
+
+def bus_config(s: scn.Scenario) -> BusConfig:
+    b = s.bus
+    return BusConfig(interface=b.interface, channel=b.channel, port=b.port, bitrate=b.bitrate, fd=b.fd,
+                     options=dict(b.options))
+
+
+def codec(s: scn.Scenario, spec: PlantSpec) -> Codec:
+    """The frames of this plant: the DBC from its size and units, torque ranges from the actuators."""
+    tau_range = []
+    for i, (r, limit) in enumerate(zip(s.bus.tau_range, s.actuators.tau_max, strict=True)):
+        if r > 0:
+            tau_range.append(r)
+        elif math.isfinite(limit):
+            tau_range.append(2.0 * limit)
+        else:
+            tau_range.append(DEFAULT_TAU_RANGE)
+        if math.isfinite(s.actuators.tau_max[i]) and tau_range[-1] < s.actuators.tau_max[i]:
+            raise scenario_error(s, "bus.tau_range", f"range {tau_range[-1]:g} of tau{i + 1} is below its "
+                                                     f"actuator limit {s.actuators.tau_max[i]:g}")
+    protection = make_protection(s.bus.protection)
+    layout = Layout(spec.nq, spec.nv, s.bus.fd, tuple(tau_range), header_bits=protection.header_bits)
+    text = dbc_text(layout, list(spec.units_q), list(spec.units_qd), list(spec.units_tau),
+                    header=protection.header_signals)
+    return Codec(layout, text, protection)
+
+
+def frame_faults(s: scn.Scenario, role: str) -> FrameFaults:
+    """The fault injector of one node's sending side: the plant's sensor frames or the controller's commands."""
+    f = s.faults
+    prefix = "sensor" if role == "plant" else "command"
+    rates = FrameFaultRates(*(getattr(f, f"{prefix}_{k}") for k in ("corrupt", "drop", "duplicate", "replay")))
+    return FrameFaults(rates, f.seed * 2 + (role != "plant"))
+
+
+def faults_active(s: scn.Scenario) -> bool:
+    f = s.faults
+    return (frame_faults(s, "plant").rates.any or frame_faults(s, "controller").rates.any
+            or f.kill_controller_at >= 0 or f.kill_plant_at >= 0)
+
+
+# -- the plan ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a run needs, checked: the scenario (resolved), the plant, the engine."""
+
+    scenario: scn.Scenario
+    spec: PlantSpec
+
+    @property
+    def engine(self) -> str:
+        return self.scenario.engine
+
+    @property
+    def ticks(self) -> int:
+        return self.scenario.ticks
+
+    @property
+    def dt(self) -> float:
+        return self.scenario.timing.dt
+
+    @property
+    def law_name(self) -> str:
+        return self.scenario.controller.law
+
+    @property
+    def has_regulating_factor(self) -> bool:
+        return law_class(self.law_name).has_regulating_factor
+
+    @property
+    def title(self) -> str:
+        return f"{Path(self.scenario.source).stem}: {self.law_name.upper()}"
+
+    # each engine (and each node) builds its own parts: a law and a robot model hold state
+    def controller(self) -> tuple[ControlLaw, Trajectory]:
+        return make_controller(self.scenario, self.spec)
+
+    def reference(self) -> Trajectory:
+        return make_reference(self.scenario)
+
+    def codec(self) -> Codec:
+        return codec(self.scenario, self.spec)
+
+    def truth_model(self) -> RobotModel:
+        return truth_model(self.scenario, self.spec)
+
+    def sensor_noise(self) -> SensorNoise:
+        n = self.scenario.noise
+        return SensorNoise(np.array(n.q_std), np.array(n.qd_std), n.seed)
+
+    def start_values(self) -> dict[str, object]:
+        return start_values(self.scenario)
+
+    def bus_config(self) -> BusConfig:
+        return bus_config(self.scenario)
+
+    def frame_faults(self, role: str) -> FrameFaults:
+        return frame_faults(self.scenario, role)
+
+    def plant_node_config(self, out: Path | None) -> PlantNodeConfig:
+        s = self.scenario
+        t = s.timing
+        return PlantNodeConfig(fmu=self.spec.fmu, dt=t.dt, ticks=s.ticks, start_values=self.start_values(),
+                               q_std=np.array(s.noise.q_std), qd_std=np.array(s.noise.qd_std), seed=s.noise.seed,
+                               tau_max=np.array(s.actuators.tau_max), mode=t.mode, rt_wait=t.rt_wait,
+                               watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
+                               resend_after=t.resend_after, startup_timeout=t.startup_timeout,
+                               kill_at=s.faults.kill_plant_at, out=out)
+
+    def controller_node_config(self, out: Path | None) -> ControllerNodeConfig:
+        s = self.scenario
+        t = s.timing
+        return ControllerNodeConfig(dt=t.dt, ticks=s.ticks, mode=t.mode, rt_phase=t.rt_phase,
+                                    stale_timeout=t.stale_timeout, cmd_timeout=t.cmd_timeout,
+                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out)
+
+
+def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
+    """Checks everything the run needs (bad input shows here, before anything is written)."""
+    inproc = s.engine == "inproc"
+    if inproc and s.timing.mode != "lockstep":
+        raise scenario_error(s, "timing.mode", "the in-process engine is lockstep only (realtime is for engine = can)")
+    if inproc and faults_active(s):
+        raise scenario_error(s, "faults", "faults act on CAN frames: the in-process engine has none "
+                                          "(use engine = can)")
+    if s.bus.interface == "virtual" and not inproc and (s.faults.kill_controller_at >= 0 or
+                                                        s.faults.kill_plant_at >= 0):
+        raise scenario_error(s, "faults", "a node crash needs nodes in processes of their own; "
+                                          "virtual runs them in this one")
+    if s.bus.ideal and not inproc:
+        raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
+    spec = plant_spec(s, build=build)
+    make_controller(s, spec)
+    codec(s, spec)
+    return RunPlan(s, spec)

@@ -1,0 +1,5 @@
+import sys
+
+from mtjsim.cli import main
+
+sys.exit(main())
