@@ -104,9 +104,11 @@ def content_hash(name: str) -> str:
 
 def _compile_command(cc: str, src: Path, out: Path, dist: MujocoDist) -> list[str]:
     return [
-        cc, "-std=c11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
-        "-Wno-format-security", f"-I{src}", f"-I{dist.include_dir}", str(src / "mujoco_fmu.c"),
-        "-o", str(out), f"-L{dist.library.parent}", f"-l:{dist.library.name}", "-Wl,-rpath,$ORIGIN", "-lm",
+        cc, "-std=c11", "-O2", "-fPIC", "-shared", "-pthread", "-fvisibility=hidden", "-Wall", "-Wextra",
+        "-Werror", "-Wno-format-security", f"-I{src}", f"-I{dist.include_dir}", str(src / "mujoco_fmu.c"),
+        "-o", str(out), f"-L{dist.library.parent}", f"-l:{dist.library.name}", "-Wl,-rpath,$ORIGIN",
+        # every symbol resolved at link time: a libmujoco without one the source uses fails the build
+        "-Wl,-z,defs", "-lm",
     ]
 
 

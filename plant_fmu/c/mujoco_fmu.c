@@ -17,10 +17,12 @@
  *
  * The integrator is MuJoCo's RK4 with a step of at most h: a communication step H is split into
  * n = ceil(H/h) equal substeps, so every doStep ends exactly at t + H whatever H is.
- * MuJoCo errors (mju_error) are caught with a thread-local longjmp and turned into fmi2Error;
- * nothing in here calls exit() or aborts the importer.
+ * MuJoCo errors (mju_error) are caught with a thread-local log handler and longjmp and turned into
+ * fmi2Error of the instance whose call raised them, also with instances stepped concurrently on
+ * several threads; nothing in here calls exit() or aborts the importer.
  */
 #include <math.h>
+#include <pthread.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -131,64 +133,126 @@ static void log_msg(Instance *inst, fmi2Status status, const char *category, con
 #define LOG_WARN(inst, ...) log_msg((inst), fmi2Warning, "logStatusWarning", __VA_ARGS__)
 #define LOG_CALL(inst, ...) log_msg((inst), fmi2OK, "logCalls", __VA_ARGS__)
 
-/* mju_user_error must not return (MuJoCo would exit()); it jumps back to the guarded call. */
-static _Thread_local jmp_buf *mj_jump = NULL;
+/* MuJoCo errors and warnings, thread by thread.
+ *
+ * MuJoCo hands every message to the calling thread's log handler if it has one, else to the
+ * process-wide one (mju_setLogHandler; by default that one calls the legacy mju_user_error /
+ * mju_user_warning, or prints and exit()s on an error). A process-wide handler of ours would have to
+ * be swapped in and out around each call, and with two instances stepped on two threads (libcosim
+ * does this) one thread would put the host's back while the other is inside mj_step; two copies of
+ * this binary in one process (two FMUs, or FMPy loading one FMU per instance from its own directory)
+ * do not even share a counter that could order the swaps. So the handler is installed for the
+ * calling thread only, for the duration of each guarded call, the way MuJoCo's compiler and its
+ * Python bindings catch errors: with _mjPRIVATE_setTlsLogHandler, exported by libmujoco (declared in
+ * its src/engine/engine_util_errmem.h and python/mujoco/private.h, not in the installed headers;
+ * the FMU ships the very libmujoco it was linked against, and links with -z defs so that a
+ * libmujoco without it fails the build, not the importer). Messages of MuJoCo calls on threads
+ * where no guarded call of ours runs never reach us: they go to whatever the host installed.
+ *
+ * A guarded call records its instance and its jmp_buf in a thread-local Guard; the handler jumps back
+ * to it on an error (mju_error must not return, or MuJoCo exit()s) and logs a warning to its
+ * instance. */
+MJAPI mjfLogHandler _mjPRIVATE_setTlsLogHandler(mjfLogHandler handler);
+MJAPI mjfLogHandler _mjPRIVATE_getGlobalLogHandler(void);
+
+typedef struct Guard {
+  Instance *inst;
+  jmp_buf jump;
+  mjfLogHandler outer_handler; /* this thread's log handler before ours (NULL: the process-wide one) */
+  struct Guard *outer;         /* the guarded call of ours this one runs inside, on this thread */
+} Guard;
+
+static _Thread_local Guard *mj_guard = NULL;
 static _Thread_local char mj_message[512];
-static _Thread_local Instance *mj_current = NULL;
 
-/* The handler the host had installed before ours (e.g. MuJoCo's Python bindings share this libmujoco). */
-static void (*host_error_handler)(const char *) = NULL;
+/* MuJoCo's legacy text of a message, "function: subject", what mju_user_error/warning receive (MuJoCo
+ * formats it into 2048 bytes); cut to `size`. */
+static size_t append(char *out, size_t size, size_t j, const char *s) {
+  while (*s && j + 1 < size) out[j++] = *s++;
+  out[j] = 0;
+  return j;
+}
 
-static void on_mj_error(const char *msg) {
-  snprintf(mj_message, sizeof mj_message, "%s", msg);
-  if (mj_jump) longjmp(*mj_jump, 1);
-  /* An error of another thread's MuJoCo call while ours were installed: it belongs to the host. */
-  if (host_error_handler) {
-    host_error_handler(msg);
+static void legacy_text(const mjLogMessage *msg, char *out, size_t size) {
+  size_t j = 0;
+  if (msg->func) j = append(out, size, append(out, size, 0, msg->func), ": ");
+  append(out, size, j, msg->subject);
+}
+
+static void on_mj_log(const mjLogMessage *msg) {
+  Guard *g = mj_guard; /* never NULL while this thread's handler is ours: see MJ_GUARDED */
+  if (g && msg->level == mjLOG_ERROR) {
+    legacy_text(msg, mj_message, sizeof mj_message);
+    longjmp(g->jump, 1);
+  }
+  if (g && msg->level == mjLOG_WARNING) {
+    char text[2048];
+    legacy_text(msg, text, sizeof text);
+    LOG_WARN(g->inst, "MuJoCo: %s", text);
     return;
   }
-  fprintf(stderr, "mujoco_fmu: MuJoCo error outside an FMI call: %s\n", msg);
-  abort();
+  /* Info and debug messages (timing diagnostics, opt-in through MUJOCO_LOG_TOPICS) go where they
+   * would have gone without us. */
+  mjfLogHandler next = g && g->outer_handler ? g->outer_handler : _mjPRIVATE_getGlobalLogHandler();
+  if (next) next(msg);
 }
 
-static void on_mj_warning(const char *msg) {
-  if (mj_current) LOG_WARN(mj_current, "MuJoCo: %s", msg);
+/* MuJoCo's timer callback is process-wide too, and only profiles: MuJoCo's Python bindings (which may
+ * share this libmujoco: same SONAME) install one, mjcb_time, that doubles the cost of a step. Every
+ * guarded call takes it out of mjcb_time (an atomic exchange, as another copy of this binary may be
+ * doing the same under its own lock) and this binary holds it while any of its guarded calls runs, on
+ * any thread (a count under a mutex); when the count is back to 0 it is put back, unless someone set
+ * another meanwhile (a compare-and-swap from NULL). So the host's timer is always either in mjcb_time
+ * or held by exactly one copy, which puts it back. A host thread stepping a model of its own while an
+ * FMU call runs profiles without a timer (zero times), or an FMU step runs with one (slower): no more. */
+static pthread_mutex_t timer_lock = PTHREAD_MUTEX_INITIALIZER;
+static long timer_users = 0;
+static mjfTime held_timer = NULL;
+
+static void timer_off(void) {
+  pthread_mutex_lock(&timer_lock);
+  timer_users++;
+  if (__atomic_load_n(&mjcb_time, __ATOMIC_RELAXED)) {
+    mjfTime t = __atomic_exchange_n(&mjcb_time, NULL, __ATOMIC_ACQ_REL);
+    if (t) held_timer = t; /* (one taken again after it was put back, or a newer one of the host) */
+  }
+  pthread_mutex_unlock(&timer_lock);
 }
 
-/* Runs `body` with MuJoCo errors turned into a jump to `on_error`. MuJoCo's handlers and its timer
- * callback are process-wide and the importer may share this libmujoco (MuJoCo's Python bindings load
- * the same SONAME and install a profiling timer, mjcb_time, that doubles the cost of a step): ours are
- * installed for the duration of the call and the host's restored afterwards. */
+static void timer_back(void) {
+  pthread_mutex_lock(&timer_lock);
+  if (--timer_users == 0 && held_timer) {
+    mjfTime none = NULL;
+    __atomic_compare_exchange_n(&mjcb_time, &none, held_timer, 0, __ATOMIC_ACQ_REL, __ATOMIC_RELAXED);
+    held_timer = NULL;
+  }
+  pthread_mutex_unlock(&timer_lock);
+}
+
+/* Runs `body` with MuJoCo errors turned into a jump to `on_error` (which may return; `body` must not).
+ * Guarded calls nest (on one thread, last in first out), also across copies of this binary. */
 #define MJ_GUARDED(inst, body, on_error)                              \
   do {                                                                \
-    jmp_buf jb_;                                                      \
-    jmp_buf *saved_jump_ = mj_jump;                                   \
-    Instance *saved_inst_ = mj_current;                               \
-    void (*saved_error_)(const char *) = mju_user_error;              \
-    void (*saved_warning_)(const char *) = mju_user_warning;          \
-    mjfTime saved_timer_ = mjcb_time;                                 \
-    if (saved_error_ != on_mj_error) host_error_handler = saved_error_; \
-    mju_user_error = on_mj_error;                                     \
-    mju_user_warning = on_mj_warning;                                 \
-    mjcb_time = NULL;                                                 \
-    mj_current = (inst);                                              \
-    if (setjmp(jb_) == 0) {                                           \
-      mj_jump = &jb_;                                                 \
+    Guard g_;                                                         \
+    g_.inst = (inst);                                                 \
+    g_.outer = mj_guard;                                              \
+    timer_off();                                                      \
+    mj_guard = &g_;                                                   \
+    g_.outer_handler = _mjPRIVATE_setTlsLogHandler(on_mj_log);        \
+    if (setjmp(g_.jump) == 0) {                                       \
       body;                                                           \
-    }  else {                                                         \
-      RESTORE_HANDLERS();                                             \
+      GUARD_END();                                                    \
+    } else {                                                          \
+      GUARD_END();                                                    \
       on_error;                                                       \
     }                                                                 \
-    RESTORE_HANDLERS();                                               \
   } while (0)
 
-#define RESTORE_HANDLERS()                                            \
+#define GUARD_END()                                                   \
   do {                                                                \
-    mj_jump = saved_jump_;                                            \
-    mj_current = saved_inst_;                                         \
-    mju_user_error = saved_error_;                                    \
-    mju_user_warning = saved_warning_;                                \
-    mjcb_time = saved_timer_;                                         \
+    _mjPRIVATE_setTlsLogHandler(g_.outer_handler);                    \
+    mj_guard = g_.outer;                                              \
+    timer_back();                                                     \
   } while (0)
 
 /* ------------------------------------------------------------------------------ helpers -- */
