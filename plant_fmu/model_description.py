@@ -13,7 +13,10 @@ from xml.sax.saxutils import quoteattr
 
 import mujoco
 
-DEFAULT_H = 1e-3  # s; the C source's DEFAULT_H
+# s: the default of the FMU's parameter h, defined here only: the builder writes it into the FMU's
+# mtj_config.h (MTJ_DEFAULT_H, what the C source starts every instance with) and render() into
+# modelDescription.xml (h's start value); other defaults of h (the scenario schema's) import it.
+DEFAULT_H = 1e-3
 
 # SI base-unit exponents of every unit the FMU may declare.
 _UNITS = {

@@ -6,6 +6,7 @@
  *   MODEL_IDENTIFIER  model identifier, e.g. two_link; the model file is resources/MODEL_IDENTIFIER.xml
  *   MTJ_GUID          GUID string of modelDescription.xml (a content hash of model + source)
  *   MTJ_NQ, MTJ_NV    size of the model's qpos and qvel (checked against the loaded model)
+ *   MTJ_DEFAULT_H     default of the parameter h, s (plant_fmu.model_description.DEFAULT_H)
  *
  * Variables (value references; the builder writes the same layout into modelDescription.xml):
  *   0                         h       internal integrator step, s (parameter, fixed)
@@ -47,6 +48,9 @@
 #ifndef MTJ_NV
 #error "MTJ_NV must be defined"
 #endif
+#ifndef MTJ_DEFAULT_H
+#error "MTJ_DEFAULT_H must be defined"
+#endif
 
 #define STR2(x) #x
 #define STR(x) STR2(x)
@@ -63,7 +67,7 @@ enum {
   VR_END = VR_QD + NV
 };
 
-static const double DEFAULT_H = 1e-3;
+static const double DEFAULT_H = MTJ_DEFAULT_H;
 /* Relative tolerance when comparing communication points with the FMU's own time. */
 static const double TIME_TOL = 1e-9;
 
