@@ -16,6 +16,7 @@ import hashlib
 import importlib.metadata
 import math
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -123,6 +124,8 @@ def _c_double(value: float) -> str:
 def config_header(name: str, guid: str, iface: model_description.ModelInterface) -> str:
     """The text of the generated ``mtj_config.h``: what the C source is built for."""
     vr = iface.value_references
+    if not all(re.fullmatch(r"[a-z][a-z0-9_]*", group) for group in vr):
+        raise BuildError(f"value reference groups {list(vr)} are not all C identifiers")
     if not model_description.DEFAULT_H > 0:
         raise BuildError(f"model_description.DEFAULT_H = {model_description.DEFAULT_H!r} must be > 0")
     return (
@@ -132,7 +135,8 @@ def config_header(name: str, guid: str, iface: model_description.ModelInterface)
         f"#define MTJ_NQ {iface.nq}\n"
         f"#define MTJ_NV {iface.nv}\n"
         f"#define MTJ_DEFAULT_H {_c_double(model_description.DEFAULT_H)} /* s */\n"
-        f"/* value references: {vr} */\n"
+        "/* first value reference of each variable group (ModelInterface.value_references) */\n"
+        + "".join(f"#define MTJ_VR_{group.upper()} {int(offset)}\n" for group, offset in vr.items())
     )
 
 
@@ -171,7 +175,8 @@ def build_fmu(name: str, out_dir: Path) -> Path:
             f"    {shlex.join(portable)}\n\n"
             f"then copy `<mujoco>/{dist.library.name}` into `binaries/{PLATFORM}/`.\n"
             "`mtj_config.h` holds the model identifier, the GUID, the model's nq/nv (the binary checks\n"
-            f"them against `resources/{name}.xml` when instantiated) and the default of the parameter h.\n"
+            f"them against `resources/{name}.xml` when instantiated), the default of the parameter h and\n"
+            "the value references of the variable groups (the source checks them against its layout).\n"
         )
         (root / "resources").mkdir()
         shutil.copy2(xml, root / "resources" / xml.name)

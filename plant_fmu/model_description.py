@@ -1,8 +1,10 @@
 """The FMU's interface derived from an MJCF model, and its ``modelDescription.xml``.
 
-The value-reference layout here is the one ``c/mujoco_fmu.c`` implements (it receives the sizes as
-macros and computes the same offsets): h, q0[1..nq], qd0[1..nv], tau[1..nv], q[1..nq], qd[1..nv].
-Variables are listed in value-reference order, so a variable's 1-based index is its value reference + 1.
+The value-reference layout is defined here, once (:attr:`ModelInterface.value_references`): h,
+q0[1..nq], qd0[1..nv], tau[1..nv], q[1..nq], qd[1..nv]. The builder writes it into the C source's
+``mtj_config.h`` (MTJ_VR_*), and ``c/mujoco_fmu.c`` asserts at compile time that it is the layout its
+lookups implement. Variables are listed in value-reference order, so a variable's 1-based index is
+its value reference + 1.
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ class ModelInterface:
 
     @property
     def value_references(self) -> dict[str, int]:
-        """Offset of each variable group: h, q0, qd0, tau, q, qd."""
+        """First value reference of each variable group, in order: h, q0, qd0, tau, q, qd (written into
+        modelDescription.xml and, as MTJ_VR_<GROUP>, into the C source's mtj_config.h)."""
         vr_q0 = 1
         vr_qd0 = vr_q0 + self.nq
         vr_tau = vr_qd0 + self.nv

@@ -7,9 +7,13 @@
  *   MTJ_GUID          GUID string of modelDescription.xml (a content hash of model + source)
  *   MTJ_NQ, MTJ_NV    size of the model's qpos and qvel (checked against the loaded model)
  *   MTJ_DEFAULT_H     default of the parameter h, s (plant_fmu.model_description.DEFAULT_H)
+ *   MTJ_VR_H, MTJ_VR_Q0, MTJ_VR_QD0, MTJ_VR_TAU, MTJ_VR_Q, MTJ_VR_QD
+ *                     first value reference of each variable group, from
+ *                     plant_fmu.model_description.ModelInterface.value_references (the layout that
+ *                     modelDescription.xml declares; checked below against the one implemented here)
  *
- * Variables (value references; the builder writes the same layout into modelDescription.xml):
- *   0                         h       internal integrator step, s (parameter, fixed)
+ * Variables (value references):
+ *   VR_H = 0                  h       internal integrator step, s (parameter, fixed)
  *   VR_Q0  .. +NQ-1           q0[i]   initial generalised coordinates (parameter, fixed)
  *   VR_QD0 .. +NV-1           qd0[i]  initial generalised velocities (parameter, fixed)
  *   VR_TAU .. +NV-1           tau[i]  generalised forces -> mjData.qfrc_applied (input)
@@ -51,6 +55,10 @@
 #ifndef MTJ_DEFAULT_H
 #error "MTJ_DEFAULT_H must be defined"
 #endif
+#if !defined(MTJ_VR_H) || !defined(MTJ_VR_Q0) || !defined(MTJ_VR_QD0) || !defined(MTJ_VR_TAU) || \
+    !defined(MTJ_VR_Q) || !defined(MTJ_VR_QD)
+#error "MTJ_VR_H, MTJ_VR_Q0, MTJ_VR_QD0, MTJ_VR_TAU, MTJ_VR_Q and MTJ_VR_QD must be defined"
+#endif
 
 #define STR2(x) #x
 #define STR(x) STR2(x)
@@ -58,14 +66,25 @@
 enum {
   NQ = MTJ_NQ,
   NV = MTJ_NV,
-  VR_H = 0,
-  VR_Q0 = 1,
-  VR_QD0 = VR_Q0 + NQ,
-  VR_TAU = VR_QD0 + NV,
-  VR_Q = VR_TAU + NV,
-  VR_QD = VR_Q + NQ,
+  VR_H = MTJ_VR_H,
+  VR_Q0 = MTJ_VR_Q0,
+  VR_QD0 = MTJ_VR_QD0,
+  VR_TAU = MTJ_VR_TAU,
+  VR_Q = MTJ_VR_Q,
+  VR_QD = MTJ_VR_QD,
   VR_END = VR_QD + NV
 };
+
+/* fmi2GetReal and fmi2SetReal look value references up by range, for this layout: from 0, without
+ * gaps, h then q0[NQ], qd0[NV], tau[NV], q[NQ], qd[NV]. */
+#define LAYOUT_MSG "mtj_config.h: the value references written from model_description.py are not the layout " \
+                   "h, q0[NQ], qd0[NV], tau[NV], q[NQ], qd[NV] (from 0, without gaps) that this source implements"
+_Static_assert(VR_H == 0, LAYOUT_MSG);
+_Static_assert(VR_Q0 == VR_H + 1, LAYOUT_MSG);
+_Static_assert(VR_QD0 == VR_Q0 + NQ, LAYOUT_MSG);
+_Static_assert(VR_TAU == VR_QD0 + NV, LAYOUT_MSG);
+_Static_assert(VR_Q == VR_TAU + NV, LAYOUT_MSG);
+_Static_assert(VR_QD == VR_Q + NQ, LAYOUT_MSG);
 
 static const double DEFAULT_H = MTJ_DEFAULT_H;
 /* Relative tolerance when comparing communication points with the FMU's own time. */
