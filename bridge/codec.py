@@ -120,6 +120,10 @@ class Codec:
 
     # -- receiving --------------------------------------------------------------------------------
 
+    def kinds_of_ids(self) -> dict:
+        """Frame ID → (kind, index) of every message of ours."""
+        return self._kinds
+
     def kind(self, frame_id: int) -> tuple[str, int] | None:
         return self._kinds.get(frame_id)
 

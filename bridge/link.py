@@ -15,6 +15,7 @@ every frame of the peer's IDs received is recorded (:class:`~bridge.framelog.Fra
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import can
 import numpy as np
@@ -68,6 +69,11 @@ class Link:
         self.retransmitted = 0
         self.last_rx_time = 0.0
         self._last_accepted: dict[int, bytes] = {}
+        # while watch_twins is set (the start-up handshake): frames of our own IDs that we did not send
+        # mean another node of our role is on this bus (udp_multicast loops our own back: those we sent)
+        self.watch_twins = False
+        self.twin_seen = False
+        self._sent_recently: deque[tuple[int, bytes]] = deque(maxlen=256)
 
     def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False) -> bool:
         """Sends the frames (through the fault injector unless `inject` is False: heartbeats and
@@ -80,6 +86,8 @@ class Link:
         for m in messages:
             # stamped before sending: a frame this one causes (the peer's answer) is stamped after it
             self.records.add(m, tx=True, timestamp=time.time())
+            if self.watch_twins:
+                self._sent_recently.append((m.arbitration_id, bytes(m.data)))
             self.bus.send(m)
         self.tx += len(messages)
         if retransmission:
@@ -95,6 +103,9 @@ class Link:
                 return None
             ident = msg.arbitration_id
             if ident not in self.accept_ids or msg.is_error_frame or msg.is_remote_frame:
+                if self.watch_twins and ident in self.codec.kinds_of_ids() and \
+                        (ident, bytes(msg.data)) not in self._sent_recently:
+                    self.twin_seen = True
                 continue
             self.rx += 1
             self.last_rx_time = time.perf_counter()

@@ -28,7 +28,7 @@ END_REPEATS = 3  # the end of the run is said this often: a frame can be lost
 
 
 class StartupTimeout(TimeoutError):
-    """The peer did not show up in time."""
+    """The peer did not show up in time, or another node of this role is on the bus."""
 
 
 class NodeShell(ABC):
@@ -82,14 +82,21 @@ class NodeShell(ABC):
         StartupTimeout naming `what` after `timeout` seconds."""
         deadline = time.perf_counter() + timeout
         next_beat = 0.0
-        while not done():
-            now = time.perf_counter()
-            if now > deadline:
-                raise StartupTimeout(f"no {what} within {timeout:g} s")
-            if now >= next_beat:
-                self.heartbeat(0)
-                next_beat = now + HEARTBEAT_S
-            self.drain(0.02)
+        self.link.watch_twins = True
+        try:
+            while not done():
+                now = time.perf_counter()
+                if now > deadline:
+                    raise StartupTimeout(f"no {what} within {timeout:g} s")
+                if now >= next_beat:
+                    self.heartbeat(0)
+                    next_beat = now + HEARTBEAT_S
+                self.drain(0.02)
+                if self.link.twin_seen:
+                    raise StartupTimeout(f"another {self.name} is on this bus: two pairs of nodes on one bus would mix "
+                                         "their frames; give each pair its own bus.channel (and bus.port)")
+        finally:
+            self.link.watch_twins = False
 
     # -- logs -------------------------------------------------------------------------------------
 

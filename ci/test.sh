@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 bash ci/install-system.sh
 python3 -m pip install --quiet -e '.[test]'
 python3 -m ruff check .
-venv_python=$(bash ci/wheel-stage.sh "$@" | tail -n 1)
+venv_python=$(MTJSIM_REQUIRE_BROWSER=1 bash ci/wheel-stage.sh "$@" | tail -n 1)
 if [[ -e /sys/class/net/vcan0 ]]; then
   echo "ci/test.sh: vcan0 is here: the vcan tests ran above"
 elif [[ ${MTJSIM_SKIP_VCAN_VM:-0} == 1 ]]; then

@@ -12,6 +12,7 @@ is the oracle for the CAN path and the monolithic baseline for performance, so i
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -42,6 +43,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
                      "nonfinite_commands": 0}
     hold = CommandHold(spec.nv, s.timing.watchdog_ticks)
+    in_transit: deque = deque()  # timing.delay_ticks: commands on their way to the plant
     memory = law.initial_memory()
     setup = time.perf_counter()
     with FmuStepper(spec.fmu, dt, start_values=plan.start_values()) as plant:
@@ -66,6 +68,8 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                     fresh, clipped = codec.clamp_commands(fresh)
                     figures["cmd_clipped_ticks"] += clipped
                     fresh = codec.quantise_commands(fresh)
+                in_transit.append(fresh)
+                fresh = in_transit.popleft() if len(in_transit) > s.timing.delay_ticks else None
                 tau_cmd, age = hold.update(n, fresh)
                 tau = saturate(tau_cmd, tau_max)
                 log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,

@@ -14,9 +14,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from cosim.outdir import staged
 from cosim.plan import RunPlan
 from cosim.progress import Progress
-from cosim.results import RunResult, fill_task_columns, summarize, write_summary
+from cosim.results import RunResult, column_units, fill_task_columns, summarize, write_summary
 
 # A realtime run is "degraded" (summary.json "degraded": true, with the reasons) when, of its ticks,
 DEGRADED_DEADLINE_MISSES = 0.01  # more than 1 % missed a deadline (plant and controller together),
@@ -48,8 +49,16 @@ def degradation(summary: dict, mode: str) -> list[str]:
 
 
 def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False) -> RunResult:
+    """Runs the plan into `out`, which it owns: written in a staging folder beside it and moved into place
+    at the end, replacing an earlier run's folder (cosim.outdir). BadInput if `out` cannot be used."""
+    with staged(Path(out)) as tmp:
+        result = _run(plan, tmp, plots=plots, progress=progress)
+    result.out = Path(out)
+    return result
+
+
+def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
     s = plan.scenario
-    out.mkdir(parents=True, exist_ok=True)
     bar = Progress(s.ticks, f"{plan.law_name} {plan.engine}") if progress else None
     if plan.engine == "inproc":
         from cosim.engine_inproc import run_inproc
@@ -75,7 +84,8 @@ def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False)
     reasons = degradation(summary, s.timing.mode)
     summary["degraded"] = bool(reasons)
     summary["degraded_reasons"] = reasons
-    log.write_csv(out / "ticks.csv")
+    spec = plan.spec
+    log.write_csv(out / "ticks.csv", column_units(log, spec.units_q, spec.units_qd, spec.units_tau))
     write_summary(out / "summary.json", summary)
     (out / "scenario.json").write_text(json.dumps(s.to_dict(), indent=2) + "\n")
     if plots:

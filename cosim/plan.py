@@ -32,6 +32,7 @@ from plant_fmu.build import available_models, fmu_path, model_xml
 from plant_fmu.model_description import read_interface
 from plant_fmu.node import PlantNodeConfig
 
+MAX_SANE_DT = 0.1  # s: a control period above this is warned about
 DEFAULT_TAU_RANGE = 1000.0  # N·m or N: the command frames' range when the actuators have no limit
 
 
@@ -103,8 +104,15 @@ def load_scenario(path: str | Path, overrides=()) -> scn.Scenario:
     ntask = len(c.task_axes)
     if any(a not in (0, 1, 2) for a in c.task_axes) or len(set(c.task_axes)) != ntask:
         raise scenario_error(s, "controller.task_axes", f"must be distinct axes among 0, 1, 2; got {c.task_axes}")
-    if s.timing.duration < s.timing.dt:
-        raise scenario_error(s, "timing.duration", f"shorter than one tick (dt = {s.timing.dt})")
+    t = s.timing
+    if t.duration < t.dt:
+        raise scenario_error(s, "timing.duration", f"shorter than one tick (dt = {t.dt})")
+    if abs(t.duration / t.dt - s.ticks) > 1e-6:
+        s.warnings.append(f"timing.duration = {t.duration:g} s is not a whole number of ticks of timing.dt = "
+                          f"{t.dt:g} s: the run is {s.ticks} ticks ({s.ticks * t.dt:g} s)")
+    if t.dt > MAX_SANE_DT:
+        s.warnings.append(f"timing.dt = {t.dt:g} s is a very slow controller (the paper's is 0.01 s): "
+                          f"{s.ticks} ticks in {t.duration:g} s")
     return s
 
 
@@ -212,6 +220,27 @@ def faults_active(s: scn.Scenario) -> bool:
             or f.kill_controller_at >= 0 or f.kill_plant_at >= 0)
 
 
+def check_bus(s: scn.Scenario) -> None:
+    """The bus the scenario names exists in python-can, and a SocketCAN channel on this machine."""
+    import can
+
+    name = s.bus.interface
+    valid = ("auto", *sorted(can.VALID_INTERFACES))
+    if name not in valid:
+        hint = ""
+        if Path("/sys/class/net", name).exists() or name.rstrip("0123456789") in ("can", "vcan", "slcan"):
+            hint = f" ({name} is a network interface: use bus.interface=socketcan with bus.channel={name})"
+        raise scenario_error(s, "bus.interface", f"unknown interface {name!r}{hint}; valid: {', '.join(valid)}")
+    if name == "socketcan":
+        channel = s.bus.channel or "vcan0"
+        if not Path("/sys/class/net", channel).exists():
+            raise scenario_error(s, "bus.channel" if s.bus.channel else "bus.interface",
+                                 f"no network interface {channel!r} on this machine; create a virtual one with: "
+                                 f"sudo modprobe vcan && sudo ip link add {channel} type vcan && "
+                                 f"sudo ip link set up {channel} (or use bus.interface=auto: udp_multicast "
+                                 "where there is no vcan0)")
+
+
 # -- the plan ------------------------------------------------------------------------------------------
 
 
@@ -302,8 +331,13 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
                                                         s.faults.kill_plant_at >= 0):
         raise scenario_error(s, "faults", "a node crash needs nodes in processes of their own; "
                                           "virtual runs them in this one")
+    if s.timing.delay_ticks and not inproc:
+        raise scenario_error(s, "timing.delay_ticks", "a modelled transport delay is for engine = inproc; over the "
+                                                      "bus, realtime with timing.rt_wait = 0 has one tick of it")
     if s.bus.ideal and not inproc:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
+    if not inproc:
+        check_bus(s)
     spec = plant_spec(s, build=build)
     make_controller(s, spec)
     codec(s, spec)

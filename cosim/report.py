@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import html
+import math
 from pathlib import Path
 
 import matplotlib
@@ -23,6 +24,53 @@ def save_figure(fig, path: Path, dpi: int = 110) -> str:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path.name
+
+
+def fmt_value(v, digits: int = 4) -> str:
+    """A figure for a reader: numbers to `digits` significant digits, lists and tables of them, ∞, a dash
+    for none; never a Python repr."""
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "–"
+        if math.isinf(v):
+            return "∞" if v > 0 else "−∞"
+        return f"{v:.{digits}g}"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(fmt_value(x, digits) for x in v) + "]" if v else "–"
+    if isinstance(v, dict):
+        return "; ".join(f"{k} {fmt_value(x, digits)}" for k, x in v.items()) if v else "–"
+    return str(v)
+
+
+def md_row(cells) -> str:
+    """A Markdown table row; a | inside a cell is escaped, so every row has its header's cells."""
+    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+
+def split_row(line: str) -> list[str]:
+    """The cells of a Markdown table row (``\\|`` is a | inside a cell)."""
+    cells, cur, i, body = [], [], 0, line.strip()
+    body = body[1:] if body.startswith("|") else body
+    body = body[:-1] if body.endswith("|") and not body.endswith("\\|") else body
+    while i < len(body):
+        if body[i] == "\\" and i + 1 < len(body) and body[i + 1] == "|":
+            cur.append("|")
+            i += 2
+            continue
+        if body[i] == "|":
+            cells.append("".join(cur).strip())
+            cur = []
+        else:
+            cur.append(body[i])
+        i += 1
+    cells.append("".join(cur).strip())
+    return cells
 
 
 def mm(metres: float | None) -> str:
@@ -82,23 +130,21 @@ def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: 
         images.append("k.png")
 
     def fmt(v) -> str:
-        if isinstance(v, float):
-            return f"{v:.6g}"
-        if isinstance(v, list):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        return str(v)
+        return fmt_value(v, 6)
 
     lines = [f"# {title}", ""]
     if summary.get("partial"):
         lines += [f"**Partial run**: stopped after {summary['ticks']} ticks: {summary.get('failure', '')}", ""]
-    lines += ["| key | value |", "|---|---|"] + [f"| {k} | {fmt(v)} |" for k, v in summary.items()]
+    if summary.get("degraded"):
+        lines += ["**Degraded run**: " + "; ".join(summary.get("degraded_reasons", [])), ""]
+    lines += ["| key | value |", "|---|---|"] + [md_row([k, fmt(v)]) for k, v in summary.items()]
     lines += ["", "## Plots", ""] + [f"![{name}]({name})" for name in images]
     lines += ["", "## Scenario (resolved)", "", "| key | value |", "|---|---|"]
     for section, values in scenario.items():
         if isinstance(values, dict):
-            lines += [f"| {section}.{k} | {fmt(v)} |" for k, v in values.items()]
+            lines += [md_row([f"{section}.{k}", fmt(v)]) for k, v in values.items()]
         else:
-            lines.append(f"| {section} | {fmt(values)} |")
+            lines.append(md_row([section, fmt(values)]))
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
@@ -113,7 +159,7 @@ def markdown_to_html(md: str, out: Path, title: str) -> str:
             if not table:
                 body.append("<table border=1 cellpadding=4>")
                 table = True
-            cells = [html.escape(x.strip()).replace("**", "") for x in line.strip("|").split("|")]
+            cells = [html.escape(x).replace("**", "") for x in split_row(line)]
             body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
             continue
         if table:

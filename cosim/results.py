@@ -29,8 +29,25 @@ class TickLog(ColumnLog):
         self.ticks, self.nq, self.nv, self.ntask, self.dt = ticks, nq, nv, ntask, dt
         self.final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
 
-    def write_csv(self, path: Path) -> None:
+    def write_csv(self, path: Path, units: dict[str, str] | None = None) -> None:
+        """ticks.csv, and beside it ``ticks.units.json``: every column's unit (and what it is)."""
         self.write(path)
+        if units is not None:
+            path.with_suffix(".units.json").write_text(json.dumps(units, indent=1, ensure_ascii=False) + "\n")
+
+
+def column_units(log: TickLog, units_q, units_qd, units_tau) -> dict[str, str]:
+    """The unit of each ticks.csv column (from the plant's model description)."""
+    task = "m"
+    out = {"t": "s"}
+    groups = {"q": units_q, "qd": units_qd, "q_meas": units_q, "qd_meas": units_qd, "x": [task] * log.ntask,
+              "x_des": [task] * log.ntask, "e": [task] * log.ntask, "tau_cmd": units_tau, "tau": units_tau,
+              "k": ["1"] * log.ntask}
+    for name, units in groups.items():
+        for i, u in enumerate(units):
+            out[f"{name}[{i + 1}]"] = u or "1"
+    out["cmd_age"] = "ticks"
+    return out
 
 
 def read_ticks(path: Path) -> dict[str, np.ndarray]:

@@ -105,6 +105,9 @@ class Timing:
                                   doc="wall seconds for both nodes to report ready")
     rt_wait: float = _key(0.5, "float", low=0.0, doc="realtime: fraction of dt the plant waits for the "
                                                       "answer to its tick (0: apply the newest, one tick late)")
+    delay_ticks: int = _key(0, "int", low=0.0, unit="ticks",
+                            doc="engine = inproc: the command computed at tick n is applied from tick n + delay_ticks "
+                                "(transport delay, as a realtime rig with rt_wait = 0 has one tick of it)")
     strict: bool = _key(False, "bool", doc="a degraded run (realtime: deadline misses, late commands, a watchdog "
                                            "trip; any: an incomplete CAN log) fails (exit 1) instead of a warning")
     rt_phase: float = _key(0.25, "float", low=0.0, doc="realtime: the controller's ticks, as a fraction of dt "
@@ -190,6 +193,7 @@ class Scenario:
     faults: Faults = field(default_factory=Faults)
     metrics: Metrics = field(default_factory=Metrics)
     overrides: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # said on stderr by the CLI; not part of the scenario
 
     @property
     def ticks(self) -> int:
@@ -399,6 +403,21 @@ def _describe(f: dataclasses.Field) -> dict[str, Any]:
     default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
     return {"kind": m["kind"], "default": default, "unit": m.get("unit", ""), "choices": list(m["choices"]),
             "size": m["size"], "doc": m["doc"]}
+
+
+def keys_markdown() -> str:
+    """The keys as a Markdown table (scenarios/README.md's, between its ``keys`` markers)."""
+    from cosim.report import fmt_value, md_row
+
+    lines = ["| key | kind | default | unit | meaning |", "|---|---|---|---|---|"]
+    for r in schema():
+        kind = r["kind"] + (f" ({'/'.join(r['choices'])})" if r["choices"] else "") + \
+            (f", one per {r['size']}" if r["size"] else "")
+        default = r["default"]
+        shown = "–" if default in ("", [], {}) else (f"`{default}`" if isinstance(default, str)
+                                                      else fmt_value(default))
+        lines.append(md_row([f"`{r['key']}`", kind, shown, r["unit"] or "–", r["doc"]]))
+    return "\n".join(lines) + "\n"
 
 
 def keys_text() -> str:

@@ -33,13 +33,25 @@ def _default_out(scenario: str, suffix: str = "") -> Path:
 
 
 def cmd_fmu_build(args: argparse.Namespace) -> None:
-    print(build_fmu(args.name, Path(args.out)))
+    from cosim.outdir import make_folder
+
+    print(build_fmu(args.name, make_folder(Path(args.out))))
+
+
+def _load(args: argparse.Namespace):
+    """The scenario of the command line; its warnings said on stderr."""
+    from cosim.plan import load_scenario
+
+    scenario = load_scenario(args.scenario, args.set)
+    for w in scenario.warnings:
+        print(f"mtjsim: warning: {w}", file=sys.stderr)
+    return scenario
 
 
 def _plan(args: argparse.Namespace):
-    from cosim.plan import load_scenario, make_plan
+    from cosim.plan import make_plan
 
-    return make_plan(load_scenario(args.scenario, args.set))
+    return make_plan(_load(args))
 
 
 def cmd_run(args: argparse.Namespace) -> None:
@@ -67,6 +79,11 @@ def cmd_run(args: argparse.Namespace) -> None:
 def cmd_scenarios(args: argparse.Namespace) -> None:
     import scenarios
 
+    if args.keys:
+        from cosim.scenario import keys_markdown
+
+        sys.stdout.write(keys_markdown())
+        return
     for name, path in scenarios.shipped().items():
         print(f"{name:12} {scenarios.description(path)}")
 
@@ -121,8 +138,14 @@ def cmd_dbc(args: argparse.Namespace) -> None:
         scenario = load_scenario(scenarios.path("example1"), [f"plant.fmu={args.name}", *_neutral_sets(), *args.set])
     text = codec(scenario, plant_spec(scenario, build=False)).text
     if args.out:
-        Path(args.out).write_text(text)
-        print(args.out)
+        from cosim.outdir import make_folder
+
+        out = Path(args.out)
+        if out.is_dir():
+            raise BadInput(f"--out {out}: is a folder; give a file name (e.g. {out / 'bus.dbc'})")
+        make_folder(out.parent, "--out")
+        out.write_text(text)
+        print(out)
     else:
         sys.stdout.write(text)
 
@@ -134,26 +157,31 @@ def _neutral_sets() -> list[str]:
 
 
 def cmd_analyze(args: argparse.Namespace) -> None:
-    from cosim.plan import load_scenario
+    from cosim.outdir import staged
     from studies.analyze import analyse
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _load(args)
     out = Path(args.out) if args.out else _default_out(args.scenario, "-analysis")
-    r = analyse(scenario, out, delay=True if args.delay else None, check=not args.no_check)
+    with staged(out) as tmp:
+        r = analyse(scenario, tmp, delay=True if args.delay else None, check=not args.no_check)
     verdict = "stable" if r["stable"] else "UNSTABLE"
     extra = f", k_boundary {r['k_boundary']:.6f}" if "k_boundary" in r else ""
     print(f"{out}: {r['law']} at dt = {r['dt'] * 1e3:g} ms: spectral radius {r['spectral_radius']:.6f} "
           f"({verdict}){extra}")
+    for failed in r.get("checks_failed", []):
+        print(f"mtjsim: warning: the linear model and the co-simulation disagree: {failed}", file=sys.stderr)
 
 
 def cmd_paper(args: argparse.Namespace) -> None:
+    from cosim.outdir import staged
     from studies.paper_example1 import Options, claims_table, reproduce
 
     out = Path(args.out)
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick)
     print(f"Reproducing the paper's Example 1 over the bus ({args.interface}), {args.duration:g} s per case "
           f"-> {out}/ ...", flush=True)
-    r = reproduce(out, opts)
+    with staged(out) as tmp:
+        r = reproduce(tmp, opts)
     print("\n".join(claims_table(r["claims"])))
     for c in r["claims"]:
         if c.get("why"):
@@ -206,6 +234,7 @@ def _parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     scen = sub.add_parser("scenarios", help="list the shipped scenarios (found by name from anywhere)")
+    scen.add_argument("--keys", action="store_true", help="print every scenario key as a Markdown table instead")
     scen.set_defaults(func=cmd_scenarios)
 
     paper = sub.add_parser("paper", help="reproduce the paper's Example 1: its figures, claims and energies")

@@ -9,7 +9,6 @@ Writes analysis.json, analysis.md, analysis.html and the plots into the output d
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import control
@@ -22,7 +21,7 @@ import numpy as np
 from controller import analysis as an
 from controller.law import LinearForm
 from cosim import plan as assembly
-from cosim.report import markdown_to_html, save_figure
+from cosim.report import fmt_value, markdown_to_html, save_figure
 from cosim.scenario import Scenario
 from plant_fmu.model_description import read_interface
 
@@ -94,6 +93,7 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
     plots = _plots(model, minv, law, dt, delay, out, s)
     if check:
         result["checks"] = _checks(s, spec, q0, result, out)
+        result["checks_failed"] = check_failures(result["checks"])
     (out / "analysis.json").write_text(json.dumps(result, indent=2, default=_json) + "\n")
     _report(result, plots, out, s)
     return result
@@ -115,7 +115,8 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
 
     def simulate(name: str, *sets: str):
         t = assembly.load_scenario(s.source, [*s.overrides, "engine=inproc", "bus.ideal=true",
-                                              "timing.mode=lockstep", *sets])
+                                              "timing.mode=lockstep", f"timing.delay_ticks={result['delay_ticks']}",
+                                              *sets])
         r = run(assembly.make_plan(t), out / "checks" / name, plots=False)
         if r.interrupted:
             raise KeyboardInterrupt(r.failure)
@@ -125,10 +126,14 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
     hold = ("trajectory.kind=hold", f"trajectory.point=[{point}]")
     checks: dict = {}
     # 1. small perturbation: the error's decay (or growth) rate against the dominant pole
-    pert = ", ".join(repr(float(v) + CHECK_PERTURBATION) for v in q0)
     dominant = result["poles_s"][0]
     sigma_pred = dominant[0]
-    duration = min(20.0, max(2.0, 6.0 / max(abs(sigma_pred), 1e-3)))
+    # decaying: six time constants (at least 2 s); growing: from a smaller start, twelve e-foldings
+    # (×1.6e5: the dominant mode takes over), so that the run stays in the regime the model describes
+    size = CHECK_PERTURBATION if sigma_pred <= 0 else CHECK_PERTURBATION * 1e-6
+    duration = (min(20.0, max(2.0, 6.0 / max(abs(sigma_pred), 1e-3))) if sigma_pred <= 0
+                else min(20.0, max(0.2, 12.0 / sigma_pred)))
+    pert = ", ".join(repr(float(v) + size) for v in q0)
     rest = ", ".join("0.0" for _ in range(spec.nv))
     log, _ = simulate("perturbation", *hold, f"plant.q0=[{pert}]", f"plant.qd0=[{rest}]", f"timing.duration={duration}")
     t = log.data["t"][: log.rows]
@@ -138,7 +143,7 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
     checks["perturbation"] = {"dominant_pole_s": dominant, "predicted_rate_per_s": sigma_pred,
                               "measured_rate_per_s": sigma_meas, "relative_difference": rel,
                               "within_10_percent": bool(rel is not None and rel <= 0.10), "duration_s": duration,
-                              "perturbation": CHECK_PERTURBATION}
+                              "perturbation": size}
     _plot_check(t, e, sigma_pred, out / "check_perturbation.png")
     # 2. noisy run at rest: torque RMS against the predicted noise gain
     noise = result["noise_gains"]
@@ -158,6 +163,20 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
     return checks
 
 
+def check_failures(checks: dict) -> list[str]:
+    """The checks against the co-simulation that did not pass, in words."""
+    failed = []
+    p = checks.get("perturbation", {})
+    if p and not p.get("within_10_percent"):
+        failed.append(f"small perturbation: measured rate {p['measured_rate_per_s']:.4g} 1/s against the dominant "
+                      f"pole's {p['predicted_rate_per_s']:.4g} 1/s, not within 10 %")
+    n = checks.get("noise", {})
+    if n and "skipped" not in n and not n.get("within_15_percent"):
+        failed.append(f"noise: torque RMS {fmt_value(n['measured_torque_rms'])} against predicted "
+                      f"{fmt_value(n['predicted_torque_rms'])}, not within 15 %")
+    return failed
+
+
 def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
     """Exponential rate of |e| (1/s, negative when decaying), fitted to log|e| — to its successive
     peaks when the dominant mode oscillates."""
@@ -167,7 +186,7 @@ def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
             t, e = t[peaks], e[peaks]
     keep = e > 1e-12
     t, e = t[keep], e[keep]
-    start = len(t) // 5  # past the fast transients
+    start = len(t) // 5 if e[-1] <= e[0] else len(t) // 2  # past the transients (growing: past the other modes)
     slope, _ = np.polyfit(t[start:], np.log(e[start:]), 1)
     return float(slope)
 
@@ -215,10 +234,18 @@ def _plots(model: an.LoopModel, minv, law: LinearForm, dt: float, delay: bool, o
     horizon = min(20.0, max(1.0, 5 * an.settling_time(model))) if np.isfinite(an.settling_time(model)) else 5.0
     steps = int(horizon / dt)
     fig, ax = plt.subplots(figsize=(7, 3.2))
+    grows = False
     for j in range(n):
         resp = control.step_response(model.closed, T=np.arange(steps) * dt, input=j, output=j)
-        ax.plot(resp.time, 1 - resp.outputs, label=f"x{j + 1} after a unit step of x_des{j + 1}")
+        y = 1 - np.asarray(resp.outputs).reshape(-1)
+        grows = grows or bool(np.max(np.abs(y)) > 3)
+        ax.plot(resp.time, y, label=f"x{j + 1} after a unit step of x_des{j + 1}")
     ax.set_xlabel("t / s")
+    ax.set_ylabel("x / x_des (unit step)")
+    if grows:  # an unstable loop: show the start, say where it goes
+        ax.set_ylim(-1.5, 2.5)
+        ax.text(0.98, 0.05, "unstable: grows without bound (axis clipped)", transform=ax.transAxes, ha="right",
+                fontsize=8, color="C3")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("step response of the sampled loop")
@@ -290,16 +317,12 @@ def _plot_check(t, e, sigma_pred, path: Path) -> None:
 
 def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
     def f(v, digits=4):
-        if v is None:
-            return "–"
-        if isinstance(v, float):
-            return "∞" if math.isinf(v) else f"{v:.{digits}g}"
-        return str(v)
+        return fmt_value(v, digits)
 
     lines = [f"# Linear analysis: {r['law'].upper()} ({Path(s.source).name})", "",
              f"Sampled at Δt = {r['dt'] * 1e3:g} ms with a zero-order hold"
              + (", one tick of transport delay" if r["delay_ticks"] else "")
-             + f"; linearised at q = {[round(v, 4) for v in r['operating_point_q']]} at rest. "
+             + f"; linearised at q = {f(r['operating_point_q'])} at rest. "
              f"Spectral radius **{r['spectral_radius']:.6f}**: the loop is "
              f"**{'stable' if r['stable'] else 'UNSTABLE'}**"
              + (f", settling (2 %) in {f(r['settling_time_s'])} s." if r["stable"] else "."), "",
@@ -309,10 +332,11 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
     lines += ["", "| loop | gain margin | phase margin | stability margin |", "|---|---|---|---|"]
     for m in r["margins"]:
         gm = "∞" if m["gain_margin"] is None else f"{m['gain_margin']:.3g} ({m['gain_margin_db']:.1f} dB)"
-        lines.append(f"| L{m['axis']} | {gm} | {f(m['phase_margin_deg'], 3)}° | {f(m['stability_margin'], 3)} |")
+        pm = "none (no gain crossover)" if m["phase_margin_deg"] is None else f"{f(m['phase_margin_deg'], 3)}°"
+        lines.append(f"| L{m['axis']} | {gm} | {pm} | {f(m['stability_margin'], 3)} |")
     ng = r["noise_gains"]
-    lines += ["", f"Sensor noise σ_q = {ng['sigma_q']}, σ_q̇ = {ng['sigma_qd']} (white, per tick): "
-              + (f"torque RMS {[f(v) for v in ng['torque_rms']]}, task error RMS {[f(v) for v in ng['error_rms_m']]} m."
+    lines += ["", f"Sensor noise σ_q = {f(ng['sigma_q'])}, σ_q̇ = {f(ng['sigma_qd'])} (white, per tick): "
+              + (f"torque RMS {f(ng['torque_rms'])}, task error RMS {f(ng['error_rms_m'])} m."
                  if ng.get("stable") else "no stationary value (the loop is unstable).")]
     if "paper_condition" in r:
         pc = r["paper_condition"]
@@ -320,14 +344,14 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
         lines += ["", "## MTJ", "",
                   f"Largest stable constant k at these gains and Δt: **k_boundary = {r['k_boundary']:.6f}** "
                   f"(the scenario's regulating factor linearised at e = 0 is k = {r['k']:g}).",
-                  f"The paper's sufficient condition {pc['statement']}: value {[f(v) for v in pc['value']]}, "
+                  f"The paper's sufficient condition {pc['statement']}: value {f(pc['value'])}, "
                   f"{'holds' if pc['holds'] else 'does not hold'}; "
                   + ("and the sampled loop is stable." if r["stable"] else
                      "**yet the sampled loop is unstable: the condition does not guarantee stability**."),
                   "", "With k = 1 the law is a discrete integrator of the PD force, F_n = Σ (Kp e + Kd ė): in "
                   "classical terms a PID on the task error with K_P ≈ Kd/Δt + Kp/2 = "
-                  f"{[f(v) for v in eq['proportional']]}, K_I = Kp/Δt = {[f(v) for v in eq['integral']]} and only "
-                  f"K_D ≈ Kd/2 = {[f(v) for v in eq['derivative']]} of damping, which the hold's half-tick lag "
+                  f"{f(eq['proportional'])}, K_I = Kp/Δt = {f(eq['integral'])} and only "
+                  f"K_D ≈ Kd/2 = {f(eq['derivative'])} of damping, which the hold's half-tick lag "
                   "eats: hence ρ ≈ 1 + Δt·Kp/(2Kd) on a pure mass."]
     if "checks" in r:
         c = r["checks"]
@@ -341,9 +365,9 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
         if "skipped" in n:
             lines.append(f"- Noise: {n['skipped']}.")
         else:
-            lines.append(f"- Noise (30 s at rest): torque RMS measured {[f(v) for v in n['measured_torque_rms']]} "
-                         f"against predicted {[f(v) for v in n['predicted_torque_rms']]}: difference "
-                         f"{[f(v, 2) for v in n['relative_difference']]} "
+            lines.append(f"- Noise (30 s at rest): torque RMS measured {f(n['measured_torque_rms'])} "
+                         f"against predicted {f(n['predicted_torque_rms'])}: difference "
+                         f"{f(n['relative_difference'], 2)} "
                          f"({'within' if n['within_15_percent'] else 'NOT within'} 15 %).")
         plots = [*plots, "check_perturbation.png"]
     lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots]

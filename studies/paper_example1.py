@@ -23,7 +23,7 @@ import scenarios
 from controller import analysis as an
 from cosim.execute import run
 from cosim.plan import load_scenario, make_plan, plant_spec
-from cosim.report import markdown_to_html, mm, save_figure
+from cosim.report import markdown_to_html, md_row, mm, save_figure
 from cosim.results import read_ticks
 from studies.analyze import linear_law, linearise, operating_point
 from studies.paper_cases import CASES
@@ -205,6 +205,10 @@ def _why(claim: dict, r: dict) -> str:
 
     parts = []
     cid = claim["id"]
+    upper = {"fig2": 2.0, "fig4": 8.0}.get(cid)
+    if upper is not None and claim.get("measured") is not None and claim["measured"] > upper:
+        parts.append(f"the ratio is above the claim's range ({claim['measured']:.3g} > {upper:g}): TJ does worse "
+                     "than in the paper, not MTJ better")
     if cid in ("fig2", "fig3", "fig4", "fig4_mb2"):
         fig = "fig4" if cid == "fig4_mb2" else cid
         mtj_lin = lin.get(fig, {}).get("mtj", {})
@@ -231,12 +235,17 @@ def _why(claim: dict, r: dict) -> str:
                          f"{mm(th['e_max=1']['rms_error_steady_m'])} mm")
     elif cid.startswith("energy_"):
         law = cid.split("_", 1)[1]
-        rate = r["fig4"][law]["energy_J"] / max(r["fig4"][law]["sim_s"], 1e-9)
-        parts.append(f"the integral grows with the duration ({rate:.2f} J/s here, over {r['duration_s']:g} s): "
-                     f"{PAPER_ENERGY_J[law]:g} J would take {PAPER_ENERGY_J[law] / rate:.1f} s"
-                     if rate > 0 else "no energy was spent")
-        if law in ("tj", "mtj"):
-            parts.append("and an unstable loop's energy is set by how far its oscillation has grown")
+        s = r["fig4"][law]
+        rate = s["energy_J"] / max(s["sim_s"], 1e-9)
+        paper = PAPER_ENERGY_J[law]
+        if rate <= 0:
+            parts.append("no energy was spent")
+        elif s["energy_J"] > 10 * paper:
+            parts.append(f"{s['energy_J']:.3g} J over {s['sim_s']:g} s is the energy of a loop that does not settle: "
+                         "it is set by how far its oscillation grew, not by the duration")
+        else:
+            parts.append(f"the integral grows with the duration ({rate:.2f} J/s here): {paper:g} J is reached "
+                         f"after {paper / rate:.1f} s, the run lasted {s['sim_s']:g} s")
     return "; ".join(parts)
 
 
@@ -280,13 +289,17 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
         omega = {"fig2": 0.05, "fig3": 2.0, "fig4": 1.0}[fig]
         f.suptitle(f"{fig.replace('fig', 'Fig. ')}: tracking errors, ω = {omega:g} rad/s")
         plots.append((save_figure(f, out / f"{fig}_errors.png", dpi=100), f"{fig} errors"))
+    plots.append((_error_norms(out, r), "Fig. 4 error norms, one scale"))
     cols = list(CASES["fig4"])
-    f, axes = plt.subplots(1, len(cols), sharey=True, figsize=(3.2 * len(cols), 3), squeeze=False)
+    # each law on its own scale (one unstable law would flatten the others); a clipped command is marked
+    f, axes = plt.subplots(1, len(cols), figsize=(3.2 * len(cols), 3), squeeze=False)
     for j, law in enumerate(cols):
         t = read_ticks(out / "runs" / "fig4" / law / "ticks.csv")
         for i in (1, 2):
             axes[0][j].plot(t["t"], t[f"tau[{i}]"], lw=0.8, label=f"τ{i}")
-        axes[0][j].set_title(LABELS[law])
+        clipped = r["fig4"][law].get("cmd_clipped_ticks", 0)
+        axes[0][j].set_title(LABELS[law] + (f"\n(command clipped in {clipped} ticks)" if clipped else ""),
+                             fontsize=9)
         axes[0][j].set_xlabel("t / s")
         axes[0][j].grid(alpha=0.3)
     axes[0][0].set_ylabel("τ / N·m")
@@ -305,6 +318,22 @@ def _figures(out: Path, r: dict) -> list[tuple[str, str]]:
     return plots
 
 
+def _error_norms(out: Path, r: dict) -> str:
+    """|e| of every Fig. 4 law on one log scale: the comparison the per-law panels cannot show."""
+    f, ax = plt.subplots(figsize=(7, 3.2))
+    for law in CASES["fig4"]:
+        t = read_ticks(out / "runs" / "fig4" / law / "ticks.csv")
+        norm = np.hypot(t["e[1]"], t["e[2]"])
+        label = LABELS[law] + ("" if completed(r["fig4"][law]) else " (did not complete)")
+        ax.semilogy(t["t"], np.maximum(norm, 1e-9), lw=1, label=label)
+    ax.set_xlabel("t / s")
+    ax.set_ylabel("|e| / m")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title("Fig. 4: task-space error norm of each law, one (log) scale")
+    return save_figure(f, out / "fig4_error_norms.png", dpi=100)
+
+
 def _fmt(v, unit: str = "") -> str:
     if v is None:
         return "–"
@@ -317,10 +346,10 @@ def claims_table(claims_list: list[dict]) -> list[str]:
     lines = ["| paper | measured | holds |", "|---|---|---|"]
     for c in claims_list:
         if c.get("incomplete"):
-            lines.append(f"| {c['statement']} | – ({c['incomplete']}) | not measured |")
+            lines.append(md_row([c["statement"], f"– ({c['incomplete']})", "not measured"]))
             continue
-        lines.append(f"| {c['statement']} | {_fmt(c['measured'])} {c['unit']} ({c['criterion']}) | "
-                     f"{'yes' if c['holds'] else '**no**'} |")
+        lines.append(md_row([c["statement"], f"{_fmt(c['measured'])} {c['unit']} ({c['criterion']})",
+                             "yes" if c["holds"] else "**no**"]))
     return lines
 
 

@@ -25,6 +25,15 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
         time.sleep(0.05)
 
 
+def _staged(out, *parts) -> list:
+    """Where a run writes while it runs: its staging folder beside `out` (cosim.outdir)."""
+    return [p.joinpath(*parts) for p in out.parent.glob(f".mtjsim-staging-{out.name}-*")]
+
+
+def _grown(out, size: int, *parts) -> bool:
+    return any(p.exists() and p.stat().st_size > size for p in _staged(out, *parts))
+
+
 def _finish(proc: subprocess.Popen, sig: int, nodes: list[int]) -> str:
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
@@ -45,8 +54,7 @@ def test_ctrl_c_before_the_first_tick(tmp_path):
 def test_sigterm_to_the_runner_writes_the_partial_summary(tmp_path):
     proc = _start("run", "example1", "--out", str(tmp_path), "--set", "bus.interface=udp_multicast",
                   "--set", "timing.duration=300")
-    plant_log = tmp_path / "nodes" / "plant_ticks.csv"
-    _wait_for(lambda: plant_log.exists() and plant_log.stat().st_size > 20_000)  # well into the run
+    _wait_for(lambda: _grown(tmp_path, 20_000, "nodes", "plant_ticks.csv"))  # well into the run
     nodes = _children(proc.pid)
     _finish(proc, signal.SIGTERM, nodes)
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -58,8 +66,11 @@ def test_sigterm_to_the_runner_writes_the_partial_summary(tmp_path):
 
 def test_ctrl_c_stops_a_study_and_it_counts_nothing(tmp_path):
     proc = _start("paper", "example1", "--quick", "--out", str(tmp_path), "--interface", "udp_multicast")
-    first = tmp_path / "runs" / "fig2" / "tj" / "nodes" / "plant_ticks.csv"
-    _wait_for(lambda: first.exists() and first.stat().st_size > 5_000)
+    def first_case_running() -> bool:  # the study's staging folder, and in it the first case's
+        return any(_grown(study / "runs" / "fig2" / "tj", 5_000, "nodes", "plant_ticks.csv")
+                   for study in _staged(tmp_path))
+
+    _wait_for(first_case_running)
     nodes = _children(proc.pid)
     _finish(proc, signal.SIGINT, nodes)
     assert not (tmp_path / "example1.md").exists() and not (tmp_path / "example1.json").exists()
