@@ -17,6 +17,8 @@ import can
 import numpy as np
 
 from bridge import dbc
+from bridge.costs import Costs
+from bridge.packing import CompiledMessage
 from bridge.protection import FrameProtection, make_protection
 
 
@@ -49,6 +51,7 @@ class Codec:
     def __init__(self, layout: dbc.Layout, text: str, protection: FrameProtection | None = None):
         self.layout = layout
         self.protection = protection or make_protection()
+        self.costs = Costs()  # a node shares its link's (bridge.costs)
         self.text = text
         self.db = dbc.load(text)
         get = self.db.get_message_by_frame_id
@@ -74,14 +77,30 @@ class Codec:
         self.tau_limit = np.array([(2 ** (dbc.TAU_BITS - 1) - 1) * layout.tau_scale(i) for i in range(layout.nv)])
         self._tau_limits = self.tau_limit.tolist()
         self._fd = layout.fd
+        # compiled once: the messages' packing (cantools' semantics) and each coordinate's quantiser
+        self._compiled = {m.frame_id: CompiledMessage(m) for m in self.db.messages}
+        sensor_c = [self._compiled[m.frame_id] for m in self.sensor_msgs]
+        command_c = [self._compiled[m.frame_id] for m in self.command_msgs]
+        self._q_quant = [None] * layout.nq
+        self._qd_quant = [None] * layout.nv
+        for c, signals in zip(sensor_c, self._sensor_signals, strict=True):
+            for name, group, i in signals:
+                (self._q_quant if group == "q" else self._qd_quant)[i] = c.quantiser(name)
+        self._tau_quant = [None] * layout.nv
+        for c, signals in zip(command_c, self._command_signals, strict=True):
+            for name, i in signals:
+                self._tau_quant[i] = c.quantiser(name)
 
     # -- sending ----------------------------------------------------------------------------------
 
     def _frame(self, message, values: dict, counter: int, e2e: bool = True) -> can.Message:
         values["E2E_CRC"] = 0
         values["E2E_Counter"] = 0
-        payload = message.encode(values, strict=True)
+        t = time.perf_counter()
+        payload = self._compiled[message.frame_id].encode(values)
+        t = self.costs.add("codec", t)
         data = self.protection.protect(message.frame_id, payload, counter) if e2e else payload
+        self.costs.add("protection", t)
         return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=self._fd,
                            bitrate_switch=self._fd)
 
@@ -132,32 +151,31 @@ class Codec:
         kind = self._kinds.get(msg.arbitration_id)
         if kind is None:
             return None
-        message = self.db.get_message_by_frame_id(msg.arbitration_id)
-        values = message.decode(bytes(msg.data), decode_choices=False)
+        t = time.perf_counter()
+        values = self._compiled[msg.arbitration_id].decode(bytes(msg.data))
+        self.costs.add("codec", t)
         return Decoded(kind[0], kind[1], self.protection.counter(msg.data), values, msg.timestamp or time.time())
 
     def sensor_values(self, frames: list[Decoded]) -> tuple[np.ndarray, np.ndarray]:
         q, qd = np.zeros(self.layout.nq), np.zeros(self.layout.nv)
         for f in frames:
-            for i in self.layout.sensor_frames[f.index]:
-                if i < self.layout.nq:
-                    q[i] = f.values[f"q{i + 1}"]
-                if i < self.layout.nv:
-                    qd[i] = f.values[f"qd{i + 1}"]
+            for name, group, i in self._sensor_signals[f.index]:
+                (q if group == "q" else qd)[i] = f.values[name]
         return q, qd
 
     def command_values(self, frames: list[Decoded]) -> np.ndarray:
         tau = np.zeros(self.layout.nv)
         for f in frames:
-            for i in self.layout.command_frames[f.index]:
-                tau[i] = f.values[f"tau{i + 1}"]
+            for name, i in self._command_signals[f.index]:
+                tau[i] = f.values[name]
         return tau
 
     # -- the channel without a bus ------------------------------------------------------------------
 
     def quantise_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        frames = [self.decode(m) for m in self.sensors(0, q, qd, e2e=False)]
-        return self.sensor_values(frames)
+        """The readings as the controller decodes them from the frames (an encode and a decode each)."""
+        return (np.array([f(v) for f, v in zip(self._q_quant, q.tolist(), strict=True)]),
+                np.array([f(v) for f, v in zip(self._qd_quant, qd.tolist(), strict=True)]))
 
     def quantise_commands(self, tau: np.ndarray) -> np.ndarray:
-        return self.command_values([self.decode(m) for m in self.commands(0, tau, e2e=False)])
+        return np.array([f(v) for f, v in zip(self._tau_quant, tau.tolist(), strict=True)])

@@ -35,6 +35,17 @@ def saturate(tau: np.ndarray, tau_max: np.ndarray) -> np.ndarray:
     return np.clip(tau, -tau_max, tau_max)
 
 
+class Saturation:
+    """``saturate`` at fixed limits, decided once: no limit on any input costs nothing per tick."""
+
+    def __init__(self, tau_max: np.ndarray):
+        self.tau_max = np.asarray(tau_max, dtype=float)
+        self.limited = bool(np.isfinite(self.tau_max).any())
+
+    def __call__(self, tau: np.ndarray) -> np.ndarray:
+        return saturate(tau, self.tau_max) if self.limited else tau
+
+
 @dataclass(frozen=True)
 class FrameFaultRates:
     """Probabilities per frame sent: flip one bit, drop it, send it twice, or send an old copy again."""

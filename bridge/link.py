@@ -62,6 +62,7 @@ class Link:
         self.accept_ids = accept_ids
         self.faults = faults or FrameFaults(FrameFaultRates(), 0)
         self.monitor = codec.protection.supervisor()
+        self.costs = codec.costs
         self.records = records or FrameRecords()
         self.tx = 0
         self.rx = 0
@@ -83,12 +84,16 @@ class Link:
         if inject:
             messages = self.faults.apply(messages)
             damaged = self.faults.last_damaged
+        costs = self.costs
         for m in messages:
             # stamped before sending: a frame this one causes (the peer's answer) is stamped after it
+            t = time.perf_counter()
             self.records.add(m, tx=True, timestamp=time.time())
             if self.watch_twins:
                 self._sent_recently.append((m.arbitration_id, bytes(m.data)))
+            t = costs.add("record", t)
             self.bus.send(m)
+            costs.add("send", t)
         self.tx += len(messages)
         if retransmission:
             self.retransmitted += len(messages)
@@ -96,9 +101,12 @@ class Link:
 
     def receive(self, timeout: float) -> Decoded | None:
         """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped."""
+        costs = self.costs
         deadline = time.perf_counter() + timeout
         while True:
-            msg = self.bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
+            t = time.perf_counter()
+            msg = self.bus.recv(timeout=max(0.0, deadline - t))
+            t = costs.add("receive", t)  # the wait for the peer included
             if msg is None:
                 return None
             ident = msg.arbitration_id
@@ -111,12 +119,15 @@ class Link:
             self.last_rx_time = time.perf_counter()
             data = bytes(msg.data)
             self.records.add(msg, tx=False, timestamp=msg.timestamp or time.time())
+            t = costs.add("record", t)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
                 decoded = self.codec.decode(msg)
                 return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
                                                             decoded.values, decoded.timestamp, repeat=True)
-            if self.monitor.check(ident, data):
+            ok = self.monitor.check(ident, data)
+            costs.add("protection", t)
+            if ok:
                 self._last_accepted[ident] = data
                 return self.codec.decode(msg)
 

@@ -12,6 +12,7 @@ the end on the bus, flushes the logs and writes its figures. The ending is ``don
 from __future__ import annotations
 
 import contextlib
+import resource
 import time
 from abc import ABC, abstractmethod
 from pathlib import Path
@@ -101,7 +102,9 @@ class NodeShell(ABC):
     # -- logs -------------------------------------------------------------------------------------
 
     def record(self, row: int, **values) -> None:
+        t = time.perf_counter()
         self.log.record(row, **values)
+        self.link.costs.add("record", t)
         if row % FLUSH_EVERY == FLUSH_EVERY - 1:
             self.log.flush()
             self.link.records.flush()
@@ -117,7 +120,9 @@ class NodeShell(ABC):
         return self.log.rows
 
     def figures(self) -> dict:
-        return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name}
+        return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
+                "cost_us_per_tick": self.link.costs.per_tick_us(self.log.rows),
+                "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}
 
     def run(self) -> tuple[str, dict]:
         """Runs the node to its end (or until stopped) and writes its logs; returns (ending, figures)."""

@@ -20,6 +20,7 @@ mtjsim --help >/dev/null
 mtjsim scenarios >&2
 mtjsim run example1 --set timing.duration=2 --out "$work/out/run" >&2
 mtjsim paper example1 --quick --out "$work/out/paper" >&2
+python "$root/bench/__main__.py" --quick --json "$work/out/bench.json" >&2  # figures only: fails only on an error
 MTJSIM_TEST_INSTALLED=1 python -m pytest --import-mode=importlib -p no:cacheprovider --rootdir "$root" \
   -c "$root/pyproject.toml" "$root/tests" "$@" >&2
 echo "$work/venv/bin/python"

@@ -74,7 +74,7 @@ class ModifiedTransposeJacobian(ControlLaw):
 
     def __init__(self, model, config):
         super().__init__(model, config)
-        o = config.options
+        o = self.config.options
         if o.k_mode not in K_MODES:
             raise ConfigError("controller.k_mode", f"unknown k_mode {o.k_mode!r}; valid: {', '.join(K_MODES)}")
         if o.mtj_memory not in MEMORY_MODES:

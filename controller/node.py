@@ -123,8 +123,10 @@ class ControllerNode(NodeShell):
         if n == self.cfg.kill_at:
             os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
+        t = time.perf_counter()
         ref = self.trajectory.sample(n * self.cfg.dt)
         out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
+        self.link.costs.add("law", t)
         self.last_tick = n
         if not np.all(np.isfinite(out.tau)):
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts

@@ -70,8 +70,13 @@ class RobotModel:
         m, d, rows = self.model, self.data, list(self.task_axes)
         d.qpos[:] = q
         d.qvel[:] = qd
-        mujoco.mj_fwdPosition(m, d)  # kinematics, centres of mass, composite inertia (qM)
-        mujoco.mj_fwdVelocity(m, d)  # body velocities, qfrc_bias = C(q, q̇) (+ gravity, if the model has it)
+        if dynamics:
+            mujoco.mj_fwdPosition(m, d)  # kinematics, centres of mass, composite inertia (qM)
+            mujoco.mj_fwdVelocity(m, d)  # body velocities, qfrc_bias = C(q, q̇) (+ gravity, if the model has it)
+        else:  # only what J and J̇q̇ need: poses, centres of mass and the bodies' velocities
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
         mujoco.mj_jacSite(m, d, self._jacp, None, self.site_id)
         mujoco.mj_jacDot(m, d, self._jdot, None, d.site_xpos[self.site_id], m.site_bodyid[self.site_id])
         J = self._jacp[rows].copy()

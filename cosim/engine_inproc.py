@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 from bridge.hold import CommandHold
-from bridge.impairments import saturate
+from bridge.impairments import Saturation
 from cosim.plan import RunPlan
 from cosim.results import TickLog
 from plant_fmu.stepper import FmuStepper, PlantError
@@ -37,7 +37,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     law, trajectory = plan.controller()
     codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec()
     noise = plan.sensor_noise()
-    tau_max = np.array(s.actuators.tau_max)
+    saturate = Saturation(np.array(s.actuators.tau_max))
     dt = s.timing.dt
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
@@ -71,7 +71,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                 in_transit.append(fresh)
                 fresh = in_transit.popleft() if len(in_transit) > s.timing.delay_ticks else None
                 tau_cmd, age = hold.update(n, fresh)
-                tau = saturate(tau_cmd, tau_max)
+                tau = saturate(tau_cmd)
                 log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
                            cmd_age=age)
                 figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned

@@ -45,7 +45,7 @@ from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
 from bridge.e2e import counter_for, counter_recent, tick_of
 from bridge.hold import CommandHold
-from bridge.impairments import SensorNoise, saturate
+from bridge.impairments import Saturation, SensorNoise
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
@@ -91,6 +91,7 @@ class PlantNode(NodeShell):
         self.final_qd: np.ndarray | None = None
         self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed)
         self.hold = CommandHold(nv, cfg.watchdog_ticks)
+        self.saturate = Saturation(cfg.tau_max)
         self.pending: dict[int, dict[int, Decoded]] = {}  # command counter -> frames by index
         self.newest_cmd = np.zeros(nv)
         self.newest_cmd_tick = -1  # the sensor tick the newest complete command set answers
@@ -236,14 +237,16 @@ class PlantNode(NodeShell):
                     fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
                 tau_cmd, age = self.hold.update(n, fresh)
                 self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
-                tau = saturate(tau_cmd, cfg.tau_max)
+                tau = self.saturate(tau_cmd)
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
                             cmd_age=age, cmd_tick=self.newest_cmd_tick)
                 if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
+                t = time.perf_counter()
                 plant.set_inputs(tau=tau)
                 plant.do_step(n)
                 out = plant.outputs()
+                self.link.costs.add("fmu", t)
             self.final_qd = out["qd"]
         except PlantError as exc:
             self.fault = NodeFault.PLANT_ERROR

@@ -188,3 +188,44 @@ def test_non_local_multicast_is_refused():
 def test_missing_socketcan_interface_says_how_to_create_it():
     with pytest.raises(busmod.BusError, match="ip link add vcan9 type vcan"):
         busmod.open_bus(busmod.BusConfig(interface="socketcan", channel="vcan9"))
+
+
+def test_compiled_packing_is_cantools_frame_for_frame():
+    """bridge.packing against cantools itself: every message, values inside, at and beyond the limits."""
+    import cantools.database
+
+    from bridge.packing import CompiledMessage
+
+    rng = np.random.default_rng(12)
+    for fd in (False, True):
+        layout = Layout(5, 4, fd, (10.0, 250.0, 1000.0, 0.5))
+        db = cantools.database.load_string(dbc_text(layout, ["rad"] * 5, ["rad/s"] * 4, ["N.m"] * 4), "dbc",
+                                           strict=True)
+        for message in db.messages:
+            compiled = CompiledMessage(message)
+            for trial in range(300):
+                values = {}
+                for s in message.signals:
+                    lo, hi = s.minimum, s.maximum
+                    pick = trial % 5
+                    if pick == 0:
+                        v = rng.uniform(lo, hi)
+                    elif pick == 1:
+                        v = lo if rng.random() < 0.5 else hi
+                    elif pick == 2:  # within cantools' tolerance of a millionth of a step
+                        v = hi + abs(s.conversion.scale) * 5e-7
+                    else:
+                        v = rng.uniform(lo, hi) if rng.random() < 0.7 else (hi + (hi - lo) * rng.uniform(1e-9, 0.1))
+                    values[s.name] = round(v) if s.conversion.scale == 1 and s.conversion.offset == 0 else v
+                try:
+                    expected = message.encode(values, strict=True)
+                except cantools.database.EncodeError:
+                    with pytest.raises(cantools.database.EncodeError):
+                        compiled.encode(values)
+                    continue
+                data = compiled.encode(values)
+                assert data == expected, (message.name, values)
+                assert compiled.decode(data) == message.decode(data, decode_choices=False)
+                for s in message.signals:  # an encode and a decode, without the frame
+                    assert compiled.quantiser(s.name)(values[s.name]) == message.decode(data, decode_choices=False)[
+                        s.name]

@@ -1,0 +1,224 @@
+"""``python -m bench [--quick] [--json FILE]``: mtjsim's figures, each ratio measured side by side in one run.
+
+Prints a table and writes the figures as JSON. Nothing here asserts a speed: ``--quick`` (CI) fails only
+if the program errors. Sections:
+
+- ``loop``: real-time factor of the in-process engine and of the lockstep co-simulation over
+  udp_multicast (as ``mtjsim run`` does it: two processes, each recording its frames) and virtual, the
+  runs interleaved, medians (``realtime_factor_inproc_2link``, ``realtime_factor_bus_2link``,
+  ``bus_over_inproc_2link``);
+- ``per_tick``: where each node's tick goes, from the nodes' own counters (``cost_us_per_tick``);
+- ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop;
+- ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency;
+- ``bus_load``: bits per tick on the bus per frame format (classical, FD) against the unstuffed minimum
+  of the same frames and the bare signal bits;
+- ``rss``: peak resident memory of each node and of the runner;
+- ``controller_cost``: µs per tick of TJ and MTJ on generated planar N-link chains (N = 2 … 64), with
+  the fitted growth exponent beside the paper's Table I (3N² multiplications for both).
+
+Runs from the checkout (``python -m bench``) or anywhere (``python path/to/bench/__main__.py``); it
+imports only the installed mtjsim packages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.execute import run
+from cosim.plan import load_scenario, make_plan
+
+SCENARIO = "example1"
+
+
+def _run(out: Path, *sets: str) -> dict:
+    r = run(make_plan(load_scenario(SCENARIO, list(sets))), out, plots=False)
+    if not r.ok:
+        raise RuntimeError(f"bench run failed: {r.failure}")
+    return r.summary
+
+
+def loop(tmp: Path, ticks: int, repeat: int) -> dict:
+    walls: dict[str, list[float]] = {"inproc": [], "udp_multicast": [], "virtual": []}
+    costs: dict[str, dict] = {}
+    duration = f"timing.duration={ticks * 0.01}"
+    for r in range(repeat):
+        for kind in walls:
+            sets = ["engine=inproc"] if kind == "inproc" else [f"bus.interface={kind}"]
+            s = _run(tmp / f"loop-{kind}-{r}", *sets, duration)
+            walls[kind].append(s["wall_s"])
+            if kind == "udp_multicast":
+                costs = {n: s[n]["cost_us_per_tick"] for n in ("plant", "controller")}
+                costs["rss_kb"] = {n: s[n]["max_rss_kb"] for n in ("plant", "controller")}
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    sim = ticks * 0.01
+    return {"ticks": ticks, "repeat": repeat,
+            "realtime_factor_inproc_2link": sim / med["inproc"],
+            "realtime_factor_bus_2link": sim / med["udp_multicast"],
+            "realtime_factor_virtual_2link": sim / med["virtual"],
+            "bus_over_inproc_2link": med["udp_multicast"] / med["inproc"],
+            "us_per_tick": {k: v / ticks * 1e6 for k, v in med.items()},
+            "per_tick": {k: v for k, v in costs.items() if k != "rss_kb"}, "rss_kb": costs.get("rss_kb", {})}
+
+
+def around_loop(tmp: Path, ticks: int) -> dict:
+    """A whole `mtjsim run` as a subprocess, minus the tick loop it reports."""
+    out = {}
+    for label, sets in (("inproc", ["--set", "engine=inproc"]), ("bus", ["--set", "bus.interface=udp_multicast"])):
+        for plots in (False, True):
+            folder = tmp / f"around-{label}-{plots}"
+            argv = [sys.executable, "-m", "mtjsim", "run", SCENARIO, *sets, "--set", f"timing.duration={ticks * 0.01}",
+                    "--out", str(folder), *([] if plots else ["--no-plots"])]
+            env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+            t0 = time.perf_counter()
+            subprocess.run(argv, check=True, capture_output=True, env=env)
+            total = time.perf_counter() - t0
+            s = json.loads((folder / "summary.json").read_text())
+            out[f"around_loop_s_{label}{'_plots' if plots else ''}"] = total - s["wall_s"]
+            out[f"total_s_{label}{'_plots' if plots else ''}"] = total
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    out["runner_peak_rss_kb_any_child"] = children
+    return out
+
+
+def _spin() -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+
+
+def realtime(tmp: Path, ticks: int) -> dict:
+    out = {}
+    for label in ("idle", "one_core_loaded"):
+        spinner = _spin() if label != "idle" else None
+        try:
+            s = run(make_plan(load_scenario(SCENARIO, ["bus.interface=udp_multicast", "timing.mode=realtime",
+                                                       f"timing.duration={ticks * 0.01}"])),
+                    tmp / f"rt-{label}", plots=False).summary
+        finally:
+            if spinner is not None:
+                spinner.kill()
+                spinner.wait()
+        t = s["timing"]
+        out[label] = {"ticks": s["ticks"], "tick_jitter_p50_ms": t["plant_tick_lateness_us"].get("p50", math.nan) / 1e3,
+                      "tick_jitter_p99_ms": t["plant_tick_lateness_us"].get("p99", math.nan) / 1e3,
+                      "tick_jitter_max_ms": t["plant_tick_lateness_us"].get("max", math.nan) / 1e3,
+                      "deadline_misses": s["deadline_misses"], "late_commands": s.get("late_commands", 0),
+                      "latency_p50_ms": t["latency_us"].get("p50", math.nan) / 1e3,
+                      "latency_p99_ms": t["latency_us"].get("p99", math.nan) / 1e3, "degraded": s["degraded"]}
+    return out
+
+
+def bus_load(tmp: Path) -> dict:
+    from bridge.framelog import merge, read_records
+    from bridge.recorder import frame_bits
+
+    out = {}
+    for fd in (False, True):
+        s = _run(tmp / f"load-{fd}", "bus.interface=virtual", "timing.duration=1", f"bus.fd={str(fd).lower()}")
+        recs = merge({n: read_records(tmp / f"load-{fd}" / "nodes" / f"{n}_frames.bin")
+                      for n in ("plant", "controller")}).frames
+        ticks = s["ticks"]
+        bits = sum(frame_bits(r.message()) for r in recs) / ticks
+        unstuffed = sum((47 if not r.is_fd else 67) + 8 * len(r.data) for r in recs) / ticks
+        out["fd" if fd else "classical"] = {"bus_load": s["bus_load"], "bits_per_tick": bits,
+                                            "unstuffed_bits_per_tick": unstuffed, "frames_per_tick": len(recs) / ticks}
+    # the bare signals of one tick: SYNC's 32-bit tick, q (28 bit) and qd (20 bit) of 2 joints, 2 torques of 24
+    out["signal_bits_per_tick"] = 32 + 2 * (28 + 20) + 2 * 24
+    return out
+
+
+def _chain_xml(n: int) -> str:
+    link = 2.0 / n
+    bodies, close = [], []
+    for i in range(n):
+        bodies.append(f'<body name="l{i}" pos="{0 if i == 0 else link} 0 0"><joint name="j{i}" type="hinge" '
+                      f'axis="0 0 1"/><geom type="capsule" fromto="0 0 0 {link} 0 0" size="0.02" mass="1"/>')
+        close.append("</body>")
+    site = f'<site name="end_effector" pos="{link} 0 0"/>'
+    return (f'<mujoco model="chain{n}"><option gravity="0 0 0"/><worldbody>{"".join(bodies)}{site}'
+            f'{"".join(close)}</worldbody></mujoco>')
+
+
+def controller_cost(tmp: Path, sizes: tuple[int, ...], steps: int) -> dict:
+    from controller.law import LawConfig
+    from controller.laws import make_law
+    from controller.robot_model import RobotModel
+    from controller.trajectory import Hold
+
+    rng = np.random.default_rng(0)
+    us: dict[str, dict[int, float]] = {"tj": {}, "mtj": {}}
+    for n in sizes:
+        path = tmp / f"chain{n}.xml"
+        path.write_text(_chain_xml(n))
+        model = RobotModel(path)
+        ref = Hold((1.0, 0.5)).sample(0.0)
+        states = [(rng.normal(0, 0.3, n), rng.normal(0, 0.5, n)) for _ in range(steps)]
+        for name in us:
+            law = make_law(name, model, LawConfig(kp=np.array([30.0, 30.0]), kd=np.array([60.0, 60.0])))
+            best = math.inf
+            for _ in range(3):
+                memory = law.initial_memory()
+                t0 = time.perf_counter()
+                for q, qd in states:
+                    _, memory = law.compute(0.0, q, qd, ref, memory)
+                best = min(best, (time.perf_counter() - t0) / steps * 1e6)
+            us[name][n] = best
+    exponents = {}
+    for name, by_n in us.items():
+        ns = np.array(sorted(by_n))
+        big = ns[ns >= 8] if np.sum(ns >= 8) >= 2 else ns
+        exponents[name] = float(np.polyfit(np.log(big), np.log([by_n[k] for k in big]), 1)[0])
+    return {"controller_us_per_tick": {k: {str(n): v for n, v in d.items()} for k, d in us.items()},
+            "cost_exponents": exponents,
+            "paper_table_I": {"tj": "3N² multiplications", "mtj": "3N² + 2", "mb": "2N³ + 7N²"},
+            "note": "the 2-D task of a planar chain: J is 2×N, so the law's own arithmetic is O(N); the model "
+                    "evaluation (MuJoCo kinematics) is O(N) too. CT needs a square task (not on these chains)."}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="CI-sized: under a minute, fails only on an error")
+    ap.add_argument("--json", metavar="FILE", help="write the figures here")
+    args = ap.parse_args()
+    q = args.quick
+    figures: dict = {"quick": q, "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    with tempfile.TemporaryDirectory() as name:
+        tmp = Path(name)
+        steps = [("loop", lambda: loop(tmp, 200 if q else 2000, 1 if q else 3)),
+                 ("around_loop", lambda: around_loop(tmp, 100 if q else 1000)),
+                 ("realtime", lambda: realtime(tmp, 200 if q else 6000)),
+                 ("bus_load", lambda: bus_load(tmp)),
+                 ("controller_cost", lambda: controller_cost(tmp, (2, 8) if q else (2, 4, 8, 16, 32, 64),
+                                                             200 if q else 2000))]
+        for key, fn in steps:
+            t0 = time.perf_counter()
+            figures[key] = fn()
+            figures[key]["bench_s"] = time.perf_counter() - t0
+            print(f"{key} ({figures[key]['bench_s']:.1f} s): " + json.dumps(_rounded(figures[key]),
+                                                                             ensure_ascii=False), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
+
+
+def _rounded(v):
+    if isinstance(v, float):
+        return float(f"{v:.4g}")
+    if isinstance(v, dict):
+        return {k: _rounded(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_rounded(x) for x in v]
+    return v
+
+
+if __name__ == "__main__":
+    main()

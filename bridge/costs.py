@@ -1,0 +1,26 @@
+"""Where a node's time goes: wall seconds accumulated per part of its tick (FMU step, codec, frame
+protection, sending, receiving and waiting, recording, the law), reported as µs per tick in the node's
+figures (``cost_us_per_tick``) for ``python -m bench``. Two perf_counter reads per measured part."""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+
+PARTS = ("fmu", "law", "codec", "protection", "send", "receive", "record")
+
+
+class Costs:
+    def __init__(self) -> None:
+        self.seconds: defaultdict[str, float] = defaultdict(float)
+
+    def add(self, part: str, since: float) -> float:
+        """Adds the time since `since` (a perf_counter reading) to `part`; returns now."""
+        now = time.perf_counter()
+        self.seconds[part] += now - since
+        return now
+
+    def per_tick_us(self, ticks: int) -> dict[str, float]:
+        n = max(ticks, 1)
+        return {part: self.seconds[part] / n * 1e6 for part in (*PARTS, *sorted(set(self.seconds) - set(PARTS)))
+                if part in self.seconds}
