@@ -12,7 +12,7 @@ PLANT_STATUS   0x700      PLANT   State (4 bit), Fault (4 bit), Tick (32 bit)
 CTRL_STATUS    0x701      CTRL    State, Fault, Tick
 =============  =========  ======  =====================================================================
 
-Signal names follow DESIGN.md: ``q1…qN``, ``qd1…qdN``, ``tau1…tauN``. The scaling is the channel's
+Signal names follow the contract: ``q1…qN``, ``qd1…qdN``, ``tau1…tauN``. The scaling is the channel's
 quantisation: positions at 1e-6 (a 22-bit-per-turn encoder; ±134 rad or m of range), velocities at
 1e-4 (what differentiating such an encoder over 10 ms resolves; ±52 rad/s or m/s), torques at
 tau_range / (2²³ − 1) (tau_range defaults to twice the actuator limit, or ``bus.tau_range``).

@@ -1,5 +1,5 @@
-"""Recording the bus: a python-can listener that writes every frame (``.blf`` by default, ``.asc``
-selectable, any suffix ``can.Logger`` knows) and counts frames and their bits on the wire.
+"""Bits on the wire: how many bits each frame occupies on the bus (for the bus load). The bus log itself is
+written from the nodes' own records (bridge.framelog).
 
 Bits per frame are counted exactly for classical CAN: the frame's bits from SOF to the end of the
 CRC are built and bit-stuffed (a complement after five equal bits), then the fixed tail (CRC and ACK
@@ -11,10 +11,7 @@ switching the data phase is faster).
 
 from __future__ import annotations
 
-import copy
 import math
-import threading
-from pathlib import Path
 
 import can
 
@@ -67,46 +64,3 @@ def frame_bits(msg: can.Message) -> int:
             body += _bits(byte, 8)
     body += _bits(_crc15(body), 15)
     return _stuffed_length(body) + TAIL_BITS
-
-
-def log_figures(path: Path) -> tuple[int, int]:
-    """(frames, bits on the bus) of a CAN log, read back with can.LogReader."""
-    frames = bits = 0
-    for msg in can.LogReader(str(path)):
-        if msg.is_error_frame:
-            continue
-        frames += 1
-        bits += frame_bits(msg)
-    return frames, bits
-
-
-class Recorder(can.Listener):
-    """Writes every frame to `path` and counts them; the bits are counted afterwards from the log
-    (:func:`log_figures`), off the real-time path."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.writer = can.Logger(str(path))
-        self.frames = 0
-        self._lock = threading.Lock()
-        self.callbacks: list = []  # extra observers: callable(msg), e.g. progress and heartbeats
-        self._stopped = False
-
-    def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_error_frame:
-            return
-        if msg.channel is not None and not isinstance(msg.channel, int):
-            # a channel name (virtual bus, udp group) means nothing to a log's channel number
-            msg = copy.copy(msg)
-            msg.channel = None
-        self.writer.on_message_received(msg)
-        with self._lock:
-            self.frames += 1
-        for callback in self.callbacks:
-            callback(msg)
-
-    def stop(self) -> None:
-        """Closes the log (idempotent: can.Notifier.stop() stops its listeners too)."""
-        if not self._stopped:
-            self._stopped = True
-            self.writer.stop()

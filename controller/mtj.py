@@ -2,7 +2,7 @@
 
     F_n = Kp e_n + Kd ė_n + K_n F_{n−1},   Q_n = J_nᵀ F_n                       (mtj_memory = "force")
 
-F is the task-space force, the paper's Q̂ = J⁻ᵀQ of eq. (3b): storing F itself (DESIGN.md's reading)
+F is the task-space force, the paper's Q̂ = J⁻ᵀQ of eq. (3b): storing F itself (the project's reading)
 is eq. (13)'s h(t) = k Q̂|_{t−Δt} without ever inverting J. K = diag(k_ii) per task axis, by `k_mode`:
 
 - ``exp``    (15b)  k_ii = exp(−(|e_i|/e_max_i + |ė_i|/ė_max_i))

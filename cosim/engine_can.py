@@ -226,7 +226,9 @@ def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: BusWatch, progress
         now = time.monotonic()
         if progress is not None and watch.tick >= 0:
             progress(watch.tick + 1)
-        if watch.tick < 0 and now - t0 > s.timing.startup_timeout + 10.0 and plant.alive() and ctrl.alive():
+        # each node gives up by itself startup_timeout after it is up; starting (imports) can take long on a
+        # busy or emulated machine, so the engine only steps in well after that
+        if watch.tick < 0 and now - t0 > 2 * s.timing.startup_timeout + 30.0 and plant.alive() and ctrl.alive():
             return (f"the nodes did not start within {s.timing.startup_timeout:g} s (heartbeats: plant "
                     f"{watch.states['plant'].name}, controller {watch.states['controller'].name})")
         if not ctrl.alive() and plant.alive() and not ctrl.ok():

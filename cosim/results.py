@@ -21,7 +21,7 @@ BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline
 
 
 class TickLog(ColumnLog):
-    """The run's ticks.csv columns (DESIGN.md's contract), one row per tick."""
+    """The run's ticks.csv columns (the contract in docs/architecture.md), one row per tick."""
 
     def __init__(self, ticks: int, nq: int, nv: int, ntask: int, dt: float):
         super().__init__(ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "x": ntask, "x_des": ntask,
@@ -57,7 +57,7 @@ def read_ticks(path: Path) -> dict[str, np.ndarray]:
 
 def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial: bool = False,
               has_k: bool = False, bus: dict[str, float] | None = None, extra: dict | None = None) -> dict:
-    """summary.json: the contract keys (DESIGN.md) and a few more."""
+    """summary.json: the contract keys (docs/architecture.md) and a few more."""
     n, d = log.rows, log.data
     t = d["t"][:n]
     err = np.linalg.norm(d["e"][:n], axis=1)

@@ -35,7 +35,7 @@ from __future__ import annotations
 import os
 import signal
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +72,6 @@ class PlantNodeConfig:
     startup_timeout: float = 60.0
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
     out: Path | None = None
-    figures: dict = field(default_factory=dict)
 
 
 class LivenessError(RuntimeError):

@@ -44,3 +44,13 @@ def user_env(**extra: str) -> dict:
     environ = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     environ.update(extra)
     return environ
+
+
+def resent(frames: list[tuple[int, bytes]]) -> list[bool]:
+    """For each (ID, bytes) of a bus log: is it a copy of the frame before it on its ID (a retransmission)?"""
+    last: dict[int, bytes] = {}
+    out = []
+    for ident, data in frames:
+        out.append(last.get(ident) == data)
+        last[ident] = data
+    return out

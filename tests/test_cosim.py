@@ -14,7 +14,7 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, run, run_case, user_env
+from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
 
 from cosim.errors import RunFailed
 from cosim.plan import load_scenario
@@ -52,6 +52,9 @@ def test_can_log_reads_back_and_decodes_with_the_exported_dbc(tmp_path):
     db = cantools.database.load_string(dbc, "dbc", strict=True)
     frames = list(can.LogReader(str(tmp_path / "bus.blf")))
     assert len(frames) == summary["frames_logged"]
+    again = resent([(f.arbitration_id, bytes(f.data)) for f in frames])
+    assert sum(again) == summary["frames_retransmitted"]  # a slow peer's tick sent again (lockstep recovery)
+    frames = [f for f, a in zip(frames, again, strict=True) if not a]
     ticks = [db.decode_message(f.arbitration_id, f.data)["Tick"] for f in frames if f.arbitration_id == 0x080]
     assert ticks == list(range(200))
     taus = [db.decode_message(f.arbitration_id, f.data) for f in frames if f.arbitration_id == 0x201]

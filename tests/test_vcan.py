@@ -20,7 +20,7 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, run, run_case, user_env
+from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
 
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
@@ -120,9 +120,12 @@ def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0,
                          check=True, env=user_env()).stdout
     db = cantools.database.load_string(dbc, "dbc", strict=True)
     decoded = [db.decode_message(fid, data) for fid, data in frames]
-    ticks = [d["Tick"] for (fid, _), d in zip(frames, decoded, strict=True) if fid == 0x080]
+    # one SYNC per tick, besides the copies a node sent again (lockstep recovery, counted)
+    firsts = [(fid, d) for (fid, data), d, again in zip(frames, decoded, resent(frames), strict=True) if not again]
+    assert len(frames) - len(firsts) == summary["frames_retransmitted"]
+    ticks = [d["Tick"] for fid, d in firsts if fid == 0x080]
     assert ticks == list(range(200))
-    q1 = [d["q1"] for (fid, _), d in zip(frames, decoded, strict=True) if fid == 0x101]
+    q1 = [d["q1"] for fid, d in firsts if fid == 0x101]
     csv = np.genfromtxt(tmp_path / "run" / "ticks.csv", delimiter=",", names=True)
     np.testing.assert_allclose(q1, csv["q_meas1"], atol=1e-12)
 
