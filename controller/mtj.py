@@ -9,6 +9,8 @@ is eq. (13)'s h(t) = k Q̂|_{t−Δt} without ever inverting J. K = diag(k_ii) p
 - ``switch`` (14)   k_ii = 1 if |e_i| < e_max_i and |ė_i| < ė_max_i, else 0
 - ``one``           k ≡ 1: F is then a running sum of the PD force, a discrete integrator
 - ``zero``          k ≡ 0: exactly TJ, eq. (8)
+- ``const``         k ≡ ``k_const``: a constant regulating factor (the linear analysis' k, for sweeps
+                    that draw stability from simulation over the same k as ``mtjsim analyze``'s maps)
 
 and K = 0 at the first step, as the paper says (the first command is TJ's). The other reading,
 ``mtj_memory = "torque"``, keeps the previous joint command instead and adds it in joint space,
@@ -29,13 +31,14 @@ from bridge.params import param
 from controller.errors import ConfigError
 from controller.law import ControlLaw, LawOutput, register, task_error
 
-K_MODES = ("exp", "switch", "one", "zero")
+K_MODES = ("exp", "switch", "one", "zero", "const")
 MEMORY_MODES = ("force", "torque")
 
 
 @dataclass(frozen=True)
 class MtjOptions:
-    k_mode: str = param("exp", "str", choices=K_MODES, doc="MTJ regulating factor: eq. (15b), (14), k ≡ 1, k ≡ 0")
+    k_mode: str = param("exp", "str", choices=K_MODES,
+                        doc="MTJ regulating factor: eq. (15b), (14), k ≡ 1, k ≡ 0, k ≡ k_const")
     e_max: list = param([1e3], "floats", size="ntask", low=0.0, low_open=True, unit="m",
                         doc="MTJ threshold on |e| (eq. 15b)")
     edot_max: list = param([1e3], "floats", size="ntask", low=0.0, low_open=True, unit="m/s",
@@ -43,6 +46,7 @@ class MtjOptions:
     mtj_memory: str = param("force", "str", choices=MEMORY_MODES,
                             doc="MTJ stored quantity: task force F or joint torque Q")
     accel_term: bool = param(False, "bool", doc="MTJ with eq. (12a)'s finite-difference ë")
+    k_const: float = param(1.0, "float", low=0.0, high=2.0, doc="MTJ k of k_mode = const (0: TJ, 1: k_mode = one)")
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,7 @@ class MtjMemory:
 
 
 def regulating_factor(mode: str, e: np.ndarray, ed: np.ndarray, e_max: np.ndarray,
-                      edot_max: np.ndarray) -> np.ndarray:
+                      edot_max: np.ndarray, k_const: float = 1.0) -> np.ndarray:
     if mode == "exp":
         return np.exp(-(np.abs(e) / e_max + np.abs(ed) / edot_max))
     if mode == "switch":
@@ -62,6 +66,8 @@ def regulating_factor(mode: str, e: np.ndarray, ed: np.ndarray, e_max: np.ndarra
         return np.ones_like(e)
     if mode == "zero":
         return np.zeros_like(e)
+    if mode == "const":
+        return np.full_like(e, k_const, dtype=float)
     raise ValueError(f"unknown k_mode {mode!r}; valid: {', '.join(K_MODES)}")
 
 
@@ -86,10 +92,13 @@ class ModifiedTransposeJacobian(ControlLaw):
         if np.any(self.e_max <= 0) or np.any(self.edot_max <= 0):
             raise ConfigError("controller.e_max", "e_max and edot_max must be > 0")
         self.k_mode, self.memory_mode, self.accel_term = o.k_mode, o.mtj_memory, o.accel_term
+        self.k_const = float(o.k_const)
 
     def linear_form(self, m_hat):
-        """k at e = 0: exp and switch are 1 there (δk multiplies F = 0, so it drops out); zero is 0."""
-        return super().linear_form(m_hat).replace(k=0.0 if self.k_mode == "zero" else 1.0)
+        """k at e = 0: exp and switch are 1 there (δk multiplies F = 0, so it drops out); zero is 0;
+        const is k_const."""
+        k = {"zero": 0.0, "const": self.k_const}.get(self.k_mode, 1.0)
+        return super().linear_form(m_hat).replace(k=k)
 
     @classmethod
     def linear_matrices(cls, form, n, dt):
@@ -118,7 +127,7 @@ class ModifiedTransposeJacobian(ControlLaw):
             k = self.zero_k
             force, tau = bracket, ev.J.T @ bracket
         else:
-            k = regulating_factor(self.k_mode, e, ed, self.e_max, self.edot_max)
+            k = regulating_factor(self.k_mode, e, ed, self.e_max, self.edot_max, self.k_const)
             if self.memory_mode == "force":
                 force = bracket + k * memory.force
                 tau = ev.J.T @ force

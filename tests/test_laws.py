@@ -201,3 +201,23 @@ def test_eq31_against_its_formula():
         np.testing.assert_allclose(ref.xdd, (traj.sample(t + h).xd - traj.sample(t - h).xd) / (2 * h), atol=1e-7)
     np.testing.assert_allclose(traj.sample(0.0).x, [1.0, 1.0], atol=1e-15)  # the tip at q = (0, π/2)
     np.testing.assert_array_equal(Hold((0.5, 0.2)).sample(3.0).xd, [0.0, 0.0])
+
+
+def test_mtj_constant_k_by_hand_and_in_its_linear_form(arm):
+    """k_mode = const: F_n = Kp e + Kd ė + k_const F_{n−1} (k = 0 at the first step); the linear form
+    carries the same k (the analysis' constant k), and k_const = 1 is k_mode = one bit for bit."""
+    law = make_law("mtj", arm, config(k_mode="const", k_const=0.7))
+    out1, mem = law.compute(0.0, Q, QD, REF, None)
+    assert not out1.k.any()
+    q2 = Q + 0.02
+    e2, ed2 = hand_error(q2, QD)
+    out2, _ = law.compute(0.01, q2, QD, REF, mem)
+    np.testing.assert_allclose(out2.tau, jacobian(q2).T @ (KP * e2 + KD * ed2 + 0.7 * out1.force), rtol=1e-12)
+    np.testing.assert_array_equal(out2.k, [0.7, 0.7])
+    assert law.linear_form(None).k == 0.7
+    one, const = make_law("mtj", arm, config(k_mode="one")), make_law("mtj", arm, config(k_mode="const", k_const=1.0))
+    ma = mb = None
+    for n in range(20):
+        a, ma = one.compute(n * 0.01, Q + 0.01 * n, QD, REF, ma)
+        b, mb = const.compute(n * 0.01, Q + 0.01 * n, QD, REF, mb)
+        assert np.array_equal(a.tau, b.tau)
