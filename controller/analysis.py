@@ -215,3 +215,26 @@ def equivalent_continuous_gains(kp: np.ndarray, kd: np.ndarray, dt: float) -> di
     (Kp/dt) ∫e dt + (Kd/2) ė (a sum with the right end point: trapezoid plus half the last sample)."""
     return {"proportional": (kd / dt + kp / 2).tolist(), "integral": (kp / dt).tolist(),
             "derivative": (kd / 2).tolist()}
+
+
+def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
+    """ρ of the sampled closed loop from its state matrix alone (no python-control system, no open
+    loops: about 20× faster than ``spectral_radius(closed_loop(...))``, for maps and sweeps)."""
+    a = _loop(minv, law, dt, delay, None)[0]
+    return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+
+
+def k_boundary_fast(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, steps: int = 40) -> float:
+    """:func:`k_boundary` through :func:`loop_spectral_radius` (`steps` bisections: 2·2⁻⁴⁰ resolution)."""
+    def stable(k: float) -> bool:
+        return loop_spectral_radius(minv, law.replace(k=k), dt, delay) < 1
+
+    if not stable(0.0):
+        return float("nan")
+    lo, hi = 0.0, 2.0
+    if stable(hi):
+        return hi
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo

@@ -166,6 +166,26 @@ def cmd_paper(args: argparse.Namespace) -> None:
             raise RunFailed("no case completed: the reproduction can say nothing")
 
 
+def cmd_sweep(args: argparse.Namespace) -> None:
+    from studies.sweep_run import run_sweep
+    from studies.sweep_spec import load_sweep
+
+    sweep = load_sweep(args.sweep, args.set)
+    out = Path(args.out) if args.out else _default_out(args.sweep)
+    print(f"mtjsim sweep {sweep.name}: {len(sweep.points)} points -> {out}/", file=sys.stderr, flush=True)
+    r = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial, plots=args.plots)
+    c = r.counts
+    print(f"{out}: {c['ok']} of {c['points']} points ok, {c['failed']} failed, {c['pending']} not run "
+          f"({c['skipped_done_before']} done before); {r.executor}, {r.wall_s:.1f} s; "
+          f"report {out / 'report.md'}, table {out / 'results.parquet'}")
+    if r.interrupted:
+        raise KeyboardInterrupt(f"{c['pending']} points not run; run the same command again to resume")
+    if r.failed:
+        first = r.failed[0]
+        raise RunFailed(f"{len(r.failed)} of {c['points']} points failed (recorded in sweep.json, results and "
+                        f"report; the others completed), e.g. point {first['index']}: {first['error']}")
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     from studies.demo import run_demo
 
@@ -238,6 +258,23 @@ def _parser() -> argparse.ArgumentParser:
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     dbc.add_argument("--out", metavar="FILE", help="write to FILE (default: stdout)")
     dbc.set_defaults(func=cmd_dbc)
+
+    sweep = sub.add_parser("sweep", help="a sweep or Monte Carlo of scenario runs on dask (a local cluster, or "
+                                         "an existing one by --scheduler)")
+    sweep.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML), or the name of a shipped one "
+                                                      "(scenarios/sweeps/: mtj_stability, mc_laws)")
+    sweep.add_argument("--out", metavar="DIR", help="output directory (default: out/<sweep name>); a re-run into "
+                                                    "the same directory skips the finished points")
+    sweep.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster, e.g. tcp://host:8786 (its "
+                                                          "workers need mtjsim installed); default: a LocalCluster")
+    sweep.add_argument("--workers", type=int, metavar="N", help="worker processes of the LocalCluster "
+                                                               "(default: one per core)")
+    sweep.add_argument("--serial", action="store_true", help="no cluster: the points one after the other in this "
+                                                             "process (debugging, the benchmark's baseline)")
+    sweep.add_argument("--plots", action="store_true", help="each point's own report.md and plots too")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help=SET_HELP + "; applies to every point (not to a key the sweep varies)")
+    sweep.set_defaults(func=cmd_sweep)
 
     demo = sub.add_parser("demo", help="a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")

@@ -45,3 +45,8 @@ def path(name: str) -> Path:
         return shipped()[name]
     except KeyError:
         raise KeyError(f"no shipped scenario {name!r}; shipped: {', '.join(shipped())}") from None
+
+
+def shipped_sweeps() -> dict[str, Path]:
+    """Name → file of every shipped sweep (``scenarios/sweeps/*.toml``: ``mtjsim sweep NAME``)."""
+    return {p.stem: p for p in sorted((HERE / "sweeps").glob("*.toml"))}

@@ -114,3 +114,21 @@ def test_analyze_mtj_finds_the_papers_case_unstable_with_the_condition_holding(t
     assert r["checks"]["perturbation"]["within_10_percent"]  # the nonlinear run grows at the predicted rate
     assert (tmp_path / "mtj_stability_maps.png").stat().st_size > 0
     assert "does not guarantee stability" in (tmp_path / "analysis.md").read_text()
+
+
+@pytest.mark.parametrize("delay", [False, True])
+def test_fast_spectral_radius_and_k_boundary_equal_the_full_ones(delay):
+    """The sweep report's fast ρ (state matrix only) is the ρ of python-control's closed loop, for every
+    law, and its k boundary is the analysis' (and, on a 1-DOF mass, the hand-written loop's)."""
+    minv = np.array([[0.95, 0.02], [0.02, 0.23]])
+    cases = [form("tj", [30, 30], [60, 60]), form("mtj", [30, 30], [60, 60], k=0.9),
+             form("ct", [30, 30], [60, 60], m_hat=np.linalg.inv(minv) * 1.1)]
+    for law in cases:
+        assert an.loop_spectral_radius(minv, law, DT, delay) == pytest.approx(
+            an.spectral_radius(an.closed_loop(minv, law, DT, delay)), abs=1e-12)
+    mtj = cases[1]
+    assert an.k_boundary_fast(minv, mtj, DT, delay) == pytest.approx(an.k_boundary(minv, mtj, DT, delay), abs=1e-9)
+    if not delay:
+        kb = an.k_boundary_fast(np.array([[0.5]]), form("mtj", [30], [60], k=0.5), DT)
+        below, above = (independent_mtj_radius(2.0, 30, 60, kb + d, DT) for d in (-1e-6, 1e-6))
+        assert below < 1 < above
