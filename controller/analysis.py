@@ -64,11 +64,12 @@ def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.nda
     return a, b, np.hstack([np.eye(n2), np.zeros((n2, n))])
 
 
-def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None):
+def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None, plant=None):
     """The loop's matrices. Plant x⁺ = Ap x + Bp u; law ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w with
-    w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v."""
+    w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v.
+    `plant`: (Ap, Bp, Cp) already sampled (:func:`_plant`), to reuse over many laws."""
     n = minv.shape[0]
-    ap, bp, cp = _plant(minv, dt, delay)
+    ap, bp, cp = plant if plant is not None else _plant(minv, dt, delay)
     ac, bc, cc, dc = controller_matrices(law, n, dt)
     npl, nc = ap.shape[0], ac.shape[0]
     rr = np.vstack([np.eye(n), np.zeros((n, n))])
@@ -217,10 +218,23 @@ def equivalent_continuous_gains(kp: np.ndarray, kd: np.ndarray, dt: float) -> di
             "derivative": (kd / 2).tolist()}
 
 
+_PLANTS: dict = {}
+
+
+def _plant_cached(minv: np.ndarray, dt: float, delay: bool):
+    key = (minv.tobytes(), minv.shape, float(dt), bool(delay))
+    if key not in _PLANTS:
+        if len(_PLANTS) > 256:
+            _PLANTS.clear()
+        _PLANTS[key] = _plant(minv, dt, delay)
+    return _PLANTS[key]
+
+
 def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
     """ρ of the sampled closed loop from its state matrix alone (no python-control system, no open
-    loops: about 20× faster than ``spectral_radius(closed_loop(...))``, for maps and sweeps)."""
-    a = _loop(minv, law, dt, delay, None)[0]
+    loops, the sampled plant reused: much faster than ``spectral_radius(closed_loop(...))``, for maps
+    and sweeps)."""
+    a = _loop(minv, law, dt, delay, None, _plant_cached(np.asarray(minv, dtype=float), dt, delay))[0]
     return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
 
 

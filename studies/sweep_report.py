@@ -325,7 +325,7 @@ def heatmap(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearis
         if logy:
             ax.set_yscale("log")
         xlim, ylim = ax.get_xlim(), ax.get_ylim()
-        _overlay(ax, opts.get("overlay"), sweep, block, lin, xlim, ylim)
+        _overlay(ax, spec.get("overlay"), sweep, block, lin, xlim, ylim)
         bad = [r for r in done if r.get("verdict") == "disagree"]
         if bad:
             ax.plot([_num(r.get(x)) for r in bad], [_num(r.get(y)) for r in bad], "kx", ms=9, mew=2,
@@ -371,7 +371,7 @@ def scatter(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearis
     if _is_log(ys, spec.get("logy")):
         ax.set_yscale("log")
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
-    _overlay(ax, opts.get("overlay"), sweep, block, lin, xlim, ylim)
+    _overlay(ax, spec.get("overlay"), sweep, block, lin, xlim, ylim)
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_xlabel(x)

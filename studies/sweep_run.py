@@ -196,7 +196,7 @@ def run_sweep(sweep: Sweep, out: Path, *, scheduler: str | None = None, workers:
         if todo and scheduler is None:
             _prebuild(todo)
         if not todo:
-            pass
+            executor = "nothing to run (every point done before)"
         elif serial:
             for p in todo:
                 result = run_point(task_of(sweep, p, plots=plots, cluster=False))
@@ -251,6 +251,8 @@ def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, schedul
             info = client.scheduler_info()
             nthreads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
             executor = f"dask cluster at {scheduler} ({len(info.get('workers', {}))} workers, {nthreads} threads)"
+        if bar:
+            bar.t0 = time.monotonic()  # points per minute from here: the cluster's start-up excluded
         tag = uuid.uuid4().hex[:8]
         by_key = {}
         for p in todo:

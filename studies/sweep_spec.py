@@ -31,11 +31,12 @@ loaded and planned as ``mtjsim run`` would (:class:`SweepError`, exit status 2, 
 block, the axis and the value).
 
 Plot options of a block (all optional): ``heatmap = { x = COL, y = COL, values = [COL, ...], logx =
-bool, logy = bool }``, ``scatter = { x = COL, y = COL, color = COL, logx = bool }``, ``distributions =
-{ values = [COL, ...], group = COL }``, ``overlay = "k_ratio" | "kp_kd"`` (the linear analysis'
-stability boundary drawn over the heatmap or scatter) and ``compare_analysis = true`` (each point's
-stability from simulation against the linear analysis, disagreements listed). COL is a column of the
-results table (see :mod:`studies.sweep_report`).
+bool, logy = bool, overlay = "k_ratio" | "kp_kd" }`` (the overlay: the linear analysis' stability
+boundary drawn over it, for x = Δt·Kp/Kd and y = a constant k, or x = Kd and y = Kp), ``scatter = { x =
+COL, y = COL, color = COL, logx = bool, logy = bool, overlay = … }`` (a numeric colour gets a colour
+bar, another one a colour per value), ``distributions = { values = [COL, ...], group = COL }`` and
+``compare_analysis = true`` (each point's stability from simulation against the linear analysis,
+disagreements listed). COL is a column of the results table (see :mod:`studies.sweep_report`).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ from cosim.scenario import Scenario, ScenarioError, parse_override, schema
 GRID_SPECS = ("linspace", "geomspace", "range")
 RANDOM_SPECS = ("uniform", "loguniform", "normal", "integers", "choice")
 BLOCK_KEYS = ("name", "description", "set", "cases", "grid", "random", "n", "seed", "compare_analysis", "heatmap",
-              "scatter", "distributions", "overlay")
+              "scatter", "distributions")
 TOP_KEYS = ("description", "scenario", "set", "block")
 OVERLAYS = ("k_ratio", "kp_kd")
 GRID_DIGITS = 12
@@ -359,12 +360,8 @@ def _options(where: str, raw: dict) -> dict:
         if not isinstance(raw["compare_analysis"], bool):
             raise SweepError(f"{where}: compare_analysis: expected true or false")
         opts["compare_analysis"] = raw["compare_analysis"]
-    if "overlay" in raw:
-        if raw["overlay"] not in OVERLAYS:
-            raise SweepError(f"{where}: overlay: {raw['overlay']!r} is not one of {', '.join(OVERLAYS)}")
-        opts["overlay"] = raw["overlay"]
-    shapes = {"heatmap": {"x": str, "y": str, "values": list, "logx": bool, "logy": bool},
-              "scatter": {"x": str, "y": str, "color": str, "logx": bool, "logy": bool},
+    shapes = {"heatmap": {"x": str, "y": str, "values": list, "logx": bool, "logy": bool, "overlay": str},
+              "scatter": {"x": str, "y": str, "color": str, "logx": bool, "logy": bool, "overlay": str},
               "distributions": {"values": list, "group": str}}
     for name, keys in shapes.items():
         if name not in raw:
@@ -377,6 +374,8 @@ def _options(where: str, raw: dict) -> dict:
                 raise SweepError(f"{where}: {name}.{k}: unknown; valid: {', '.join(keys)}")
             if not isinstance(v, keys[k]) or (keys[k] is list and not all(isinstance(c, str) for c in v)):
                 raise SweepError(f"{where}: {name}.{k}: expected {keys[k].__name__}, got {v!r}")
+        if value.get("overlay", OVERLAYS[0]) not in OVERLAYS:
+            raise SweepError(f"{where}: {name}.overlay: {value['overlay']!r} is not one of {', '.join(OVERLAYS)}")
         for need in {"heatmap": ("x", "y"), "scatter": ("x", "y"), "distributions": ("values",)}[name]:
             if need not in value:
                 raise SweepError(f"{where}: {name}: missing {need!r}")

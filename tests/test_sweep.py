@@ -106,7 +106,8 @@ def test_shipped_sweeps_load_and_check(tmp_path):
 BAD = [
     ('"controller.kpp" = [1, 2]', "grid: unknown scenario key 'controller.kpp'"),
     ('"controller.kp" = []', "grid 'controller.kp': empty axis"),
-    ('"controller.kp" = ["x"]', "grid axis 'controller.kp': 'controller.kp=\"x\"': controller.kp: expected a number, got 'x'"),
+    ('"controller.kp" = ["x"]',
+     "grid axis 'controller.kp': 'controller.kp=\"x\"': controller.kp: expected a number, got 'x'"),
     ('"controller.kp" = { logspace = [1, 2, 3] }', "grid 'controller.kp': expected a list of values or one of"),
     ('"controller.kp" = { geomspace = [0, 2, 3] }', "geomspace: both ends must be > 0"),
     ('"controller.law" = ["tj", "pid"]', "controller.law: 'pid' is not one of"),
@@ -421,8 +422,7 @@ set = ["engine=inproc", "controller.law=mtj", "controller.k_mode=const", "contro
 name = "k"
 set = ["timing.duration=30"]
 compare_analysis = true
-overlay = "k_ratio"
-heatmap = {{ x = "dt_kp_kd", y = "set.controller.k_const", values = ["growth_rate_per_s"] }}
+heatmap = {{ x = "dt_kp_kd", y = "set.controller.k_const", values = ["growth_rate_per_s"], overlay = "k_ratio" }}
 [block.grid]
 "controller.k_const" = [0.5, 1.02]
 "controller.kp" = [30, 300]
@@ -449,3 +449,31 @@ compare_analysis = true
     assert (out / "report.html").read_text().count("data:image/png;base64") == 1
     report = json.loads((out / "report.json").read_text())
     assert report["blocks"]["short"]["disagreements"] == [4]
+
+
+@pytest.mark.vcan
+def test_points_on_vcan0_run_one_at_a_time(tmp_path):
+    """vcan0 is one bus for every process on the host: two points on it never run at once (each holds the
+    cluster-wide lock of the host's vcan0), and neither sees the other's frames."""
+    from bridge.bus import interface_up
+
+    if not interface_up("vcan0"):
+        reason = "no vcan0 up on this kernel; CI runs the vcan tests inside a VM: ci/vcan-vm.sh"
+        if os.environ.get("MTJSIM_REQUIRE_VCAN"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+    f = write(tmp_path / "vcan.toml", """
+scenario = "example1"
+set = ["engine=can", "bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=4"]
+[grid]
+"controller.kp" = [25, 35]
+""")
+    out = tmp_path / "sweep"
+    r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
+    assert r.returncode == 0, r.stderr
+    a, b = point_record(out, 0), point_record(out, 1)
+    assert a["bus_lock"] == b["bus_lock"] == "socketcan:vcan0"
+    assert a["ended"] <= b["started"] or b["ended"] <= a["started"]  # one after the other
+    for i in (0, 1):
+        s = _summary(out / f"points/{i:04d}/summary.json")
+        assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and "vcan0" in s["interface"]
