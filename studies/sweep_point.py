@@ -155,7 +155,7 @@ def run_point(task: dict) -> dict:
     started = time.time()
     result: dict = {"index": task["index"], "status": "failed", "error": None, "summary": None, "metrics": {},
                     "files": None, "host": socket.gethostname(), "pid": os.getpid(), "started": started,
-                    "ended": None, "bus_lock": None}
+                    "ended": None, "bus_lock": None, "run_started": None, "run_ended": None}
     tmp = Path(tempfile.mkdtemp(prefix=f"mtjsim-point-{task['index']:04d}-"))
     try:
         src = tmp / "point-scenario.json"
@@ -165,7 +165,9 @@ def run_point(task: dict) -> dict:
         plan = make_plan(s)
         with bus_lock(shared_bus(plan), task.get("cluster", False)) as held:
             result["bus_lock"] = held
+            result["run_started"] = time.time()  # after the wait for a shared bus
             r = run(plan, tmp / "run", plots=bool(task.get("plots")))
+            result["run_ended"] = time.time()
         result["summary"] = r.summary
         result["metrics"] = point_metrics(r.log)
         result["files"] = zip_folder(tmp / "run")

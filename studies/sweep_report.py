@@ -515,10 +515,10 @@ def write_outputs(sweep: Sweep, out: Path, records: list[dict | None], meta: dic
             figures += figs
             bnum["distributions"] = tables
             for value, stats in tables.items():
-                lines += [f"**{value}** by {b.options.get('distributions', {}).get('group', 'case')}:", ""]
                 scale = 1e3 if value.endswith("_m") else 1.0
-                unit = " (mm)" if scale != 1 else ""
-                lines += _table(["group", "n", f"mean{unit}", "std", "p5", "median", "p95", "min", "max"],
+                unit = " (in mm)" if scale != 1 else ""
+                lines += [f"**{value}**{unit} by {b.options.get('distributions', {}).get('group', 'case')}:", ""]
+                lines += _table(["group", "n", "mean", "std", "p5", "median", "p95", "min", "max"],
                                 [[st["group"], st["n"], *(st[k] * scale for k in ("mean", "std", "p5", "median",
                                                                                    "p95", "min", "max"))]
                                  for st in stats])

@@ -116,7 +116,8 @@ def _record(p: Point, result: dict, worker: str) -> dict:
             "hash": p.hash, "folder": p.folder, "status": result["status"], "error": result["error"],
             "metrics": result.get("metrics") or {}, "host": result.get("host"), "pid": result.get("pid"),
             "worker": worker, "started": result.get("started"), "ended": result.get("ended"),
-            "bus_lock": result.get("bus_lock")}
+            "bus_lock": result.get("bus_lock"), "run_started": result.get("run_started"),
+            "run_ended": result.get("run_ended")}
 
 
 def store(out: Path, p: Point, result: dict, worker: str = "") -> dict:

@@ -272,6 +272,27 @@ set = ["engine=can", "bus.interface=udp_multicast", "timing.duration=20", "noise
         assert (out / f"points/{i:04d}/ticks.csv").read_bytes() == (ref / "ticks.csv").read_bytes()
 
 
+def test_points_that_would_share_a_fixed_group_and_port_run_one_at_a_time(tmp_path):
+    """A fixed udp_multicast group and port is one bus for both points: the cluster-wide lock of that bus
+    serialises them, and each run sees only its own frames."""
+    f = write(tmp_path / "fixed.toml", """
+scenario = "example1"
+set = ["engine=can", "bus.interface=udp_multicast", "bus.channel=ff11::4d54:4a53:0:77", "bus.port=45177",
+       "timing.duration=4"]
+[grid]
+"controller.kp" = [25, 35]
+""")
+    out = tmp_path / "sweep"
+    r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
+    assert r.returncode == 0, r.stderr
+    a, b = point_record(out, 0), point_record(out, 1)
+    assert a["bus_lock"] == b["bus_lock"] == "udp_multicast:ff11::4d54:4a53:0:77:45177"
+    assert a["run_ended"] <= b["run_started"] or b["run_ended"] <= a["run_started"]  # one after the other
+    for i in (0, 1):
+        s = _summary(out / f"points/{i:04d}/summary.json")
+        assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and "45177" in s["interface"]
+
+
 def test_failing_point_is_recorded_the_rest_complete_and_a_resume_skips_finished(tmp_path):
     # kd = 300 with TJ on an ideal channel diverges (the plant fails at tick 18); the others complete
     f = write(tmp_path / "fail.toml", """
@@ -473,7 +494,7 @@ set = ["engine=can", "bus.interface=socketcan", "bus.channel=vcan0", "timing.dur
     assert r.returncode == 0, r.stderr
     a, b = point_record(out, 0), point_record(out, 1)
     assert a["bus_lock"] == b["bus_lock"] == "socketcan:vcan0"
-    assert a["ended"] <= b["started"] or b["ended"] <= a["started"]  # one after the other
+    assert a["run_ended"] <= b["run_started"] or b["run_ended"] <= a["run_started"]  # one after the other
     for i in (0, 1):
         s = _summary(out / f"points/{i:04d}/summary.json")
         assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and "vcan0" in s["interface"]
