@@ -64,11 +64,12 @@ def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.nda
     return a, b, np.hstack([np.eye(n2), np.zeros((n2, n))])
 
 
-def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None):
+def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None, plant=None):
     """The loop's matrices. Plant x⁺ = Ap x + Bp u; law ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w with
-    w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v."""
+    w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v.
+    `plant`: (Ap, Bp, Cp) already sampled (:func:`_plant`), to reuse over many laws."""
     n = minv.shape[0]
-    ap, bp, cp = _plant(minv, dt, delay)
+    ap, bp, cp = plant if plant is not None else _plant(minv, dt, delay)
     ac, bc, cc, dc = controller_matrices(law, n, dt)
     npl, nc = ap.shape[0], ac.shape[0]
     rr = np.vstack([np.eye(n), np.zeros((n, n))])
@@ -215,3 +216,39 @@ def equivalent_continuous_gains(kp: np.ndarray, kd: np.ndarray, dt: float) -> di
     (Kp/dt) ∫e dt + (Kd/2) ė (a sum with the right end point: trapezoid plus half the last sample)."""
     return {"proportional": (kd / dt + kp / 2).tolist(), "integral": (kp / dt).tolist(),
             "derivative": (kd / 2).tolist()}
+
+
+_PLANTS: dict = {}
+
+
+def _plant_cached(minv: np.ndarray, dt: float, delay: bool):
+    key = (minv.tobytes(), minv.shape, float(dt), bool(delay))
+    if key not in _PLANTS:
+        if len(_PLANTS) > 256:
+            _PLANTS.clear()
+        _PLANTS[key] = _plant(minv, dt, delay)
+    return _PLANTS[key]
+
+
+def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
+    """ρ of the sampled closed loop from its state matrix alone (no python-control system, no open
+    loops, the sampled plant reused: much faster than ``spectral_radius(closed_loop(...))``, for maps
+    and sweeps)."""
+    a = _loop(minv, law, dt, delay, None, _plant_cached(np.asarray(minv, dtype=float), dt, delay))[0]
+    return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+
+
+def k_boundary_fast(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, steps: int = 40) -> float:
+    """:func:`k_boundary` through :func:`loop_spectral_radius` (`steps` bisections: 2·2⁻⁴⁰ resolution)."""
+    def stable(k: float) -> bool:
+        return loop_spectral_radius(minv, law.replace(k=k), dt, delay) < 1
+
+    if not stable(0.0):
+        return float("nan")
+    lo, hi = 0.0, 2.0
+    if stable(hi):
+        return hi
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return lo
