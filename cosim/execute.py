@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 
 from cosim.outdir import staged
-from cosim.plan import RunPlan
+from cosim.plan import RunPlan, check_bus_here
 from cosim.progress import Progress
 from cosim.results import RunResult, column_units, fill_task_columns, summarize, write_summary
 
@@ -51,6 +51,7 @@ def degradation(summary: dict, mode: str) -> list[str]:
 def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False) -> RunResult:
     """Runs the plan into `out`, which it owns: written in a staging folder beside it and moved into place
     at the end, replacing an earlier run's folder (cosim.outdir). BadInput if `out` cannot be used."""
+    check_bus_here(plan.scenario)  # before anything is written
     with staged(Path(out)) as tmp:
         result = _run(plan, tmp, plots=plots, progress=progress)
     result.out = Path(out)

@@ -15,7 +15,7 @@ from bridge import bus as busmod
 from bridge.link import Link, LossyBus
 from controller.node import run_controller_node
 from cosim.errors import BadInput
-from cosim.plan import RunPlan
+from cosim.plan import RunPlan, check_bus_here
 from plant_fmu.node import run_plant_node
 
 ROLES = ("plant", "controller")
@@ -46,6 +46,7 @@ def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfi
     """Runs the `role` node of the plan to its end; returns (ending, figures). The bus is closed after."""
     if role not in ROLES:
         raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
+    check_bus_here(plan.scenario)
     if plan.scenario.timing.mode == "lockstep" and os.environ.get("MTJSIM_SCHED_BATCH", "1") == "1":
         batch()
     link = open_link(plan, role, config)

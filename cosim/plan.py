@@ -221,7 +221,8 @@ def faults_active(s: scn.Scenario) -> bool:
 
 
 def check_bus(s: scn.Scenario) -> None:
-    """The bus the scenario names exists in python-can, and a SocketCAN channel on this machine."""
+    """The bus the scenario names exists in python-can (a plan may run on another machine: what this
+    machine has is checked where it runs, by check_bus_here)."""
     import can
 
     name = s.bus.interface
@@ -231,7 +232,11 @@ def check_bus(s: scn.Scenario) -> None:
         if Path("/sys/class/net", name).exists() or name.rstrip("0123456789") in ("can", "vcan", "slcan"):
             hint = f" ({name} is a network interface: use bus.interface=socketcan with bus.channel={name})"
         raise scenario_error(s, "bus.interface", f"unknown interface {name!r}{hint}; valid: {', '.join(valid)}")
-    if name == "socketcan":
+
+
+def check_bus_here(s: scn.Scenario) -> None:
+    """A SocketCAN channel the scenario names exists on this machine (ScenarioError saying how to make one)."""
+    if s.engine == "can" and s.bus.interface == "socketcan":
         channel = s.bus.channel or "vcan0"
         if not Path("/sys/class/net", channel).exists():
             raise scenario_error(s, "bus.channel" if s.bus.channel else "bus.interface",
