@@ -245,10 +245,7 @@ def _parser() -> argparse.ArgumentParser:
                          epilog="scenario keys (--set KEY=VALUE; defaults after =):\n" + keys_text()
                          + "\n\nbus.interface: auto (vcan0 if up, else udp_multicast on an interface-local "
                            "ff11:: group), virtual, udp_multicast, socketcan, or any python-can interface")
-    run.add_argument("scenario", metavar="SCENARIO", help="scenario: a TOML file, a resolved scenario.json, or "
-                                                          "the name of a shipped one (mtjsim scenarios)")
-    run.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario name>)")
-    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    _scenario_args(run, "out/<scenario name>")
     run.add_argument("--no-plots", action="store_true", help="skip report.md's plots")
     run.add_argument("--strict", action="store_true", help="a degraded run (see timing.strict) fails with exit 1")
     run.set_defaults(func=cmd_run)
@@ -266,9 +263,7 @@ def _parser() -> argparse.ArgumentParser:
     paper.set_defaults(func=cmd_paper)
 
     analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
-    analyze.add_argument("scenario", metavar="SCENARIO")
-    analyze.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-analysis)")
-    analyze.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    _scenario_args(analyze, "out/<scenario>-analysis")
     analyze.add_argument("--delay", action="store_true", help="one tick of transport delay (realtime CAN path)")
     analyze.add_argument("--no-check", action="store_true", help="skip the checks against the co-simulation")
     analyze.set_defaults(func=cmd_analyze)
@@ -276,8 +271,7 @@ def _parser() -> argparse.ArgumentParser:
     for role, func, text in (("plant", cmd_plant, "the plant node alone: the FMU on the bus (the rig side)"),
                              ("controller", cmd_controller, "the controller node alone: the law on the bus")):
         node = sub.add_parser(role, help=text)
-        node.add_argument("scenario", metavar="SCENARIO")
-        node.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+        _scenario_args(node)
         node.add_argument("--node-out", metavar="DIR", help="write this node's logs and figures here")
         node.add_argument("--quiet", action="store_true", help="no start and end lines on stderr")
         node.set_defaults(func=func)
@@ -310,6 +304,17 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
     demo.set_defaults(func=cmd_demo)
     return ap
+
+
+SCENARIO_HELP = "scenario: a TOML file, a resolved scenario.json, or the name of a shipped one (mtjsim scenarios)"
+
+
+def _scenario_args(parser: argparse.ArgumentParser, out: str | None = None) -> None:
+    """SCENARIO, --set (and --out DIR with its default said) for a command that runs a scenario."""
+    parser.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
+    if out is not None:
+        parser.add_argument("--out", metavar="DIR", help=f"output directory (default: {out})")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
 
 
 def _sigterm(signum, frame) -> None:
