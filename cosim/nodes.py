@@ -7,8 +7,6 @@ for a split HIL set-up.
 
 from __future__ import annotations
 
-import contextlib
-import os
 from pathlib import Path
 
 from bridge import bus as busmod
@@ -34,21 +32,12 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
     return Link(bus, codec, receive, plan.frame_faults(role))
 
 
-def batch() -> None:
-    """Lockstep is a throughput job: as SCHED_BATCH, a node that wakes its peer with a frame is not
-    preempted by it, so a tick's frames go out in one burst instead of a context switch per frame."""
-    with contextlib.suppress(AttributeError, OSError):
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-
-
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,
              ) -> tuple[str, dict]:
     """Runs the `role` node of the plan to its end; returns (ending, figures). The bus is closed after."""
     if role not in ROLES:
         raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
     check_bus_here(plan.scenario)
-    if plan.scenario.timing.mode == "lockstep" and os.environ.get("MTJSIM_SCHED_BATCH", "1") == "1":
-        batch()
     link = open_link(plan, role, config)
     try:
         if role == "plant":
