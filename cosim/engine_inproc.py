@@ -7,6 +7,15 @@ quantised), the same saturation, and a non-finite command dropped as the nodes d
 held, zero torque after ``timing.watchdog_ticks``). So with the same seed a lockstep run over CAN gives the same
 ``ticks.csv``. With ``codec=None`` (``bus.ideal``) there is no quantisation nor range limit. This loop
 is the oracle for the CAN path and the monolithic baseline for performance, so it does nothing else.
+
+The law's timing (:class:`cosim.plan.LawTiming`): ``timing.control = "sampled"`` (the rig's) evaluates it
+once per tick as above; ``"continuous"`` evaluates it every ``timing.substep`` (the FMU stepped at that
+step, the command held over it, the same channel at every evaluation), so that the loop converges to the
+continuous-time law as the substep shrinks. The law reads the memory it returned ``memory_steps``
+evaluations ago (:class:`controller.delay_line.MemoryDelayLine`: MTJ's F(t − Δt_n)); sampled with the
+default ``memory_delay = dt`` that is the last tick's, as in the controller node. ``ticks.csv`` keeps one
+row per tick (the state at t_n and the command computed from it); with several evaluations a tick the
+energy and the peak torques are taken at the law's step (``TickLog.fine``).
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ import numpy as np
 
 from bridge.hold import CommandHold
 from bridge.impairments import saturate
+from controller.delay_line import MemoryDelayLine
 from cosim.plan import RunPlan
 from cosim.results import TickLog
 from plant_fmu.stepper import FmuStepper, PlantError
@@ -38,42 +48,51 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     noise = plan.sensor_noise()
     tau_max = np.array(s.actuators.tau_max)
     dt = s.timing.dt
+    timing = plan.law_timing
+    per_tick, step = timing.per_tick, timing.step
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
                      "nonfinite_commands": 0}
-    hold = CommandHold(spec.nv, s.timing.watchdog_ticks)
-    memory = law.initial_memory()
+    hold = CommandHold(spec.nv, s.timing.watchdog_ticks * per_tick)  # the same watchdog time at any step
+    memory = MemoryDelayLine(law.initial_memory(), timing.memory_steps)
+    fine = _FineFigures(spec.nv, s.ticks, step) if per_tick > 1 else None
     setup = time.perf_counter()
-    with FmuStepper(spec.fmu, dt, start_values=plan.start_values()) as plant:
+    with FmuStepper(spec.fmu, step, start_values=plan.start_values()) as plant:
         out = plant.outputs()
         wall = time.perf_counter()
         figures["setup_s"] = wall - setup
         try:
             for n in range(s.ticks):
-                t = n * dt
-                q, qd = out["q"], out["qd"]
-                q_meas, qd_meas = noise.apply(q, qd)
-                if codec is not None:
-                    q_meas, qd_meas, clipped = codec.clamp_sensors(q_meas, qd_meas)
-                    figures["sensor_clipped_ticks"] += clipped
-                    q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
-                cmd, memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory)
-                fresh = cmd.tau
-                if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
-                    figures["nonfinite_commands"] += 1
-                    fresh = None
-                elif codec is not None:
-                    fresh, clipped = codec.clamp_commands(fresh)
-                    figures["cmd_clipped_ticks"] += clipped
-                    fresh = codec.quantise_commands(fresh)
-                tau_cmd, age = hold.update(n, fresh)
-                tau = saturate(tau_cmd, tau_max)
-                log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
-                           cmd_age=age)
-                figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
-                plant.set_inputs(tau=tau)
-                plant.do_step(n)
-                out = plant.outputs()
+                for j in range(per_tick):
+                    i = n * per_tick + j  # the law's evaluation count, the FMU's step count
+                    t = n * dt + j * step
+                    q, qd = out["q"], out["qd"]
+                    q_meas, qd_meas = noise.apply(q, qd)
+                    if codec is not None:
+                        q_meas, qd_meas, clipped = codec.clamp_sensors(q_meas, qd_meas)
+                        figures["sensor_clipped_ticks"] += clipped
+                        q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
+                    cmd, new_memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory.read())
+                    memory.write(new_memory)
+                    fresh = cmd.tau
+                    if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
+                        figures["nonfinite_commands"] += 1
+                        fresh = None
+                    elif codec is not None:
+                        fresh, clipped = codec.clamp_commands(fresh)
+                        figures["cmd_clipped_ticks"] += clipped
+                        fresh = codec.quantise_commands(fresh)
+                    tau_cmd, age = hold.update(i, fresh)
+                    tau = saturate(tau_cmd, tau_max)
+                    if j == 0:
+                        log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
+                                   k=cmd.k, cmd_age=age // per_tick)
+                        figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
+                    plant.set_inputs(tau=tau)
+                    plant.do_step(i)
+                    out = plant.outputs()
+                    if fine is not None:
+                        fine.add(n, tau_cmd, tau, qd, out["qd"])
                 if progress is not None:
                     progress(n + 1)
             log.final_qd = out["qd"]
@@ -83,5 +102,34 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
             figures["failure"] = f"interrupted at tick {log.rows}"
             figures["interrupted"] = True
         figures["wall_s"] = time.perf_counter() - wall
+    if fine is not None:
+        fine.finish(log)
+        figures["law_evaluations_per_tick"] = per_tick
     figures["watchdog_trips"] = hold.trips
     return log, figures
+
+
+class _FineFigures:
+    """Energy ∫Σ|τᵢ q̇ᵢ| dt (the trapezoid rule at the law's step, τ held over it) and peak torques, taken at
+    every evaluation of the law rather than at the rows."""
+
+    def __init__(self, nv: int, ticks: int, step: float):
+        self.half_step = 0.5 * step
+        self.energy = 0.0
+        self.at_rows = np.zeros(ticks + 1)  # the energy at t_n; [rows] the whole run's
+        self.peak_tau = np.zeros(nv)
+        self.peak_tau_cmd = np.zeros(nv)
+
+    def add(self, n: int, tau_cmd: np.ndarray, tau: np.ndarray, qd: np.ndarray, qd_next: np.ndarray) -> None:
+        size = np.abs(tau)
+        self.energy += self.half_step * float(size @ (np.abs(qd) + np.abs(qd_next)))  # |τ q̇| = |τ| |q̇|
+        self.at_rows[n + 1] = self.energy
+        np.maximum(self.peak_tau, size, out=self.peak_tau)
+        np.maximum(self.peak_tau_cmd, np.abs(tau_cmd), out=self.peak_tau_cmd)
+
+    def finish(self, log: TickLog) -> None:
+        """Hands the figures to the log (for a partial run: up to its last complete row)."""
+        rows = log.rows
+        log.energy_at_rows = self.at_rows[: rows + 1].copy()
+        log.fine = {"energy_J": float(log.energy_at_rows[-1]), "peak_tau": self.peak_tau.tolist(),
+                    "peak_tau_cmd": self.peak_tau_cmd.tolist()}

@@ -121,7 +121,7 @@ def law_config(s: scn.Scenario) -> LawConfig:
         cls = law_class(c.law)
     except ConfigError as exc:
         raise _config_error(s, exc) from None
-    return LawConfig(kp=np.array(c.kp), kd=np.array(c.kd), dt=s.timing.dt, options=s.law_options(cls))
+    return LawConfig(kp=np.array(c.kp), kd=np.array(c.kd), dt=memory_delay(s), options=s.law_options(cls))
 
 
 def controller_mjcf(s: scn.Scenario, spec: PlantSpec) -> Path:
@@ -212,6 +212,73 @@ def faults_active(s: scn.Scenario) -> bool:
             or f.kill_controller_at >= 0 or f.kill_plant_at >= 0)
 
 
+# -- timing: how often the law is evaluated, and how old the memory it reads is ------------------------
+
+STEP_TOLERANCE = 1e-9  # relative: a step divides a period when their ratio is an integer to this
+
+
+@dataclass(frozen=True)
+class LawTiming:
+    """When the law runs. ``sampled``: once per tick, its command held over the tick (the rig's digital
+    controller). ``continuous``: every `step` (timing.substep, else plant.h), `per_tick` times a tick, the
+    FMU stepped at that step: a continuous-time simulation of the law, converging as the step shrinks. Either
+    way the memory the law reads is the one it returned `memory_steps` evaluations ago (MTJ: F(t − Δt_n))."""
+
+    control: str
+    step: float
+    per_tick: int
+    memory_steps: int
+    memory_delay: float
+
+    @property
+    def continuous(self) -> bool:
+        return self.control == "continuous"
+
+
+def memory_delay(s: scn.Scenario) -> float:
+    """Δt_n: timing.memory_delay, or the tick."""
+    return s.timing.memory_delay or s.timing.dt
+
+
+def _whole(ratio: float) -> int | None:
+    n = round(ratio)
+    return n if n >= 1 and abs(ratio - n) <= STEP_TOLERANCE * max(1.0, ratio) else None
+
+
+def law_timing(s: scn.Scenario) -> LawTiming:
+    """The law's timing from timing.control, timing.substep (or plant.h) and timing.memory_delay, checked."""
+    t = s.timing
+    if t.control == "continuous":
+        step, key = (t.substep, "timing.substep") if t.substep else (s.plant.h, "plant.h")
+        per_tick = _whole(t.dt / step)
+        if per_tick is None:
+            what = "timing.substep" if t.substep else "timing.substep = 0 takes plant.h, whose"
+            raise scenario_error(s, key, f"{what} {step:g} s does not divide timing.dt = {t.dt:g} s "
+                                         "(the law's steps must fall on the ticks)")
+    else:
+        step, per_tick = t.dt, 1
+    delay = memory_delay(s)
+    steps = _whole(delay / step)
+    if steps is None:
+        raise scenario_error(s, "timing.memory_delay", f"{delay:g} s is not a whole number (≥ 1) of the law's step "
+                                                       f"{step:g} s ({t.control})")
+    return LawTiming(t.control, step, per_tick, steps, delay)
+
+
+def check_timing(s: scn.Scenario) -> LawTiming:
+    """The law's timing, and what the CAN engine (the rig: a controller sampled at dt) cannot do."""
+    timing = law_timing(s)
+    if s.engine != "inproc" and timing.continuous:
+        raise scenario_error(s, "timing.control", "continuous evaluates the law every timing.substep inside a "
+                                                  "simulation: in-process only (engine = inproc); the CAN engine "
+                                                  "is the rig, sampled at timing.dt")
+    if s.engine != "inproc" and timing.memory_steps != 1:
+        raise scenario_error(s, "timing.memory_delay", f"{timing.memory_delay:g} s: the controller node keeps the "
+                                                       "last tick's memory (memory_delay = timing.dt); other delays "
+                                                       "are in-process only (engine = inproc)")
+    return timing
+
+
 # -- the plan ------------------------------------------------------------------------------------------
 
 
@@ -233,6 +300,10 @@ class RunPlan:
     @property
     def dt(self) -> float:
         return self.scenario.timing.dt
+
+    @property
+    def law_timing(self) -> LawTiming:
+        return law_timing(self.scenario)
 
     @property
     def law_name(self) -> str:
@@ -304,6 +375,7 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
                                           "virtual runs them in this one")
     if s.bus.ideal and not inproc:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
+    check_timing(s)
     spec = plant_spec(s, build=build)
     make_controller(s, spec)
     codec(s, spec)

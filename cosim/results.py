@@ -28,6 +28,10 @@ class TickLog(ColumnLog):
                                  "e": ntask, "tau_cmd": nv, "tau": nv, "k": ntask, "cmd_age": 0}, ints=("cmd_age",))
         self.ticks, self.nq, self.nv, self.ntask, self.dt = ticks, nq, nv, ntask, dt
         self.final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
+        # timing.control = continuous: the law ran several times a row; the engine integrates the energy and
+        # takes the peaks at its own step, and gives the energy at each row's time (energy_at_rows[n]: from 0 to t_n)
+        self.fine: dict | None = None
+        self.energy_at_rows: np.ndarray | None = None
 
     def write_csv(self, path: Path) -> None:
         self.write(path)
@@ -52,6 +56,10 @@ def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial
         after = log.final_qd if log.final_qd is not None else qd[-1]  # a partial run: the last sample
         qd_next = np.vstack([qd[1:], after[None, :]])
         energy = float(np.sum(0.5 * log.dt * (np.abs(tau * qd) + np.abs(tau * qd_next))))
+    peak_tau = np.abs(tau).max(axis=0).tolist() if n else []
+    peak_tau_cmd = np.abs(d["tau_cmd"][:n]).max(axis=0).tolist() if n else []
+    if log.fine is not None:  # integrated and taken at the law's own step, finer than the rows
+        energy, peak_tau, peak_tau_cmd = log.fine["energy_J"], log.fine["peak_tau"], log.fine["peak_tau_cmd"]
     k = d["k"][:n]
     summary = {
         "law": law,
@@ -64,8 +72,8 @@ def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial
         "rms_error_steady_m": float(np.sqrt(np.mean(steady**2))) if steady.size else None,
         "t_settle": t_settle,
         "energy_J": energy,
-        "peak_tau": np.abs(tau).max(axis=0).tolist() if n else [],
-        "peak_tau_cmd": np.abs(d["tau_cmd"][:n]).max(axis=0).tolist() if n else [],
+        "peak_tau": peak_tau,
+        "peak_tau_cmd": peak_tau_cmd,
         "k_min": float(k[1:].min()) if n > 1 and has_k else None,
         "k_mean": float(k[1:].mean()) if n > 1 and has_k else None,
         "dt": log.dt,
@@ -75,6 +83,21 @@ def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial
     summary.update(bus or {})
     summary.update(extra or {})
     return summary
+
+
+def energy_at_rows(log: TickLog) -> np.ndarray:
+    """∫₀^{t_n} Σ|τᵢ q̇ᵢ| dt for every row n, and the whole run's last (rows + 1 values): the engine's own
+    when it integrated finer than the rows, else the trapezoid rule of :func:`summarize`, τ held over each tick."""
+    n, d = log.rows, log.data
+    if log.energy_at_rows is not None:
+        return log.energy_at_rows[: n + 1]
+    if not n:
+        return np.zeros(1)
+    tau, qd = d["tau"][:n], d["qd"][:n]
+    after = log.final_qd if log.final_qd is not None else qd[-1]
+    qd_next = np.vstack([qd[1:], after[None, :]])
+    per_tick = np.sum(0.5 * log.dt * (np.abs(tau * qd) + np.abs(tau * qd_next)), axis=1)
+    return np.concatenate([[0.0], np.cumsum(per_tick)])
 
 
 def write_summary(path: Path, summary: dict) -> None:

@@ -32,6 +32,7 @@ from controller.trajectory import TRAJECTORIES
 from plant_fmu.model_description import DEFAULT_H
 
 ENGINES = ("can", "inproc")
+CONTROL_READINGS = ("sampled", "continuous")  # timing.control: how often the law is evaluated
 
 
 class ScenarioError(ValueError):
@@ -109,6 +110,17 @@ class Timing:
                                            "trip; any: an incomplete CAN log) fails (exit 1) instead of a warning")
     rt_phase: float = _key(0.25, "float", low=0.0, doc="realtime: the controller's ticks, as a fraction of dt "
                                                         "after the plant's")
+    control: str = _key("sampled", "str", choices=CONTROL_READINGS,
+                        doc="sampled: the law runs once per dt, its command held over the tick (a digital "
+                            "controller, the rig); continuous (engine = inproc only): the law is evaluated every "
+                            "timing.substep, as in a continuous-time simulation, ticks.csv still one row per dt")
+    memory_delay: float = _key(0.0, "float", low=0.0, unit="s",
+                               doc="Δt_n, the age of the memory the law reads (MTJ: F(t − Δt_n)); 0: timing.dt. "
+                                   "A multiple of the law's step (dt, or substep when continuous); other than dt "
+                                   "in the in-process engine only")
+    substep: float = _key(0.0, "float", low=0.0, unit="s",
+                          doc="continuous: the step at which the law is evaluated and the FMU stepped (0: plant.h); "
+                              "divides dt. Ignored when sampled")
 
 
 @dataclass
