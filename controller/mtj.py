@@ -10,13 +10,16 @@ is eq. (13)'s h(t) = k Q̂|_{t−Δt} without ever inverting J. K = diag(k_ii) p
 - ``one``           k ≡ 1: F is then a running sum of the PD force, a discrete integrator
 - ``zero``          k ≡ 0: exactly TJ, eq. (8)
 
-and K = 0 at the first step, as the paper says (the first command is TJ's). The other reading,
+and K = 0 at the first step, as the paper says (the first command is TJ's). ``k_scale`` < 1 multiplies
+K (a leaky memory: with ``k_mode = "one"`` a constant k = k_scale, F a leaky sum of the PD force). The other reading,
 ``mtj_memory = "torque"``, keeps the previous joint command instead and adds it in joint space,
 
     Q_n = J_nᵀ (Kp e_n + Kd ė_n) + k̄_n Q_{n−1},   k̄_n = Π_i k_ii  (eq. 15a with the L1 norms),
 
 which differs from the force reading only where J changes between ticks. With ``accel_term`` the
-bracket gains eq. (12a)'s ë, estimated as (ė_n − ė_{n−1})/Δt (0 at the first step).
+bracket gains eq. (12a)'s ë, estimated as (ė_n − ė_{n−1})/Δt (0 at the first step). The memory is the
+one the caller hands in: the last evaluation's (sampled), or Δt_n old (``timing.memory_delay``, e.g. the
+continuous reading's F(t − Δt_n)); Δt is the law's ``config.dt``, the memory's age.
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ class MtjOptions:
     mtj_memory: str = param("force", "str", choices=MEMORY_MODES,
                             doc="MTJ stored quantity: task force F or joint torque Q")
     accel_term: bool = param(False, "bool", doc="MTJ with eq. (12a)'s finite-difference ë")
+    k_scale: float = param(1.0, "float", low=0.0, high=1.0,
+                           doc="MTJ: the regulating factor times this; below 1 a leaky memory (k_mode = one: "
+                               "k ≡ k_scale)")
 
 
 @dataclass(frozen=True)
@@ -86,10 +92,11 @@ class ModifiedTransposeJacobian(ControlLaw):
         if np.any(self.e_max <= 0) or np.any(self.edot_max <= 0):
             raise ConfigError("controller.e_max", "e_max and edot_max must be > 0")
         self.k_mode, self.memory_mode, self.accel_term = o.k_mode, o.mtj_memory, o.accel_term
+        self.k_scale = o.k_scale
 
     def linear_form(self, m_hat):
         """k at e = 0: exp and switch are 1 there (δk multiplies F = 0, so it drops out); zero is 0."""
-        return super().linear_form(m_hat).replace(k=0.0 if self.k_mode == "zero" else 1.0)
+        return super().linear_form(m_hat).replace(k=0.0 if self.k_mode == "zero" else self.k_scale)
 
     @classmethod
     def linear_matrices(cls, form, n, dt):
@@ -119,6 +126,8 @@ class ModifiedTransposeJacobian(ControlLaw):
             force, tau = bracket, ev.J.T @ bracket
         else:
             k = regulating_factor(self.k_mode, e, ed, self.e_max, self.edot_max)
+            if self.k_scale != 1.0:
+                k = self.k_scale * k
             if self.memory_mode == "force":
                 force = bracket + k * memory.force
                 tau = ev.J.T @ force
