@@ -148,9 +148,15 @@ def cmd_analyze(args: argparse.Namespace) -> None:
 
 def cmd_paper(args: argparse.Namespace) -> None:
     from studies.paper_example1 import Options, claims_table, reproduce
+    from studies.readings import QUICK_FINEST, STEPS, workers_default
 
     out = Path(args.out)
-    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick)
+    jobs = getattr(args, "jobs", None) or workers_default()
+    if jobs < 1:
+        raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
+    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick,
+                   identify=not args.quick, design=not args.quick,
+                   finest_step=QUICK_FINEST if args.quick else STEPS[-1], workers=jobs)
     print(f"Reproducing the paper's Example 1 over the bus ({args.interface}), {args.duration:g} s per case "
           f"-> {out}/ ...", flush=True)
     r = reproduce(out, opts)
@@ -213,7 +219,10 @@ def _parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", default="out/paper", metavar="DIR", help="output directory (default out/paper)")
     paper.add_argument("--duration", type=float, default=20.0, help="simulated seconds per case (default 20)")
     paper.add_argument("--interface", default="auto", help="bus.interface for the runs (default auto)")
-    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise")
+    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise, "
+                       "no identification nor 10 ms study, continuous ladders stopped at 0.25 ms")
+    paper.add_argument("--jobs", type=int, default=None, metavar="N",
+                       help="processes for the in-process runs (default: up to 2)")
     paper.set_defaults(func=cmd_paper)
 
     analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")

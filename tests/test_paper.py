@@ -15,7 +15,8 @@ LAWS = {"fig2": ("tj", "mtj"), "fig3": ("tj", "mtj"), "fig4": ("tj", "mtj", "mb1
 @pytest.fixture(scope="module")
 def reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    return out, reproduce(out, Options(duration=1.0, interface="udp_multicast"))
+    return out, reproduce(out, Options(duration=1.0, interface="udp_multicast", identify=False, design=False,
+                                       finest_step=5e-4))
 
 
 def test_every_file_case_and_key(reproduction):
@@ -96,7 +97,8 @@ def test_reproduction_with_a_case_forced_to_fail(tmp_path, monkeypatch):
     cases = {fig: dict(laws) for fig, laws in paper.CASES.items()}
     cases["fig4"]["tj"] = (*cases["fig4"]["tj"], "controller.kp=[1e12, 1e12]", "bus.ideal=true")  # diverges
     monkeypatch.setattr(paper, "CASES", cases)
-    r = reproduce(tmp_path, Options(duration=1.0, interface="inproc", evidence=False, noise=False))
+    r = reproduce(tmp_path, Options(duration=1.0, interface="inproc", evidence=False, noise=False, readings=False,
+                                    identify=False, design=False))
     assert any(line.startswith("fig4 TJ: did not complete") for line in r["incomplete"])
     by_id = {c["id"]: c for c in r["claims"]}
     assert by_id["fig4"]["measured"] is None and by_id["energy_tj"]["measured"] is None
