@@ -117,6 +117,7 @@ class _FineFigures:
         self.half_step = 0.5 * step
         self.energy = 0.0
         self.at_rows = np.zeros(ticks + 1)  # the energy at t_n; [rows] the whole run's
+        self.peak_rows = np.zeros((ticks, nv))  # the largest |τ| applied over each tick
         self.peak_tau = np.zeros(nv)
         self.peak_tau_cmd = np.zeros(nv)
 
@@ -124,12 +125,13 @@ class _FineFigures:
         size = np.abs(tau)
         self.energy += self.half_step * float(size @ (np.abs(qd) + np.abs(qd_next)))  # |τ q̇| = |τ| |q̇|
         self.at_rows[n + 1] = self.energy
+        np.maximum(self.peak_rows[n], size, out=self.peak_rows[n])
         np.maximum(self.peak_tau, size, out=self.peak_tau)
         np.maximum(self.peak_tau_cmd, np.abs(tau_cmd), out=self.peak_tau_cmd)
 
     def finish(self, log: TickLog) -> None:
         """Hands the figures to the log (for a partial run: up to its last complete row)."""
         rows = log.rows
-        log.energy_at_rows = self.at_rows[: rows + 1].copy()
-        log.fine = {"energy_J": float(log.energy_at_rows[-1]), "peak_tau": self.peak_tau.tolist(),
-                    "peak_tau_cmd": self.peak_tau_cmd.tolist()}
+        log.fine = {"energy_J": float(self.at_rows[rows]), "peak_tau": self.peak_tau.tolist(),
+                    "peak_tau_cmd": self.peak_tau_cmd.tolist(), "energy_at_rows": self.at_rows[: rows + 1].copy(),
+                    "peak_tau_rows": self.peak_rows[:rows].copy()}

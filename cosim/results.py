@@ -29,9 +29,9 @@ class TickLog(ColumnLog):
         self.ticks, self.nq, self.nv, self.ntask, self.dt = ticks, nq, nv, ntask, dt
         self.final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
         # timing.control = continuous: the law ran several times a row; the engine integrates the energy and
-        # takes the peaks at its own step, and gives the energy at each row's time (energy_at_rows[n]: from 0 to t_n)
+        # takes the peaks at its own step: energy_J, peak_tau, peak_tau_cmd, and per row energy_at_rows (the
+        # energy from 0 to t_n, rows + 1 values) and peak_tau_rows (the largest |τ| over each tick)
         self.fine: dict | None = None
-        self.energy_at_rows: np.ndarray | None = None
 
     def write_csv(self, path: Path) -> None:
         self.write(path)
@@ -89,8 +89,8 @@ def energy_at_rows(log: TickLog) -> np.ndarray:
     """∫₀^{t_n} Σ|τᵢ q̇ᵢ| dt for every row n, and the whole run's last (rows + 1 values): the engine's own
     when it integrated finer than the rows, else the trapezoid rule of :func:`summarize`, τ held over each tick."""
     n, d = log.rows, log.data
-    if log.energy_at_rows is not None:
-        return log.energy_at_rows[: n + 1]
+    if log.fine is not None:
+        return log.fine["energy_at_rows"][: n + 1]
     if not n:
         return np.zeros(1)
     tau, qd = d["tau"][:n], d["qd"][:n]
@@ -98,6 +98,13 @@ def energy_at_rows(log: TickLog) -> np.ndarray:
     qd_next = np.vstack([qd[1:], after[None, :]])
     per_tick = np.sum(0.5 * log.dt * (np.abs(tau * qd) + np.abs(tau * qd_next)), axis=1)
     return np.concatenate([[0.0], np.cumsum(per_tick)])
+
+
+def peaks_at_rows(log: TickLog) -> np.ndarray:
+    """The largest |τᵢ| applied over each tick (rows × nv): the engine's own when it stepped finer."""
+    if log.fine is not None:
+        return log.fine["peak_tau_rows"][: log.rows]
+    return np.abs(log.data["tau"][: log.rows])
 
 
 def write_summary(path: Path, summary: dict) -> None:

@@ -30,7 +30,10 @@ from studies import readings as rd
 from studies.paper_cases import CASES
 
 T_MIN, T_MAX = 10.0, 21.0  # s: the durations tried
-GRID = {"e_max": (0.1, 0.3, 1.0, 3.0), "edot_max": (0.1, 0.3, 1.0, 3.0)}
+# Thresholds spaced ×3 up to where k ≈ 1 (above 1 the figures stop depending on them, and the continuous
+# reading needs ever finer substeps); the scenario's 1000 joins as a point of its own (its runs are the
+# continuous column's).
+GRID = {"e_max": (0.1, 0.3, 1.0), "edot_max": (0.1, 0.3, 1.0)}
 READINGS = ("sampled", "continuous")
 FIXED = ("tj", "mb1", "mb2")  # the Fig. 4 laws without thresholds
 SAMPLED = ("engine=inproc",)  # the rig's channel in the in-process loop (the CAN path's ticks.csv, byte for byte)
@@ -180,6 +183,7 @@ def identify(out: Path, *, grid: dict = GRID, readings_: tuple[str, ...] = READI
     result = fit(points, targets, t_min)
     result["grid"] = {k: list(v) for k, v in grid.items()}
     result["duration_max_s"] = duration
+    result["_summaries"] = runs  # the runs themselves, series included (not written to JSON)
     result["runs"] = {f"{r}/{law}" + ("" if e is None else f"/e{e:g}/ed{ed:g}"):
                       {k: s.get(k) for k in ("energy_J", "rms_error_tracking_m", "peak_tau", "substep", "converged",
                                              "partial", "k_mean")}

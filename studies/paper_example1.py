@@ -199,15 +199,17 @@ def reproduce(out: Path, opts: Options = Options()) -> dict:
 
 def _evidence(out: Path, opts: Options) -> dict:
     ev: dict = {"dt_1ms": {}, "thresholds": {}, "linear": {}}
+    jobs = [rd.Job(str(out / "evidence" / "dt1ms" / fig / law), ("engine=inproc", *sets, "timing.dt=0.001"),
+                   opts.duration) for fig, laws in CASES.items() for law, sets in laws.items()]
+    limits = (10.0, 1.0)
+    jobs += [rd.Job(str(out / "evidence" / f"thresholds{limit:g}"),
+                    ("engine=inproc", *CASES["fig4"]["mtj"], f"controller.e_max={limit}",
+                     f"controller.edot_max={limit}"), opts.duration) for limit in limits]
+    done = iter(rd.pool_map(rd.run_job, jobs, opts.workers))  # in-process runs, independent: in parallel
     for fig, laws in CASES.items():
-        ev["dt_1ms"][fig] = {}
-        for law, sets in laws.items():
-            s = _run(out / "evidence" / "dt1ms" / fig / law, (*sets, "timing.dt=0.001"), "inproc", opts.duration)
-            ev["dt_1ms"][fig][law] = _short(s)
-    for limit in (10.0, 1.0):
-        sets = (*CASES["fig4"]["mtj"], f"controller.e_max={limit}", f"controller.edot_max={limit}")
-        ev["thresholds"][f"e_max={limit:g}"] = _short(_run(out / "evidence" / f"thresholds{limit:g}", sets, "inproc",
-                                                           opts.duration))
+        ev["dt_1ms"][fig] = {law: _short(next(done)) for law in laws}
+    for limit in limits:
+        ev["thresholds"][f"e_max={limit:g}"] = _short(next(done))
     for fig, laws in CASES.items():
         ev["linear"][fig] = {}
         for law, sets in laws.items():
@@ -435,8 +437,10 @@ def _readings(out: Path, opts: Options, r: dict) -> None:
     columns = {"sampled": {fig: r[fig] for fig in CASES}}
     if opts.readings:
         steps = rd.steps_until(opts.finest_step)
-        r["continuous_steps"] = list(steps)
-        columns["continuous"] = rd.continuous_cases(out / "continuous", opts.duration, steps, opts.workers)
+        by_fig = rd.steps_by_figure(opts.finest_step)
+        r["continuous_steps"] = {fig: list(v) for fig, v in by_fig.items()}
+        columns["continuous"] = rd.continuous_cases(out / "continuous", opts.duration, steps, opts.workers,
+                                                    steps_by_fig=by_fig)
         r["continuous"] = columns["continuous"]
         r["delayed_loop"] = rd.delayed_loop()
         if opts.identify:
@@ -452,12 +456,16 @@ def _readings(out: Path, opts: Options, r: dict) -> None:
                                                  extra_points=extra)
             best = r["identification"].get("best")
             if best:
-                columns["identified"] = _identified_cases(out / "identified", best, opts, steps)
+                columns["identified"] = _identified_cases(out / "identified", r, opts, steps)
                 r["identified"] = columns["identified"]
-    if opts.design:
+    if opts.design and opts.duration < 2 * rd.TRACK_FROM_S:
+        r["design_skipped"] = f"runs of {opts.duration:g} s are too short for the 10 ms study"
+    elif opts.design:
         r["design"] = design.study(out / "design", duration=opts.duration, workers=opts.workers)
         r["design"]["headline"] = design.headline(r["design"])
         r["design"]["recommended"] = design.recommended(r["design"])
+    if len(columns) == 1:  # the sampled reading alone: the claims as they are
+        return
     by_reading = {name: {c["id"]: c for c in claims(res, metric=TRACKING)} for name, res in columns.items()}
     for c in r["claims"]:
         c["readings"] = {}
@@ -468,16 +476,32 @@ def _readings(out: Path, opts: Options, r: dict) -> None:
             c["readings"][name] = entry
 
 
-def _identified_cases(out: Path, best: dict, opts: Options, steps: tuple[float, ...]) -> dict:
-    """Every case at the identified thresholds and duration, under the identified reading."""
+def _identified_cases(out: Path, r: dict, opts: Options, steps: tuple[float, ...]) -> dict:
+    """Every case at the identified thresholds and duration, under the identified reading: Fig. 4's are
+    the fit's own runs read at the identified duration; Figs. 2 and 3 run at it."""
+    idn = r["identification"]
+    best = idn["best"]
     extra = (f"controller.e_max={best['e_max']:g}", f"controller.edot_max={best['edot_max']:g}")
     duration = round(best["T"], 2)
+    runs = idn.get("_summaries", {})
+    key = (best["reading"], "mtj", best["e_max"], best["edot_max"])
+    if key in runs:
+        fig4 = {law: runs[(best["reading"], law, None, None)] for law in ident.FIXED}
+        fig4["mtj"] = runs[key]
+    else:  # the scenario's own thresholds: the continuous column's runs
+        fig4 = dict(r["continuous"]["fig4"])
+    fig4 = {law: rd.truncate(fig4[law], duration) if not fig4[law].get("partial") else fig4[law]
+            for law in CASES["fig4"]}
+    others = tuple(fig for fig in CASES if fig != "fig4")
     if best["reading"] == "continuous":
-        return rd.continuous_cases(out, duration, steps, opts.workers, extra)
-    jobs = [rd.Job(str(out / fig / law), (*ident.SAMPLED, *sets, *extra), duration)
-            for fig, laws in CASES.items() for law, sets in laws.items()]
-    done = iter(rd.pool_map(rd.run_job, jobs, opts.workers))
-    return {fig: {law: next(done) for law in laws} for fig, laws in CASES.items()}
+        rest = rd.continuous_cases(out, duration, steps, opts.workers, extra, figs=others,
+                                   steps_by_fig=rd.steps_by_figure(steps[-1]))
+    else:
+        jobs = [rd.Job(str(out / fig / law), (*ident.SAMPLED, *CASES[fig][law], *extra), duration)
+                for fig in others for law in CASES[fig]]
+        done = iter(rd.pool_map(rd.run_job, jobs, opts.workers))
+        rest = {fig: {law: next(done) for law in CASES[fig]} for fig in others}
+    return {**rest, "fig4": fig4}
 
 
 CLAIM_CASES = {"fig2": (("fig2", "tj"), ("fig2", "mtj")), "fig3": (("fig3", "tj"), ("fig3", "mtj")),
@@ -536,6 +560,8 @@ def _cell(entry: dict | None) -> str:
     if entry is None:
         return "not run"
     if entry.get("incomplete"):
+        return f"not measured ({entry['incomplete']})"
+    if entry.get("measured") is None:
         return "not measured"
     verdict = "yes" if entry["holds"] else "**no**"
     return f"{_fmt(entry['measured'])} ({verdict})"
@@ -557,7 +583,7 @@ def _jsonable(r: dict) -> dict:
 
     def strip(v):
         if isinstance(v, dict):
-            return {k: strip(x) for k, x in v.items() if k != "series"}
+            return {k: strip(x) for k, x in v.items() if k != "series" and not str(k).startswith("_")}
         if isinstance(v, list):
             return [strip(x) for x in v]
         if isinstance(v, complex):
@@ -683,6 +709,9 @@ def _root(z) -> str:
     return f"{z[0]:.4g} {'+' if z[1] >= 0 else '−'} {abs(z[1]):.4g}j"
 
 
+FIT_COST_PER_RESIDUAL = 4.0  # a fit "reproduces" the paper's numbers when its residuals average ≤ 2 σ
+
+
 def conclusion(r: dict) -> list[str]:
     """Which reading the paper's numbers come out under, from the identification and the columns."""
     idn = r.get("identification")
@@ -690,9 +719,13 @@ def conclusion(r: dict) -> list[str]:
         return []
     b, sh = idn["best"], idn["sharpness"]
     per = {row["reading"]: row for row in sorted(idn["table"], key=lambda x: -x["cost"])}
-    lines = [f"The paper's numbers come out under the **{b['reading']}** reading: best fit e_max = {b['e_max']:g} m, "
-             f"ė_max = {b['edot_max']:g} m/s, T = {b['T']:.2f} s, cost {b['cost']:.2f} (a sum of squared residuals "
-             f"in units of the paper's precision; {len(b['residuals'])} residuals)."]
+    n = len(b["residuals"])
+    fits = b["cost"] <= FIT_COST_PER_RESIDUAL * n
+    head = (f"The paper's numbers come out under the **{b['reading']}** reading" if fits else
+            f"No grid point reproduces the paper's numbers (the best, {b['reading']}, is off by more than "
+            f"{FIT_COST_PER_RESIDUAL ** 0.5:g} σ per residual on average)")
+    lines = [f"{head}: best fit e_max = {b['e_max']:g} m, ė_max = {b['edot_max']:g} m/s, T = {b['T']:.2f} s, "
+             f"cost {b['cost']:.4g} (a sum of squared residuals in units of the paper's precision; {n} residuals)."]
     for reading, row in per.items():
         best_of = min((x["cost"] for x in idn["table"] if x["reading"] == reading), default=float("inf"))
         note = f" ({row['note']})" if row.get("note") and not np.isfinite(best_of) else ""
@@ -718,7 +751,7 @@ def _reading_report(r: dict) -> list[str]:
             lines.append(f"- **{c['statement']}**")
             for name, entry in c["readings"].items():
                 why = entry.get("why") or ""
-                verdict = ("not measured" if entry.get("incomplete") else
+                verdict = ("not measured" if entry.get("incomplete") or entry.get("measured") is None else
                            "holds" if entry["holds"] else "does not hold")
                 lines.append(f"  - {READING_LABELS[name]}: {verdict}" + (f" — {why}" if why else ""))
     if r.get("continuous"):
@@ -785,10 +818,16 @@ def _reading_report(r: dict) -> list[str]:
     if d:
         lines += ["", "## What to do on a 10 ms controller", ""]
         lines += [f"- {x}" for x in d.get("headline", [])]
-        lines += ["", "| run | stable | tracking RMS / mm | peak τ / N·m | energy / J | beats TJ, same gains | "
-                  "beats TJ, same peak |", "|---|---|---|---|---|---|---|"]
+        lines += ["", f"Stable: the run's error and peak torque not growing (last third ≤ {design.GROWTH_LIMIT:g}× the "
+                  "middle third's), and for a constant k the linearised loop's spectral radius ρ < 1. Beats TJ: a "
+                  f"tracking error at least {design.BETTER:g}× smaller than TJ's with the same gains, or than every TJ "
+                  "stable at 10 ms with no larger peak torque.", "",
+                  "| run | stable | ρ (linear) | tracking RMS / mm | peak τ / N·m | energy / J "
+                  "| beats TJ, same gains | beats TJ, same peak |", "|---|---|---|---|---|---|---|---|"]
         for name, x in d["runs"].items():
-            lines.append(f"| {name} | {'yes' if x['stable'] else 'no'} | {mm(x['rms_error_tracking_m'])} | "
+            rho = x.get("linear_spectral_radius")
+            lines.append(f"| {name} | {'yes' if x['stable'] else 'no'} | {'' if rho is None else f'{rho:.5f}'} | "
+                         f"{mm(x['rms_error_tracking_m'])} | "
                          f"{_fmt(x['peak'])} | {_fmt(x['energy_J'])} | {_yn(x.get('beats_tj_same_gains'))} | "
                          f"{_yn(x.get('beats_tj_at_peak'))} |")
     return lines

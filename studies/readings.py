@@ -25,7 +25,7 @@ import numpy as np
 import scenarios
 from cosim.execute import run
 from cosim.plan import load_scenario, make_plan
-from cosim.results import energy_at_rows
+from cosim.results import energy_at_rows, peaks_at_rows
 from studies.paper_cases import CASES
 
 SCENARIO = scenarios.path("example1")
@@ -34,6 +34,9 @@ CONTINUOUS = ("engine=inproc", "bus.ideal=true", "timing.control=continuous", f"
 # Substeps (s), coarse to fine; each divides the 10 ms tick and the memory delay.
 STEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5, 3.125e-5)
 QUICK_FINEST = 2.5e-4  # --quick stops the ladders here
+# Figs. 2 and 3's ladders stop here (each halving doubles a run's cost); Fig. 4's, the convergence figure,
+# go on to the finest step.
+OTHER_FINEST = 6.25e-5
 # Tracking error: RMS of |e| over t ≥ 5 s. MTJ's initial error decays by eq. (17), time constant
 # Kd/Kp = 2 s: after 2.5 of them (8 %) what is left is the tracking error the claims compare.
 TRACK_FROM_S = 5.0
@@ -89,7 +92,26 @@ def run_job(job: Job) -> dict:
     out["track_from_s"] = TRACK_FROM_S
     if job.series:
         out["series"] = {"t": t.tolist(), "err": err.tolist(), "energy": energy_at_rows(log).tolist(),
-                         "peak": max(r.summary["peak_tau"]) if r.summary["peak_tau"] else None}
+                         "peak": max(r.summary["peak_tau"]) if r.summary["peak_tau"] else None,
+                         "peak_rows": peaks_at_rows(log).tolist(), "t_settle": s.metrics.t_settle}
+    return out
+
+
+def truncate(summary: dict, duration: float) -> dict:
+    """A run's figures as if it had lasted `duration` (≤ its own, whole ticks): from its series. The
+    energy is the engine's at t = duration, the errors over the rows before it, the peaks over those ticks."""
+    series = summary["series"]
+    t, err = np.asarray(series["t"]), np.asarray(series["err"])
+    n = round(float(duration / (t[1] - t[0])))
+    if n > len(t):
+        raise ValueError(f"{summary.get('out')}: {len(t)} rows, cannot be read at {duration} s")
+    out = {k: v for k, v in summary.items() if k != "series"}
+    t, err = t[:n], err[:n]
+    peaks = np.asarray(series["peak_rows"])[:n]
+    out.update(ticks=n, sim_s=n * (series["t"][1] - series["t"][0]), energy_J=float(series["energy"][n]),
+               rms_error_m=float(np.sqrt(np.mean(err**2))), max_error_m=float(err.max()), final_error_m=float(err[-1]),
+               rms_error_steady_m=tracking_rms(t, err, series["t_settle"]), peak_tau=peaks.max(axis=0).tolist(),
+               rms_error_tracking_m=tracking_rms(t, err), truncated_from_s=summary.get("sim_s"))
     return out
 
 
@@ -163,16 +185,25 @@ def case_sets(fig: str, law: str, extra: Iterable[str] = ()) -> tuple[str, ...]:
 
 
 def continuous_cases(out: Path, duration: float, steps: Sequence[float], workers: int,
-                     extra: Iterable[str] = ()) -> dict:
-    """Every case of Figs. 2–4 under the continuous reading (the scenario's thresholds, or `extra`'s),
-    each on its ladder: {fig: {law: summary}}."""
+                     extra: Iterable[str] = (), figs: Iterable[str] = tuple(CASES),
+                     steps_by_fig: dict | None = None) -> dict:
+    """Every case of Figs. 2–4 (or of `figs`) under the continuous reading (the scenario's thresholds, or
+    `extra`'s), each on its ladder (`steps`, or `steps_by_fig[fig]`): {fig: {law: summary}}."""
+    figs = tuple(figs)
     jobs, keys = [], []
     for fig, laws in CASES.items():
+        if fig not in figs:
+            continue
         for law in laws:
-            jobs.append(Ladder(str(out / fig / law), case_sets(fig, law, extra), duration, tuple(steps)))
+            ladder_steps = tuple((steps_by_fig or {}).get(fig, steps))
+            jobs.append(Ladder(str(out / fig / law), case_sets(fig, law, extra), duration, ladder_steps, series=True))
             keys.append((fig, law))
-    done = pool_map(ladder, jobs, workers)
-    results: dict[str, dict[str, Any]] = {fig: {} for fig in CASES}
+    order = sorted(range(len(jobs)), key=lambda i: keys[i][1] != "mtj")  # the long ladders first
+    done_in_order = pool_map(ladder, [jobs[i] for i in order], workers)
+    done = [None] * len(jobs)
+    for i, s in zip(order, done_in_order, strict=True):
+        done[i] = s
+    results: dict[str, dict[str, Any]] = {fig: {} for fig in figs}
     for (fig, law), s in zip(keys, done, strict=True):
         results[fig][law] = s
     return results
@@ -180,6 +211,11 @@ def continuous_cases(out: Path, duration: float, steps: Sequence[float], workers
 
 def steps_until(finest: float) -> tuple[float, ...]:
     return tuple(h for h in STEPS if h >= finest - 1e-15)
+
+
+def steps_by_figure(finest: float) -> dict[str, tuple[float, ...]]:
+    """Each figure's ladder: Fig. 4's down to `finest`, the others' to OTHER_FINEST at most."""
+    return {fig: steps_until(finest if fig == "fig4" else max(finest, OTHER_FINEST)) for fig in CASES}
 
 
 # -- the delayed loop, linearised ----------------------------------------------------------------------

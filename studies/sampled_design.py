@@ -11,12 +11,14 @@ here on the arm linearised at its initial configuration). Two variants are measu
 - **eq. (12a)'s acceleration term**: the bracket gains ë ≈ (ė_n − ė_{n−1})/Δt, which moves the loop's
   poles inside the unit circle at k = 1 (``accel_term``).
 
-"Stable" is measured: the run completes, ends within 5 cm of the path, and its error over the last third
-of the run is at most 1.5 times that over the middle third. "Better than TJ" is measured two ways: a
-lower tracking error (RMS |e| over t ≥ 5 s) than TJ with the same gains (k = 0: what the memory adds),
-and than every TJ that is stable at 10 ms with a torque peak no larger (the paper's fair comparison:
-equal peaks). All runs are the rig's sampled loop (in-process,
-the CAN path's channel, ``ticks.csv`` identical to a run over the bus), Fig. 4's trajectory, ω = 1 rad/s.
+"Stable": the run completes, ends within 5 cm of the path, and its RMS error and peak torque over the
+last third of the run are at most 1.5 times those over the middle third; for a constant k (leaky, and the
+acceleration term) the linearised sampled loop's spectral radius must also be below 1 (a slow growth, as
+at k = 1, need not show within a run). "Better than TJ" is measured two ways: a tracking error (RMS |e|
+over t ≥ 5 s) at least 1.25 times lower than TJ's with the same gains (k = 0: what the memory adds), and
+than every TJ that is stable at 10 ms with a torque peak no larger (the paper's fair comparison: equal
+peaks). All runs are the rig's sampled loop (in-process, the CAN path's channel, ``ticks.csv`` identical
+to a run over the bus), Fig. 4's trajectory, ω = 1 rad/s.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from controller import analysis as an
+from controller.law import LinearForm
+from controller.laws import LAWS
 from cosim.plan import load_scenario, plant_spec
 from studies import readings as rd
 from studies.analyze import linear_law, linearise, operating_point
@@ -33,12 +37,13 @@ from studies.analyze import linear_law, linearise, operating_point
 DT = 0.01
 KD = 60.0  # Table II's MTJ damping; Kp follows from the ratio Δt·Kp/Kd
 RATIOS = (0.0025, 0.005, 0.01, 0.02)  # Δt·Kp/Kd (Table II: 0.005)
-K_VALUES = (0.9, 0.95, 0.98, 0.99, 0.994, 1.0)
+K_VALUES = (0.5, 0.8, 0.9, 0.95, 0.98, 0.99, 0.994, 1.0)
 THRESHOLDS = (0.01, 0.1, 1.0, 10.0, 1000.0)  # e_max = ė_max
 TJ_SCALES = (1, 2, 3, 4, 5)  # TJ at scale × (30, 60); 5 is Table II's TJ (150, 300)
 SAMPLED = ("engine=inproc", "trajectory.omega=1")
 FINAL_ERROR_LIMIT = 0.05  # m: a run that ends further than this from the path did not track
-GROWTH_LIMIT = 1.5  # a run whose RMS error over its last third exceeds this × its middle third's is growing
+GROWTH_LIMIT = 1.5  # a run whose RMS error or peak torque over its last third exceeds this × its middle third's
+BETTER = 1.25  # "beats TJ": a tracking error at least this many times smaller
 
 
 def gains(ratio: float) -> tuple[float, float]:
@@ -93,24 +98,51 @@ def _variants() -> list[tuple[str, dict, tuple[str, ...]]]:
     return out
 
 
-def _stable(s: dict) -> bool:
-    """Measured: the run completed, ended near the path, and its error is not growing."""
+def _stable_run(s: dict) -> bool:
+    """Measured: the run completed, ended near the path, and neither its error nor its torque is growing."""
     if s.get("partial") or s.get("final_error_m") is None or s["final_error_m"] >= FINAL_ERROR_LIMIT:
         return False
     t, err = np.asarray(s["series"]["t"]), np.asarray(s["series"]["err"])
+    peak = np.asarray(s["series"]["peak_rows"]).max(axis=1)
     third = t[-1] / 3
-    middle = rd.tracking_rms(t, err, third, 2 * third)
-    last = rd.tracking_rms(t, err, 2 * third)
-    return bool(middle and last is not None and last <= GROWTH_LIMIT * middle)
+    middle, last = (t >= third) & (t < 2 * third), t >= 2 * third
+    err_ok = np.sqrt(np.mean(err[last] ** 2)) <= GROWTH_LIMIT * np.sqrt(np.mean(err[middle] ** 2))
+    return bool(err_ok and peak[last].max() <= GROWTH_LIMIT * peak[middle].max())
+
+
+def _linear_radius(info: dict, minv: np.ndarray) -> float | None:
+    """The linearised sampled loop's spectral radius for a constant-k variant (None for k of eq. 15b)."""
+    if info.get("variant") == "leaky":
+        k, accel = info["k"], False
+    elif info.get("variant") == "accel":
+        k, accel = 1.0, True
+    else:
+        return None
+    mtj = LAWS["mtj"]
+    form = LinearForm(mtj, np.full(2, info["kp"]), np.full(2, info["kd"]), mtj.Options(accel_term=accel), k=k)
+    return an.spectral_radius(an.closed_loop(minv, form, DT))
+
+
+def _arm_minv() -> np.ndarray:
+    s = load_scenario(rd.SCENARIO)
+    spec = plant_spec(s, build=False)
+    return linearise(s, spec, operating_point(s, spec))[0]
 
 
 def study(out: Path, duration: float = 20.0, workers: int = 1) -> dict:
+    if duration < 2 * rd.TRACK_FROM_S:
+        raise ValueError(f"the 10 ms study compares tracking errors over t ≥ {rd.TRACK_FROM_S:g} s: needs runs of at "
+                         f"least {2 * rd.TRACK_FROM_S:g} s, got {duration:g}")
     variants = _variants()
     jobs = [rd.Job(str(out / name), sets, duration, series=True) for name, _, sets in variants]
     done = rd.pool_map(rd.run_job, jobs, workers)
     runs = {}
+    minv = _arm_minv()
     for (name, info, _), s in zip(variants, done, strict=True):
-        runs[name] = {**info, "stable": _stable(s), **{k: s.get(k) for k in (
+        rho = _linear_radius(info, minv)
+        measured = _stable_run(s)
+        runs[name] = {**info, "stable": measured and (rho is None or rho < 1), "stable_run": measured,
+                      "linear_spectral_radius": rho, **{k: s.get(k) for k in (
             "rms_error_tracking_m", "rms_error_steady_m", "final_error_m", "energy_J", "peak_tau", "k_mean",
             "cmd_clipped_ticks", "partial", "failure")}}
         runs[name]["peak"] = max(s["peak_tau"]) if s.get("peak_tau") else None
@@ -121,13 +153,13 @@ def study(out: Path, duration: float = 20.0, workers: int = 1) -> dict:
             continue
         same = runs.get(f"tj_r{r['ratio']:g}")
         r["beats_tj_same_gains"] = bool(r["stable"] and same and same["stable"]
-                                        and r["rms_error_tracking_m"] < same["rms_error_tracking_m"])
+                                        and BETTER * r["rms_error_tracking_m"] < same["rms_error_tracking_m"])
         if same and same["stable"] and r["stable"]:
             r["gain_over_tj_same_gains"] = same["rms_error_tracking_m"] / r["rms_error_tracking_m"]
         rivals = [(e, n) for p, e, n in frontier if r["peak"] is not None and p <= r["peak"] * 1.0001]
         best = min(rivals, default=None)
         r["best_tj_at_peak"] = None if best is None else {"run": best[1], "rms_error_tracking_m": best[0]}
-        r["beats_tj_at_peak"] = bool(r["stable"] and (best is None or r["rms_error_tracking_m"] < best[0]))
+        r["beats_tj_at_peak"] = bool(r["stable"] and (best is None or BETTER * r["rms_error_tracking_m"] < best[0]))
     return {"linear": linear_map(), "runs": runs, "tj_frontier": [{"peak": p, "rms_error_tracking_m": e, "run": n}
                                                                  for p, e, n in frontier],
             "ranges": _ranges(runs), "duration_s": duration}
@@ -162,6 +194,11 @@ def headline(d: dict) -> list[str]:
         else:
             lines.append(f"Δt·Kp/Kd = {ratio}: no tried constant k is stable and better than TJ both ways "
                          f"(stable: {', '.join(f'{k:g}' for k in rng['k_stable']) or 'none'}).")
+    good = [r["e_max"] for r in runs.values() if r.get("variant") == "thresholds" and r["beats_tj_same_gains"]
+            and r["beats_tj_at_peak"]]
+    lines.append(f"With eq. (15b) at Table II's gains, e_max = ė_max ∈ {{{', '.join(f'{e:g}' for e in good)}}} (of "
+                 f"{', '.join(f'{e:g}' for e in THRESHOLDS)}) is stable and beats TJ both ways: the errors keep k "
+                 "below 1 by enough" if good else "With eq. (15b) no tried threshold is stable and better than TJ.")
     acc = runs.get("accel_r0.005")
     tj = runs.get("tj_r0.005")
     if acc and tj:

@@ -36,7 +36,8 @@ def test_every_file_case_and_key(reproduction):
                  "fig4_torques.png", "mtj_k.png"):
         assert (out / name).stat().st_size > 1000, name
     md = (out / "example1.md").read_text()
-    assert "![fig4 errors](fig4_errors.png)" in md and "| paper | measured | holds |" in md
+    assert "![fig4 errors](fig4_errors.png)" in md
+    assert "| paper | measure (criterion) | sampled 10 ms controller | continuous" in md  # a column per reading
     html = (out / "example1.html").read_text()
     assert "data:image/png;base64," in html and "<table" in html  # self-contained
 

@@ -363,9 +363,14 @@ def test_paper_gains_the_readings_as_columns(tmp_path, monkeypatch):
         "measured"]
     ladder = r["continuous"]["fig4"]["tj"]["ladder"]
     assert [g["substep"] for g in ladder][:2] == [1e-3, 5e-4]
-    identified = json.loads((tmp_path / "identified" / "fig4" / "mtj" / "h0.5ms" / "scenario.json").read_text())
+    identified = json.loads((tmp_path / "identified" / "fig2" / "mtj" / "h0.5ms" / "scenario.json").read_text())
     assert identified["controller"]["e_max"] == [1.0, 1.0] and identified["timing"]["duration"] == 1.5
     assert identified["timing"]["control"] == "continuous" and identified["timing"]["memory_delay"] == 0.01
+    # Fig. 4's identified column is the fit's runs (here: the continuous column's) read at the identified T
+    tj4 = r["identified"]["fig4"]["tj"]
+    assert tj4["sim_s"] == pytest.approx(1.5) and tj4["truncated_from_s"] == pytest.approx(2.0)
+    full = r["continuous"]["fig4"]["tj"]["series"]
+    assert tj4["energy_J"] == pytest.approx(full["energy"][150]) and tj4["energy_J"] < full["energy"][-1]
     md = (tmp_path / "example1.md").read_text()
     for label in paper.READING_LABELS.values():
         assert label in md
@@ -383,7 +388,7 @@ def test_what_to_do_on_a_10ms_controller(tmp_path):
     k = 0.99 track better than TJ with the same gains, and TJ at Table II's gains (scale 5) is unstable."""
     from studies import sampled_design as design
 
-    d = design.study(tmp_path, duration=8.0, workers=1)
+    d = design.study(tmp_path, duration=10.0, workers=2)
     lin = {row["ratio"]: row for row in d["linear"]}
     assert lin[0.005]["k_boundary"] == pytest.approx(1 - 0.005, abs=5e-4)
     assert lin[0.005]["rho_k1"] > 1 > lin[0.005]["rho_accel_k1"]
@@ -392,4 +397,6 @@ def test_what_to_do_on_a_10ms_controller(tmp_path):
     for name in ("accel_r0.005", "leaky_r0.005_k0.99"):
         assert runs[name]["stable"] and runs[name]["beats_tj_same_gains"], name
         assert runs[name]["gain_over_tj_same_gains"] > 3, name
+    k1 = runs["leaky_r0.005_k1"]
+    assert not k1["stable"] and k1["linear_spectral_radius"] == pytest.approx(lin[0.005]["rho_k1"])
     assert design.headline(d) and design.recommended(d)["k_boundary"]["0.005"] == lin[0.005]["k_boundary"]
