@@ -211,14 +211,46 @@ def substep_polynomial(m: float, kp: float, kd: float, k: float, delay: float, h
     return np.polyadd(poly, np.polymul(zd, [kd * h / m, -kd * h / m]))
 
 
+def substep_roots(m: float, kp: float, kd: float, k: float, delay: float, h: float) -> np.ndarray:
+    """The roots of :func:`substep_polynomial`. For a short delay line, ``np.roots``; for a long one (D > 100
+    steps) Newton's method on p(z) = z^D A(z) − k B(z), A = (z−1)² + α(z+1) + β(z−1), B = (z−1)²
+    (α = Kp h²/2m, β = Kd h/m), from a seed on each of the D chain directions |k|^{1/D} e^{j2πn/D} and
+    e^{sh} over the low-frequency region (the slow roots, the pair near √(Kd/(mΔt))): a direct search that
+    avoids the eigenvalues of a large companion matrix."""
+    steps = round(delay / h)
+    if steps <= 100:
+        return np.roots(substep_polynomial(m, kp, kd, k, delay, h))
+    alpha, beta = kp * h * h / (2 * m), kd * h / m
+    radius = abs(k) ** (1.0 / steps) if k else 0.5
+    low = np.array([complex(re, im) for re in (-3 * kd / m, -kd / m, -10.0, -kp / kd, 0.0)
+                    for im in np.linspace(0.0, 3 * np.sqrt(kd / (m * delay)), 7)])  # the slow roots, the fast pair
+    z = np.concatenate([radius * np.exp(2j * np.pi * (np.arange(steps) + 0.5 * (k < 0)) / steps),
+                        np.exp(h * low)]).astype(complex)
+    for _ in range(100):
+        zd = z**steps
+        a_ = (z - 1) ** 2 + alpha * (z + 1) + beta * (z - 1)
+        da_ = 2 * (z - 1) + alpha + beta
+        f = zd * a_ - k * (z - 1) ** 2
+        df = steps * zd / z * a_ + zd * da_ - 2 * k * (z - 1)
+        step = f / df
+        z = z - step
+        if np.all(np.abs(step) < 1e-14):
+            break
+    z = z[np.isfinite(z)]
+    z = z[np.abs(z**steps * ((z - 1) ** 2 + alpha * (z + 1) + beta * (z - 1)) - k * (z - 1) ** 2) < 1e-10]
+    roots: list[complex] = []
+    for r in z:
+        if all(abs(r - x) > 1e-9 for x in roots):
+            roots.append(complex(r))
+    return np.array(roots)
+
+
 def substep_growth(m, kp: float, kd: float, k: float, delay: float, h: float) -> tuple[float, float]:
     """(rate, frequency) of the stepped loop's dominant mode for a task inertia m (scalar, or a matrix
     with the same gains on every axis: the loop then splits along M's eigenvectors into point masses at
-    its eigenvalues) from the roots of :func:`substep_polynomial` — cheaper than the state matrix's
-    eigenvalues when the delay line is long."""
+    its eigenvalues) from the roots of :func:`substep_polynomial` (:func:`substep_roots`)."""
     masses = np.linalg.eigvalsh(_as_matrix(m))
-    modes = [_dominant(np.roots(substep_polynomial(mi, kp, kd, k, delay, h)), h) for mi in masses]
-    return max(modes)
+    return max(_dominant(substep_roots(mi, kp, kd, k, delay, h), h) for mi in masses)
 
 
 def zoh_tilt(m: float, kd: float, h: float, delay: float) -> float:

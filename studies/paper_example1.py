@@ -607,9 +607,10 @@ def _reading_figures(out: Path, r: dict) -> list[tuple[str, str]]:
                 if not path.exists():
                     continue
                 t = read_ticks(path)
+                shown = t["t"] < laws[law].get("sim_s", np.inf) - 1e-9  # a run read at a shorter duration
                 for i, axis in enumerate("xy"):
                     ax = axes[i][j]
-                    ax.plot(t["t"], t[f"e[{i + 1}]"], lw=1)
+                    ax.plot(t["t"][shown], t[f"e[{i + 1}]"][shown], lw=1)
                     ax.axhline(0, color="0.7", lw=0.6)
                     ax.grid(alpha=0.3)
                     if j == 0:
@@ -628,8 +629,9 @@ def _reading_figures(out: Path, r: dict) -> list[tuple[str, str]]:
             path = Path(laws[law]["out"]) / "ticks.csv"
             if path.exists():
                 t = read_ticks(path)
+                shown = t["t"] < laws[law].get("sim_s", np.inf) - 1e-9
                 for i in (1, 2):
-                    axes[0][j].plot(t["t"], t[f"tau[{i}]"], lw=0.8, label=f"τ{i}")
+                    axes[0][j].plot(t["t"][shown], t[f"tau[{i}]"][shown], lw=0.8, label=f"τ{i}")
             axes[0][j].set_title(LABELS[law])
             axes[0][j].set_xlabel("t / s")
             axes[0][j].grid(alpha=0.3)
@@ -659,12 +661,15 @@ def _reading_figures(out: Path, r: dict) -> list[tuple[str, str]]:
     if idn and idn.get("table"):
         grid = idn["grid"]
         f, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        finite = [row["cost"] for row in idn["table"] if np.isfinite(row["cost"])]
+        top = np.log10(1 + max(finite)) if finite else 1.0
         for ax, reading in zip(axes, ident.READINGS, strict=True):
             cost = np.full((len(grid["e_max"]), len(grid["edot_max"])), np.nan)
             for row in idn["table"]:
                 if row["reading"] == reading and row["e_max"] in grid["e_max"] and row["edot_max"] in grid["edot_max"]:
                     cost[grid["e_max"].index(row["e_max"]), grid["edot_max"].index(row["edot_max"])] = row["cost"]
-            im = ax.imshow(np.log10(np.where(np.isfinite(cost), cost, np.nan) + 1), origin="lower", cmap="viridis")
+            im = ax.imshow(np.log10(np.where(np.isfinite(cost), cost, np.nan) + 1), origin="lower", cmap="viridis",
+                           vmin=0.0, vmax=top)
             ax.set_xticks(range(len(grid["edot_max"])), [f"{v:g}" for v in grid["edot_max"]])
             ax.set_yticks(range(len(grid["e_max"])), [f"{v:g}" for v in grid["e_max"]])
             ax.set_xlabel("ė_max / (m/s)")
@@ -681,10 +686,13 @@ def _reading_figures(out: Path, r: dict) -> list[tuple[str, str]]:
             good = [x["k"] for x in d["runs"].values() if x.get("variant") == "leaky" and x["ratio"] == ratio
                     and x["beats_tj_same_gains"] and x["beats_tj_at_peak"]]
             axes[0].plot([ratio] * len(good), good, "g.", ms=8)
+            bad = [x["k"] for x in d["runs"].values() if x.get("variant") == "leaky" and x["ratio"] == ratio
+                   and not x["stable"]]
+            axes[0].plot([ratio] * len(bad), bad, "rx", ms=6)
         axes[0].set_xscale("log")
         axes[0].set_xlabel("Δt·Kp/Kd")
         axes[0].set_ylabel("constant k")
-        axes[0].set_title("sampled MTJ: stable below the line; green: beats TJ")
+        axes[0].set_title("sampled MTJ: green beats TJ, red unstable", fontsize=10)
         axes[0].grid(alpha=0.3)
         front = d["tj_frontier"]
         axes[1].plot([x["peak"] for x in front], [x["rms_error_tracking_m"] * 1e3 for x in front], "k^-",

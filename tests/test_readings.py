@@ -239,6 +239,10 @@ def test_the_k1_loop_is_neutral_and_a_hold_tilts_it():
         rate, _ = da.growth_rate(da.substep_loop(m, KP, KD, 1.0, DELAY, h), h)
         assert rate == pytest.approx(da.zoh_tilt(m, KD, h, DELAY), rel=0.05)
         assert da.substep_growth(m, KP, KD, 1.0, DELAY, h)[0] == pytest.approx(rate, rel=1e-6)
+    for k in (1.0, 0.99):  # a long delay line: the direct search finds every root np.roots does (up to conjugates)
+        roots = da.substep_roots(m, KP, KD, k, DELAY, 6.25e-5)
+        full = np.roots(da.substep_polynomial(m, KP, KD, k, DELAY, 6.25e-5))
+        assert all(min(np.min(np.abs(roots - z)), np.min(np.abs(roots - np.conj(z)))) < 1e-7 for z in full)
     rate10, _ = da.growth_rate(da.substep_loop(m, KP, KD, 1.0, DELAY, DELAY), DELAY)
     assert np.exp(rate10 * DELAY) == pytest.approx(1 + DELAY * KP / (2 * KD), rel=1e-4)
 
