@@ -14,20 +14,45 @@ import numpy as np
 
 
 class SensorNoise:
-    """Gaussian noise on positions and velocities, seeded; one draw of q then q̇ per tick, in order."""
+    """Gaussian noise on positions and velocities, seeded; one draw of q then q̇ per tick, in order.
 
-    def __init__(self, q_std: np.ndarray, qd_std: np.ndarray, seed: int):
+    `quaternions` are the indices in q where a unit quaternion (w, x, y, z) starts (a free or ball
+    joint's orientation). Its reading stays a unit quaternion: the noise is a small rotation about the
+    body's own axes, q_meas = q ⊗ exp(δθ/2) with δθ_i ~ N(0, σ_i²), σ_i the ``q_std`` of the quaternion's
+    x, y, z entries (rad); the w entry's σ is not used. The draws are the same as without quaternions
+    (one normal per entry of q), so the seed gives the same noise everywhere else.
+    """
+
+    def __init__(self, q_std: np.ndarray, qd_std: np.ndarray, seed: int, quaternions: tuple[int, ...] = ()):
         self.q_std = np.asarray(q_std, dtype=float)
         self.qd_std = np.asarray(qd_std, dtype=float)
         self.seed = int(seed)
+        self.quaternions = tuple(int(k) for k in quaternions)
         self.enabled = bool(np.any(self.q_std > 0) or np.any(self.qd_std > 0))
         self._rng = np.random.default_rng(self.seed)
 
     def apply(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not self.enabled:
             return q, qd
-        return (q + self.q_std * self._rng.standard_normal(q.shape),
-                qd + self.qd_std * self._rng.standard_normal(qd.shape))
+        dq = self._rng.standard_normal(q.shape)
+        q_meas = q + self.q_std * dq
+        for k in self.quaternions:
+            sigma = np.broadcast_to(self.q_std, q.shape)[k + 1:k + 4]
+            q_meas[k:k + 4] = perturb_quaternion(q[k:k + 4], sigma * dq[k + 1:k + 4])
+        return q_meas, qd + self.qd_std * self._rng.standard_normal(qd.shape)
+
+
+def perturb_quaternion(quat: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+    """quat ⊗ exp(δθ/2): quat turned by the small rotation δθ (rad) about its own axes, of unit norm."""
+    angle = float(np.linalg.norm(dtheta))
+    if angle == 0.0:
+        return quat / np.linalg.norm(quat)
+    half = 0.5 * angle
+    dw, (dx, dy, dz) = np.cos(half), np.sin(half) / angle * dtheta
+    w, x, y, z = quat
+    out = np.array([w * dw - x * dx - y * dy - z * dz, w * dx + x * dw + y * dz - z * dy,
+                    w * dy - x * dz + y * dw + z * dx, w * dz + x * dy - y * dx + z * dw])
+    return out / np.linalg.norm(out)
 
 
 def saturate(tau: np.ndarray, tau_max: np.ndarray) -> np.ndarray:

@@ -80,8 +80,9 @@ class LawOutput:
 
 
 def task_error(ev: ModelEval, ref: Reference) -> tuple[np.ndarray, np.ndarray]:
-    """e = x_des − x and ė = ẋ_des − J q̇ (eq. 7, in task space)."""
-    return ref.x - ev.x, ref.xd - ev.xd
+    """e = x_des − x and ė = ẋ_des − J q̇ (eq. 7, in task space; for an attitude or an angle, e is the
+    task's own minimal error, see controller.task)."""
+    return ev.error(ref.x), ref.xd - ev.xd
 
 
 class ControlLaw(ABC):

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.actuation import IDENTITY, Actuation
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
@@ -51,6 +52,7 @@ class ControllerNodeConfig:
     startup_timeout: float = 60.0
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) on the sensor set of this tick
     out: Path | None = None
+    actuation: Actuation = IDENTITY  # the law's generalised forces → the command signals (bridge.actuation)
 
 
 @dataclass
@@ -125,13 +127,14 @@ class ControllerNode(NodeShell):
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
         ref = self.trajectory.sample(n * self.cfg.dt)
         out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
+        command = self.cfg.actuation.to_actuators(q, out.tau)
         self.last_tick = n
-        if not np.all(np.isfinite(out.tau)):
+        if not np.all(np.isfinite(command)):
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
             self.answer = None
             self.say_no_command(n)
             return
-        tau, clipped = self.codec.clamp_commands(out.tau)
+        tau, clipped = self.codec.clamp_commands(command)
         self.cmd_clipped += clipped
         frames = self.codec.commands(n, tau)
         damaged = self.link.send(frames)

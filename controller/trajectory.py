@@ -2,8 +2,10 @@
 
 A trajectory is anything with ``sample(t) -> Reference``. Each kind is registered by name with its own
 keys (``trajectory.<key>`` in a scenario, a dataclass of :func:`bridge.params.param` fields) and a
-factory ``build(options, ntask)`` that checks them against the task; :func:`make_trajectory` builds one
-from a kind name and its options. A new kind is a class and one :func:`register` call.
+factory ``build(options, ntask)`` that checks them against the task (``build(options, ntask, start)``
+for a kind registered with ``needs_start``: it plans from the task vector at the plant's initial
+state); :func:`make_trajectory` builds one from a kind name and its options. A new kind is a class and
+one :func:`register` call (the free-flyer manoeuvre, ``capture``, is in :mod:`controller.capture`).
 """
 
 from __future__ import annotations
@@ -97,8 +99,9 @@ def _hold(o: HoldOptions, ntask: int | None) -> Trajectory:
 class TrajectoryKind:
     name: str
     Options: type
-    build: Callable[[Any, int | None], Trajectory]  # options, task size (None: unchecked)
+    build: Callable[..., Trajectory]  # (options, task size or None: unchecked[, start])
     description: str
+    needs_start: bool = False  # build also gets `start`: the task vector at the plant's initial state
 
 
 TRAJECTORIES: dict[str, TrajectoryKind] = {}
@@ -113,8 +116,10 @@ register(TrajectoryKind("eq31", Eq31Options, _eq31, "the paper's eq. (31): a cir
 register(TrajectoryKind("hold", HoldOptions, _hold, "a fixed point (regulation)"))
 
 
-def make_trajectory(kind: str, options: Any = None, ntask: int | None = None, **params) -> Trajectory:
-    """A trajectory of `kind` from its options (or keyword parameters, the others at their defaults)."""
+def make_trajectory(kind: str, options: Any = None, ntask: int | None = None, start: np.ndarray | None = None,
+                    **params) -> Trajectory:
+    """A trajectory of `kind` from its options (or keyword parameters, the others at their defaults).
+    `start` is the task vector at the plant's initial state, for the kinds that plan from it."""
     try:
         k = TRAJECTORIES[kind]
     except KeyError:
@@ -123,4 +128,11 @@ def make_trajectory(kind: str, options: Any = None, ntask: int | None = None, **
     if options is None:
         names = {f.name for f in fields(k.Options)}
         options = k.Options(**{n: (list(v) if isinstance(v, tuple) else v) for n, v in params.items() if n in names})
+    if k.needs_start:
+        if start is None:
+            raise ConfigError("trajectory.kind", f"{kind} plans from the task's start: needs the plant's initial state")
+        return k.build(options, ntask, np.asarray(start, dtype=float))
     return k.build(options, ntask)
+
+
+from controller import capture  # noqa: E402, F401  (registers the free-flyer manoeuvre of Example 2)

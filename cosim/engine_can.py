@@ -265,7 +265,7 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
     """The nodes' logs joined by tick into one TickLog (task columns filled by the caller)."""
     s, spec = plan.scenario, plan.spec
     figures: dict = {}
-    ntask = len(s.controller.task_axes)
+    ntask = plan.ntask
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=ntask, dt=s.timing.dt)
     plant_csv, ctrl_csv = nodes_dir / "plant_ticks.csv", nodes_dir / "controller_ticks.csv"
     for name in ("plant", "controller"):

@@ -36,6 +36,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     law, trajectory = plan.controller()
     codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec()
     noise = plan.sensor_noise()
+    actuation = plan.actuation()
     tau_max = np.array(s.actuators.tau_max)
     dt = s.timing.dt
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
@@ -58,7 +59,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                     figures["sensor_clipped_ticks"] += clipped
                     q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
                 cmd, memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory)
-                fresh = cmd.tau
+                fresh = actuation.to_actuators(q_meas, cmd.tau)
                 if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
                     figures["nonfinite_commands"] += 1
                     fresh = None
@@ -71,7 +72,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                 log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau, k=cmd.k,
                            cmd_age=age)
                 figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
-                plant.set_inputs(tau=tau)
+                plant.set_inputs(tau=actuation.to_generalised(q, tau))
                 plant.do_step(n)
                 out = plant.outputs()
                 if progress is not None:

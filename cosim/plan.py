@@ -12,10 +12,12 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from fmpy import read_model_description
 
 import scenarios
+from bridge.actuation import IDENTITY, Actuation
 from bridge.bus import BusConfig
 from bridge.codec import Codec
 from bridge.dbc import Layout, dbc_text
@@ -26,6 +28,7 @@ from controller.law import ControlLaw, LawConfig
 from controller.laws import law_class
 from controller.node import ControllerNodeConfig
 from controller.robot_model import RobotModel
+from controller.task import task_size
 from controller.trajectory import TRAJECTORIES, Trajectory, make_trajectory
 from cosim import scenario as scn
 from plant_fmu.build import available_models, fmu_path, model_xml
@@ -44,6 +47,8 @@ class PlantSpec:
     units_q: tuple[str, ...] = ()
     units_qd: tuple[str, ...] = ()
     units_tau: tuple[str, ...] = ()
+    quaternions: tuple[int, ...] = ()  # where a unit quaternion starts in q (free and ball joints)
+    free_joints: tuple[tuple[int, int], ...] = ()  # (qpos address, dof address) of each free joint
 
 
 def scenario_error(s: scn.Scenario, key: str, reason: str) -> scn.ScenarioError:
@@ -88,12 +93,37 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
         nq, nv = iface.nq, iface.nv
         units = (tuple(c.unit for c in iface.positions), tuple(c.unit for c in iface.velocities),
                  tuple(c.force_unit for c in iface.velocities))
-    return PlantSpec(fmu, mjcf, nq, nv, *units)
+    return PlantSpec(fmu, mjcf, nq, nv, *units, *_joint_layout(mjcf))
+
+
+def _joint_layout(mjcf: Path) -> tuple[tuple[int, ...], tuple[tuple[int, int], ...]]:
+    """(quaternion starts in q, (qpos, dof) addresses of the free joints) of an MJCF model."""
+    try:
+        m = mujoco.MjModel.from_xml_path(str(mjcf))
+    except ValueError:
+        return (), ()  # the loader of plant.model / controller.model says what is wrong with it
+    quats, free = [], []
+    for j in range(m.njnt):
+        kind, qadr, dadr = m.jnt_type[j], int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+        if kind == mujoco.mjtJoint.mjJNT_FREE:
+            quats.append(qadr + 3)
+            free.append((qadr, dadr))
+        elif kind == mujoco.mjtJoint.mjJNT_BALL:
+            quats.append(qadr)
+    return tuple(quats), tuple(free)
+
+
+def task_dim(s: scn.Scenario) -> int:
+    """The task's size from the scenario's words (controller.task, else controller.task_axes)."""
+    try:
+        return task_size(s.controller.task, s.controller.task_axes)
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
 
 
 def dims(s: scn.Scenario) -> dict[str, int]:
     spec = plant_spec(s, build=False)
-    return {"nq": spec.nq, "nv": spec.nv, "ntask": len(s.controller.task_axes)}
+    return {"nq": spec.nq, "nv": spec.nv, "ntask": task_dim(s)}
 
 
 def load_scenario(path: str | Path, overrides=()) -> scn.Scenario:
@@ -133,7 +163,7 @@ def controller_model(s: scn.Scenario, spec: PlantSpec, *, exact: bool = False) -
     c = s.controller
     try:
         return RobotModel(controller_mjcf(s, spec), site=c.site, task_axes=tuple(c.task_axes),
-                          mass_error=0.0 if exact else c.model_error)
+                          mass_error=0.0 if exact else c.model_error, task=c.task)
     except ConfigError as exc:
         raise _config_error(s, exc) from None
 
@@ -145,22 +175,47 @@ def make_law(s: scn.Scenario, spec: PlantSpec) -> ControlLaw:
         raise _config_error(s, exc) from None
 
 
-def make_reference(s: scn.Scenario) -> Trajectory:
+def make_reference(s: scn.Scenario, spec: PlantSpec | None = None) -> Trajectory:
     t = s.trajectory
     try:
         kind = TRAJECTORIES[t.kind]
-        return make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=len(s.controller.task_axes))
+        start = None
+        if kind.needs_start:  # planned from where the task starts: the plant's initial state, exact kinematics
+            spec = spec or plant_spec(s, build=False)
+            q0 = initial_q(s, spec)
+            start = truth_model(s, spec).evaluate(q0, np.zeros(spec.nv)).x
+        return make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=task_dim(s), start=start)
     except ConfigError as exc:
         raise _config_error(s, exc) from None
 
 
 def make_controller(s: scn.Scenario, spec: PlantSpec) -> tuple[ControlLaw, Trajectory]:
-    return make_law(s, spec), make_reference(s)
+    return make_law(s, spec), make_reference(s, spec)
 
 
 def truth_model(s: scn.Scenario, spec: PlantSpec) -> RobotModel:
     """The plant's own kinematics, exact: where the task point really is (for x and e in ticks.csv)."""
-    return RobotModel(spec.mjcf, site=s.controller.site, task_axes=tuple(s.controller.task_axes))
+    c = s.controller
+    try:
+        return RobotModel(spec.mjcf, site=c.site, task_axes=tuple(c.task_axes), task=c.task)
+    except ConfigError as exc:
+        raise _config_error(s, exc) from None
+
+
+def initial_q(s: scn.Scenario, spec: PlantSpec) -> np.ndarray:
+    """The plant's initial configuration: plant.q0, else the model's first keyframe (the FMU's default)."""
+    if s.plant.q0:
+        return np.array(s.plant.q0, dtype=float)
+    return np.array(read_interface(spec.mjcf.stem, spec.mjcf).q0)
+
+
+def actuation(s: scn.Scenario, spec: PlantSpec) -> Actuation:
+    """What the command signals mean (bridge.actuation): body-frame base forces if asked and there is a base."""
+    if s.actuators.base_frame == "world":
+        return IDENTITY
+    if not spec.free_joints:
+        raise scenario_error(s, "actuators.base_frame", f"body: the plant {spec.mjcf.name} has no free joint (base)")
+    return Actuation(spec.free_joints)
 
 
 def start_values(s: scn.Scenario) -> dict[str, object]:
@@ -235,6 +290,10 @@ class RunPlan:
         return self.scenario.timing.dt
 
     @property
+    def ntask(self) -> int:
+        return task_dim(self.scenario)
+
+    @property
     def law_name(self) -> str:
         return self.scenario.controller.law
 
@@ -251,7 +310,7 @@ class RunPlan:
         return make_controller(self.scenario, self.spec)
 
     def reference(self) -> Trajectory:
-        return make_reference(self.scenario)
+        return make_reference(self.scenario, self.spec)
 
     def codec(self) -> Codec:
         return codec(self.scenario, self.spec)
@@ -261,10 +320,13 @@ class RunPlan:
 
     def sensor_noise(self) -> SensorNoise:
         n = self.scenario.noise
-        return SensorNoise(np.array(n.q_std), np.array(n.qd_std), n.seed)
+        return SensorNoise(np.array(n.q_std), np.array(n.qd_std), n.seed, self.spec.quaternions)
 
     def start_values(self) -> dict[str, object]:
         return start_values(self.scenario)
+
+    def actuation(self) -> Actuation:
+        return actuation(self.scenario, self.spec)
 
     def bus_config(self) -> BusConfig:
         return bus_config(self.scenario)
@@ -280,14 +342,16 @@ class RunPlan:
                                tau_max=np.array(s.actuators.tau_max), mode=t.mode, rt_wait=t.rt_wait,
                                watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
                                resend_after=t.resend_after, startup_timeout=t.startup_timeout,
-                               kill_at=s.faults.kill_plant_at, out=out)
+                               kill_at=s.faults.kill_plant_at, out=out, quaternions=self.spec.quaternions,
+                               actuation=self.actuation())
 
     def controller_node_config(self, out: Path | None) -> ControllerNodeConfig:
         s = self.scenario
         t = s.timing
         return ControllerNodeConfig(dt=t.dt, ticks=s.ticks, mode=t.mode, rt_phase=t.rt_phase,
                                     stale_timeout=t.stale_timeout, cmd_timeout=t.cmd_timeout,
-                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out)
+                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out,
+                                    actuation=self.actuation())
 
 
 def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
@@ -306,5 +370,7 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
     spec = plant_spec(s, build=build)
     make_controller(s, spec)
+    truth_model(s, spec)
+    actuation(s, spec)
     codec(s, spec)
     return RunPlan(s, spec)

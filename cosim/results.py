@@ -82,16 +82,17 @@ def write_summary(path: Path, summary: dict) -> None:
 
 
 def fill_task_columns(log: TickLog, truth, trajectory) -> None:
-    """x from the true state through the plant's kinematics, x_des from the trajectory at t_n, e = x_des − x.
+    """x from the true state through the plant's kinematics, x_des from the trajectory at t_n, e = x_des − x
+    (for an attitude or angle block of the task, its minimal error: ``truth.task_error``).
 
     Computed after the run, the same way for every path, so that the in-process loop and the CAN
     co-simulation give the same numbers from the same states.
     """
     d = log.data
     for n in range(log.rows):
-        x = truth.evaluate(d["q"][n], d["qd"][n]).x
+        ev = truth.evaluate(d["q"][n], d["qd"][n])
         x_des = trajectory.sample(d["t"][n]).x
-        d["x"][n], d["x_des"][n], d["e"][n] = x, x_des, x_des - x
+        d["x"][n], d["x_des"][n], d["e"][n] = ev.x, x_des, ev.error(x_des)
 
 
 @dataclass

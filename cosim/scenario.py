@@ -23,11 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import scenarios
+from bridge.actuation import BASE_FRAMES
 from bridge.params import param, params_of
 from bridge.protection import DEFAULT as DEFAULT_PROTECTION
 from bridge.protection import PROTECTIONS
 from controller.law import DT
 from controller.laws import LAWS
+from controller.task import TASK_BLOCKS
 from controller.trajectory import TRAJECTORIES
 from plant_fmu.model_description import DEFAULT_H
 
@@ -80,6 +82,9 @@ Controller = _section("Controller", [
     ("model", str, _key("", "str", doc="MJCF the controller knows (default: the plant's)")),
     ("site", str, _key("end_effector", "str", doc="MuJoCo site of the task point")),
     ("task_axes", list, _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")),
+    ("task", str, _key("", "str", doc="the task vector as blocks, e.g. 'position base; attitude base; angle ee1 "
+                                      "arm1_link1 y' (kinds: " + ", ".join(TASK_BLOCKS) + "; see controller/task.py); "
+                                      "empty: controller.site along controller.task_axes")),
 ], [law.Options for law in LAWS.values()])
 
 Trajectory = _section("Trajectory", [
@@ -141,6 +146,9 @@ class Noise:
 @dataclass
 class Actuators:
     tau_max: list = _key([INF], "floats", size="nv", low=0.0, low_open=True, doc="saturation, N·m or N")
+    base_frame: str = _key("world", "str", choices=BASE_FRAMES,
+                           doc="a free joint's force commands tau1..3: world (the FMU's generalised force) or body "
+                               "(thrusters fixed to the base: saturated per body axis, rotated by the attitude)")
 
 
 def _rate(what: str) -> Any:

@@ -24,8 +24,9 @@ Each tick n, with the true state at t_n = n·dt:
 3. the hold policy (:class:`bridge.hold.CommandHold`, the in-process loop's too): the last valid
    command is held and after ``watchdog_ticks`` ticks without one the plant applies zero torque
    (fault WATCHDOG) until a valid command comes again;
-4. the command is saturated at ``tau_max`` (what is applied is logged as ``tau``) and the FMU steps
-   from t_n to t_n+1.
+4. the command is saturated at ``tau_max`` (what is applied is logged as ``tau``), turned into the
+   FMU's generalised forces (:mod:`bridge.actuation`: body-frame thrusts rotated by the true attitude;
+   nothing for joints) and the FMU steps from t_n to t_n+1.
 
 Invalid frames (E2E: CRC, repeated or wrong-sequence counter) are rejected and counted by reason.
 """
@@ -40,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge.actuation import IDENTITY, Actuation
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
@@ -73,6 +75,8 @@ class PlantNodeConfig:
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
     out: Path | None = None
     figures: dict = field(default_factory=dict)
+    quaternions: tuple[int, ...] = ()  # where a unit quaternion starts in q: its noise is a small rotation
+    actuation: Actuation = IDENTITY  # the command signals → the FMU's generalised forces (bridge.actuation)
 
 
 class LivenessError(RuntimeError):
@@ -89,7 +93,7 @@ class PlantNode(NodeShell):
         super().__init__(codec, link, log, cfg.out, "plant")
         self.cfg = cfg
         self.final_qd: np.ndarray | None = None
-        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed)
+        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
         self.hold = CommandHold(nv, cfg.watchdog_ticks)
         self.pending: dict[int, dict[int, Decoded]] = {}  # command counter -> frames by index
         self.newest_cmd = np.zeros(nv)
@@ -241,7 +245,7 @@ class PlantNode(NodeShell):
                             cmd_age=age, cmd_tick=self.newest_cmd_tick)
                 if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
-                plant.set_inputs(tau=tau)
+                plant.set_inputs(tau=cfg.actuation.to_generalised(q, tau))
                 plant.do_step(n)
                 out = plant.outputs()
             self.final_qd = out["qd"]
