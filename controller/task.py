@@ -231,7 +231,7 @@ class AngleBlock(TaskBlock):
             mujoco.mj_resetData(model, d)
             d.qpos[:] = model.qpos0  # quaternions stay valid: only hinge and slide joints are moved
             for j in range(model.njnt):
-                if model.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
                     d.qpos[model.jnt_qposadr[j]] = rng.uniform(-1.5, 1.5)
             mujoco.mj_kinematics(model, d)
             rel = self._relative(d)

@@ -104,11 +104,11 @@ def _joint_layout(mjcf: Path) -> tuple[tuple[int, ...], tuple[tuple[int, int], .
         return (), ()  # the loader of plant.model / controller.model says what is wrong with it
     quats, free = [], []
     for j in range(m.njnt):
-        kind, qadr, dadr = m.jnt_type[j], int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
-        if kind == mujoco.mjtJoint.mjJNT_FREE:
+        kind, qadr, dadr = int(m.jnt_type[j]), int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+        if kind == int(mujoco.mjtJoint.mjJNT_FREE):
             quats.append(qadr + 3)
             free.append((qadr, dadr))
-        elif kind == mujoco.mjtJoint.mjJNT_BALL:
+        elif kind == int(mujoco.mjtJoint.mjJNT_BALL):
             quats.append(qadr)
     return tuple(quats), tuple(free)
 
