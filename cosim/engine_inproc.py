@@ -3,7 +3,9 @@
 The command computed from the sample at t_n is held over [t_n, t_n + dt). The channel is the one the
 CAN path has, without the bus: the same seeded sensor noise, the same codec (readings clamped to the
 frames' range and quantised by their scaling; commands limited to the command frames' range and
-quantised), the same saturation, and a non-finite command dropped as the nodes drop it (the last one
+quantised), the same saturation and actuation map (body-frame base forces: the controller's rotation
+with the measured attitude, the plant's with the true one), and a non-finite command dropped as the
+nodes drop it (the last one
 held, zero torque after ``timing.watchdog_ticks``). So with the same seed a lockstep run over CAN gives the same
 ``ticks.csv``. With ``codec=None`` (``bus.ideal``) there is no quantisation nor range limit. This loop
 is the oracle for the CAN path and the monolithic baseline for performance, so it does nothing else.

@@ -147,8 +147,12 @@ def cmd_analyze(args: argparse.Namespace) -> None:
 
 
 def cmd_paper(args: argparse.Namespace) -> None:
+    if args.example == "example2":
+        return cmd_paper_example2(args)
     from studies.paper_example1 import Options, claims_table, reproduce
 
+    if args.duration is None:
+        args.duration = 20.0
     out = Path(args.out)
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick)
     print(f"Reproducing the paper's Example 1 over the bus ({args.interface}), {args.duration:g} s per case "
@@ -164,6 +168,27 @@ def cmd_paper(args: argparse.Namespace) -> None:
               file=sys.stderr)
         if not any(c.get("measured") is not None for c in r["claims"]):
             raise RunFailed("no case completed: the reproduction can say nothing")
+
+
+def cmd_paper_example2(args: argparse.Namespace) -> None:
+    from studies.paper_example2 import Options, claims_table, reproduce
+
+    out = Path(args.out)
+    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick)
+    length = f"{args.duration:g} s" if args.duration else "the whole manoeuvre"
+    print(f"Reproducing the paper's Example 2 over the bus ({args.interface}), {length} per law"
+          f"{'' if args.quick else ', and the dt = 1 ms evidence in-process'} -> {out}/ ...", flush=True)
+    r = reproduce(out, opts)
+    print("\n".join(claims_table(r)))
+    for block in r["readings"].values():
+        for c in block["claims"]:
+            if c.get("why"):
+                print(f"- {c['id']} ({block['label']}): {c['why']}")
+    print(f"report: {out / 'example2.md'} (and example2.html, example2.json)")
+    if r.get("incomplete"):
+        print(f"mtjsim: {len(r['incomplete'])} run(s) did not complete: " + "; ".join(r["incomplete"]), file=sys.stderr)
+        if not any(b["metrics"] for b in r["readings"].values()):
+            raise RunFailed("no run completed: the reproduction can say nothing")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
@@ -208,12 +233,15 @@ def _parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenarios", help="list the shipped scenarios (found by name from anywhere)")
     scen.set_defaults(func=cmd_scenarios)
 
-    paper = sub.add_parser("paper", help="reproduce the paper's Example 1: its figures, claims and energies")
-    paper.add_argument("example", choices=["example1"])
+    paper = sub.add_parser("paper", help="reproduce the paper's Example 1 (the 2-link arm: figures, claims, "
+                                         "energies) or Example 2 (the 14-DOF free-flyer)")
+    paper.add_argument("example", choices=["example1", "example2"])
     paper.add_argument("--out", default="out/paper", metavar="DIR", help="output directory (default out/paper)")
-    paper.add_argument("--duration", type=float, default=20.0, help="simulated seconds per case (default 20)")
+    paper.add_argument("--duration", type=float, default=None,
+                       help="simulated seconds per case (default: example1 20, example2 the scenario's 80)")
     paper.add_argument("--interface", default="auto", help="bus.interface for the runs (default auto)")
-    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise")
+    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise "
+                                                            "(example2: no dt = 1 ms runs)")
     paper.set_defaults(func=cmd_paper)
 
     analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
