@@ -181,6 +181,9 @@ def cmd_paper_example2(args: argparse.Namespace) -> None:
     r = reproduce(out, opts)
     print("\n".join(claims_table(r)))
     for block in r["readings"].values():
+        if block.get("diagnosis"):
+            print(f"* {block['label']}: " + "; ".join(block["diagnosis"]))
+    for block in r["readings"].values():
         for c in block["claims"]:
             if c.get("why"):
                 print(f"- {c['id']} ({block['label']}): {c['why']}")

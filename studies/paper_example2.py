@@ -95,12 +95,15 @@ def _segment_mean(values: np.ndarray, t: np.ndarray, lo: float, hi: float) -> fl
     return float(values[sel].mean()) if sel.any() else None
 
 
-def saturation(cmd: np.ndarray, limit: np.ndarray, t: np.ndarray) -> dict:
-    """Per actuator: ticks whose command was beyond the limit (the applied value clipped to it), the first
-    such time, and the peak command."""
+def saturation(cmd: np.ndarray, limit: np.ndarray, t: np.ndarray, t_switch: float) -> dict:
+    """Per actuator: ticks whose command was beyond the limit (saturated: the applied value clipped to it;
+    in a run without limits, what the real actuators could not have done), the first such time, the
+    peak command, and its peak from the switch on."""
     over = np.abs(cmd) > limit
     first = [float(t[np.argmax(col)]) if col.any() else None for col in over.T]
+    after = t >= t_switch
     return {"ticks": over.sum(axis=0).tolist(), "first_t": first, "peak_cmd": np.abs(cmd).max(axis=0).tolist(),
+            "peak_cmd_after_switch": np.abs(cmd[after]).max(axis=0).tolist() if after.any() else None,
             "fraction": float(over.any(axis=1).mean())}
 
 
@@ -121,9 +124,9 @@ def metrics(ticks: dict, *, t_switch: float, reach_time: float, accel_end: float
         "ee1_max_just_before_switch_m": _segment_max(err, t, t_switch - 5.0, t_switch),
         "ee1_peak_after_switch_m": _segment_max(err, t, t_switch, t_switch + reach_time + 5.0),
         "ee1_final_m": _segment_mean(err, t, duration - 2.0, duration + 1.0),
-        "thrusters": saturation(cmd[:, THRUSTERS], limits[THRUSTERS], t),
-        "torques": saturation(cmd[:, TORQUES], limits[TORQUES], t),
-        "joints": saturation(cmd[:, JOINTS], limits[JOINTS], t),
+        "thrusters": saturation(cmd[:, THRUSTERS], limits[THRUSTERS], t, t_switch),
+        "torques": saturation(cmd[:, TORQUES], limits[TORQUES], t, t_switch),
+        "joints": saturation(cmd[:, JOINTS], limits[JOINTS], t, t_switch),
         "k_base_first_10s": _segment_mean(k_base, t, 0.0, 10.0),
         "k_base_last_10s": _segment_mean(k_base, t, duration - 10.0, duration + 1.0),
         "base_err_first_10s_m": _segment_mean(base_err, t, 0.0, 10.0),
@@ -185,11 +188,12 @@ def claims(m: dict) -> list[dict]:
                      peaks=peaks))
     sat = {law: sum(get(law, "thrusters")["ticks"]) for law in m if get(law, "thrusters")}
     out.append(claim("fig7_mtj_saturates", "Fig. 7: MTJ's thruster forces reach the actuator limits", sat.get("mtj"),
-                     "MTJ ticks with a thruster saturated", None if "mtj" not in sat else sat["mtj"] > 0, "> 0"))
+                     "MTJ ticks with a thruster command beyond its limit",
+                     None if "mtj" not in sat else sat["mtj"] > 0, "> 0"))
     tj_mb = {law: sat[law] for law in ("tj", "mb") if law in sat}
     out.append(claim("fig7_tj_mb_within", "Fig. 7 (implied): TJ's and MB's thruster forces stay within the limits",
-                     tj_mb, "ticks with a thruster saturated", None if len(tj_mb) < 2 else not any(tj_mb.values()),
-                     "0 for both"))
+                     tj_mb, "ticks with a thruster command beyond its limit",
+                     None if len(tj_mb) < 2 else not any(tj_mb.values()), "0 for both"))
     first = {}
     for law in m:
         tq = get(law, "torques")
@@ -198,7 +202,7 @@ def claims(m: dict) -> list[dict]:
     t_s = next((get(law, "t_switch") for law in m), math.nan)
     ok = len(first) == len(m) and all(v is not None and t_s - 2.0 <= v <= t_s + 10.0 for v in first.values())
     out.append(claim("fig7_torque", "Fig. 7: in all three the first base torque component reaches its limit, "
-                     "from t ≈ 58 s (the arms' reaction)", first, "first time τ₄ is saturated, s", ok,
+                     "from t ≈ 58 s (the arms' reaction)", first, "first time τ₄'s command is beyond its limit, s", ok,
                      f"within [t_s − 2, t_s + 10] s for every law (t_s = {t_s:.1f} s)"))
     kb, ke = get("mtj", "k_base_first_10s"), get("mtj", "k_base_last_10s")
     out.append(claim("mtj_k", "MTJ: the regulating factor of the base position is close to zero at the beginning "
@@ -341,7 +345,7 @@ def diagnosis(block: dict, lin: dict) -> list[str]:
                        "computed and not the one applied, keeps integrating past the limits")
     sat = {law: (x["thrusters"]["fraction"], x["torques"]["fraction"]) for law, x in m.items()}
     if sat:
-        out.append("ticks with a thruster / a base torque saturated: "
+        out.append("ticks with a thruster / a base torque command beyond its limit: "
                    + ", ".join(f"{LABELS[law]} {100 * a:.0f} % / {100 * b:.0f} %" for law, (a, b) in sat.items()))
     return out
 
@@ -356,8 +360,6 @@ def _other(r: dict, reading: str, cid: str) -> dict | None:
 def _why(c: dict, block: dict, r: dict) -> str:
     """The reason a claim does not hold in this reading: its figures, and what the other readings show."""
     m, cid, parts = block["metrics"], c["id"], []
-    if block["diagnosis"]:
-        parts.append(f"in this reading {block['diagnosis'][0]}")
     if cid == "fig6_ratio":
         if "tj" in m and "mtj" in m:
             parts.append(f"RMS |e₁|: TJ {mm(m['tj']['ee1_rms_m'])} mm, MTJ {mm(m['mtj']['ee1_rms_m'])} mm")
@@ -384,9 +386,16 @@ def _why(c: dict, block: dict, r: dict) -> str:
                          "error by Kd·M̂ ≈ 300 s⁻¹ × 170 kg, so each 1e-4 m/s step of the frames' velocity "
                          "resolution moves its thrust command by ≈ 5 N")
     elif cid == "fig7_torque":
-        parts.append("base torques first saturated at " + "; ".join(
+        parts.append("base torque commands first beyond their limits at " + "; ".join(
             f"{LABELS[law]} " + "/".join("–" if v is None else f"{v:.1f} s" for v in x["torques"]["first_t"])
             for law, x in m.items()))
+        need = r.get("plan_needs", {}).get("peak_after_switch")
+        peaks = {law: x["torques"]["peak_cmd_after_switch"] for law, x in m.items()
+                 if x["torques"]["peak_cmd_after_switch"] is not None}
+        if need is not None and peaks:
+            parts.append(f"after the switch the plan needs {_fmt(need[3:6])} N·m of the wheels (the limit is "
+                         f"{r['limits'][3]:g}); the laws commanded up to "
+                         + "; ".join(f"{LABELS[law]} {_fmt(v)}" for law, v in peaks.items()))
     elif cid == "mtj_k" and "mtj" in m:
         x = m["mtj"]
         parts.append(f"k follows the errors (eq. 15b: e_max = 10 mm, ė_max = 0.1 m/s on the base position): MTJ's "
