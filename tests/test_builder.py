@@ -63,5 +63,6 @@ def test_cache_key_follows_the_model(tmp_path, monkeypatch):
 
 
 def test_unknown_model_names_the_choices():
-    with pytest.raises(UnknownModelError, match="unknown model 'three_link'; available: point_mass, two_link"):
+    with pytest.raises(UnknownModelError,
+                       match="unknown model 'three_link'; available: free_flyer, point_mass, two_link"):
         build_fmu("three_link", build.MODELS_DIR)
