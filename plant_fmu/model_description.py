@@ -71,9 +71,9 @@ _JOINT_TYPES = {
 
 def _joint_coordinates(kind: str, name: str) -> tuple[list[Coordinate], list[Coordinate]]:
     if kind == "free":
-        pos = [Coordinate(name, kind, f"position {a}", "m") for a in "xyz"]
+        pos = [Coordinate(name, kind, f"position {a} (world frame)", "m") for a in "xyz"]
         pos += [Coordinate(name, kind, f"orientation quaternion {a}", "") for a in ("w", "x", "y", "z")]
-        vel = [Coordinate(name, kind, f"linear velocity {a}", "m/s", "N") for a in "xyz"]
+        vel = [Coordinate(name, kind, f"linear velocity {a} (world frame)", "m/s", "N") for a in "xyz"]
         vel += [Coordinate(name, kind, f"angular velocity {a} (body frame)", "rad/s", "N.m") for a in "xyz"]
         return pos, vel
     if kind == "ball":

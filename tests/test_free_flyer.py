@@ -66,7 +66,12 @@ def random_state(rng, q0):
 
 def test_fmu_validates_with_nq_15_nv_14(free_flyer_fmu):
     assert validate_fmu(str(free_flyer_fmu)) == []
-    names = [v.name for v in read_model_description(str(free_flyer_fmu)).modelVariables]
+    variables = {v.name: v for v in read_model_description(str(free_flyer_fmu)).modelVariables}
+    names = list(variables)
+    # MuJoCo's conventions for the free joint, stated in the FMU's own description
+    assert "world frame" in variables["q[1]"].description and "quaternion w" in variables["q[4]"].description
+    assert "linear velocity x (world frame)" in variables["qd[1]"].description
+    assert "angular velocity x (body frame)" in variables["qd[4]"].description
     assert sum(n.startswith("q[") for n in names) == 15
     assert sum(n.startswith("qd[") for n in names) == 14
     assert sum(n.startswith("tau[") for n in names) == 14
