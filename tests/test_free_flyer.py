@@ -168,6 +168,17 @@ def test_libcosim_matches_fmpy(free_flyer_fmu):
 # -- the 14-task -------------------------------------------------------------------------------------
 
 
+def test_the_planar_arms_task_as_a_block_gives_the_same_run(tmp_path):
+    """The 2-link arm's task (controller.site along controller.task_axes) is a position block: written as one
+    explicitly, the run is byte for byte the same."""
+    sets = ["engine=inproc", "timing.duration=1", "noise.q_std=1e-4", "noise.qd_std=1e-3", "noise.seed=5"]
+    implicit = load_scenario(scenarios.path("example1"), sets)
+    explicit = load_scenario(scenarios.path("example1"), [*sets, 'controller.task="position end_effector xy"'])
+    for name, s in (("implicit", implicit), ("explicit", explicit)):
+        run(s, tmp_path / name, plots=False)
+    assert (tmp_path / "implicit" / "ticks.csv").read_bytes() == (tmp_path / "explicit" / "ticks.csv").read_bytes()
+
+
 def test_task_coordinates_against_independent_kinematics(task_model, tree):
     rng = np.random.default_rng(4)
     for _ in range(5):
