@@ -341,8 +341,9 @@ def diagnosis(block: dict, lin: dict) -> list[str]:
                        f"radius {mtj['spectral_radius']:.4g} at k = 1)")
         elif kb is not None and "mtj" in m:
             out.append(f"MTJ's sampled loop is stable only for a constant k below {kb:.5f} (spectral radius "
-                       f"{mtj['spectral_radius']:.5g} at k = 1): with k near 1 its memory F_n−1, the force it "
-                       "computed and not the one applied, keeps integrating past the limits")
+                       f"{mtj['spectral_radius']:.5g} at k = 1, growth ≈ Kp/(2Kd) = 0.25 s⁻¹): with k near 1 an "
+                       "oscillation of its forces grows until the errors pull k below that, and against actuator "
+                       "limits its memory F_n−1 (the force it computed, not the one applied) winds up")
     sat = {law: (x["thrusters"]["fraction"], x["torques"]["fraction"]) for law, x in m.items()}
     if sat:
         out.append("ticks with a thruster / a base torque command beyond its limit: "
