@@ -341,7 +341,8 @@ def diagnosis(block: dict, lin: dict) -> list[str]:
                        f"radius {mtj['spectral_radius']:.4g} at k = 1)")
         elif kb is not None and "mtj" in m:
             out.append(f"MTJ's sampled loop is stable only for a constant k below {kb:.5f} (spectral radius "
-                       f"{mtj['spectral_radius']:.5g} at k = 1, growth ≈ Kp/(2Kd) = 0.25 s⁻¹): with k near 1 an "
+                       f"{mtj['spectral_radius']:.5g} at k = 1: a growth of "
+                       f"{math.log(mtj['spectral_radius']) / block['dt']:.2g} s⁻¹): with k near 1 an "
                        "oscillation of its forces grows until the errors pull k below that, and against actuator "
                        "limits its memory F_n−1 (the force it computed, not the one applied) winds up")
     sat = {law: (x["thrusters"]["fraction"], x["torques"]["fraction"]) for law, x in m.items()}
