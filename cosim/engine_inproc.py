@@ -3,7 +3,9 @@
 The command computed from the sample at t_n is held over [t_n, t_n + dt). The channel is the one the
 CAN path has, without the bus: the same seeded sensor noise, the same codec (readings clamped to the
 frames' range and quantised by their scaling; commands limited to the command frames' range and
-quantised), the same saturation, and a non-finite command dropped as the nodes drop it (the last one
+quantised), the same saturation and actuation map (body-frame base forces: the controller's rotation
+with the measured attitude, the plant's with the true one), and a non-finite command dropped as the
+nodes drop it (the last one
 held, zero torque after ``timing.watchdog_ticks``). So with the same seed a lockstep run over CAN gives the same
 ``ticks.csv``. With ``codec=None`` (``bus.ideal``) there is no quantisation nor range limit. This loop
 is the oracle for the CAN path and the monolithic baseline for performance, so it does nothing else.
@@ -47,6 +49,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     law, trajectory = plan.controller()
     codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec()
     noise = plan.sensor_noise()
+    actuation = plan.actuation()
     saturate = Saturation(np.array(s.actuators.tau_max))
     dt = s.timing.dt
     timing = plan.law_timing
@@ -77,7 +80,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                         q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
                     cmd, new_memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory.read())
                     memory.write(new_memory)
-                    fresh = cmd.tau
+                    fresh = actuation.to_actuators(q_meas, cmd.tau)
                     if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
                         figures["nonfinite_commands"] += 1
                         fresh = None
@@ -93,7 +96,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                         log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
                                    k=cmd.k, cmd_age=age // per_tick)
                         figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
-                    plant.set_inputs(tau=tau)
+                    plant.set_inputs(tau=actuation.to_generalised(q, tau))
                     plant.do_step(i)
                     out = plant.outputs()
                     if fine is not None:
