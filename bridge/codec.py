@@ -46,9 +46,10 @@ class Decoded:
 
 
 class Codec:
-    def __init__(self, layout: dbc.Layout, text: str, protection: FrameProtection | None = None):
+    def __init__(self, layout: dbc.Layout, text: str, protection: FrameProtection | None = None, auth=None):
         self.layout = layout
         self.protection = protection or make_protection()
+        self.auth = auth  # bridge.secoc.Streams: what is authenticated (None: nothing)
         self.text = text
         self.db = dbc.load(text)
         get = self.db.get_message_by_frame_id
@@ -60,8 +61,14 @@ class Codec:
                        dbc.ID_CTRL_STATUS: ("ctrl_status", 0)}
         self._kinds.update({m.frame_id: ("sensor", k) for k, m in enumerate(self.sensor_msgs)})
         self._kinds.update({m.frame_id: ("command", k) for k, m in enumerate(self.command_msgs)})
-        self.plant_ids = frozenset([dbc.ID_SYNC, dbc.ID_PLANT_STATUS] + [m.frame_id for m in self.sensor_msgs])
-        self.ctrl_ids = frozenset([dbc.ID_CTRL_STATUS] + [m.frame_id for m in self.command_msgs])
+        plant_ids = frozenset([dbc.ID_SYNC, dbc.ID_PLANT_STATUS] + [m.frame_id for m in self.sensor_msgs])
+        ctrl_ids = frozenset([dbc.ID_CTRL_STATUS] + [m.frame_id for m in self.command_msgs])
+        # what each side sends, its authenticator frames included (a receiver takes the other side's)
+        self.plant_ids = plant_ids | (auth.auth_ids(plant_ids) if auth is not None else frozenset())
+        self.ctrl_ids = ctrl_ids | (auth.auth_ids(ctrl_ids) if auth is not None else frozenset())
+        self._lengths = {m.frame_id: m.length for m in self.db.messages}
+        filled = {name for name, _, _ in self.protection.header_signals} | {"SecOC_FV", "SecOC_MAC"}
+        self._filled = {m.frame_id: {s.name: 0 for s in m.signals if s.name in filled} for m in self.db.messages}
         self.q_max = (2 ** (dbc.Q_BITS - 1) - 1) * dbc.Q_SCALE
         self.qd_max = (2 ** (dbc.QD_BITS - 1) - 1) * dbc.QD_SCALE
         self.q_limit = np.full(layout.nq, self.q_max)
@@ -78,8 +85,7 @@ class Codec:
     # -- sending ----------------------------------------------------------------------------------
 
     def _frame(self, message, values: dict, counter: int, e2e: bool = True) -> can.Message:
-        values["E2E_CRC"] = 0
-        values["E2E_Counter"] = 0
+        values.update(self._filled[message.frame_id])  # the protection's header, the authenticator's trailer
         payload = message.encode(values, strict=True)
         data = self.protection.protect(message.frame_id, payload, counter) if e2e else payload
         return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=self._fd,
@@ -122,6 +128,18 @@ class Codec:
 
     def kind(self, frame_id: int) -> tuple[str, int] | None:
         return self._kinds.get(frame_id)
+
+    def length(self, frame_id: int) -> int | None:
+        """The payload length of one of our messages (None: not ours)."""
+        return self._lengths.get(frame_id)
+
+    def decode_payload(self, frame_id: int, data: bytes, timestamp: float) -> Decoded | None:
+        """A frame's signals from its ID and payload (the right length: see :meth:`length`)."""
+        kind = self._kinds.get(frame_id)
+        if kind is None:
+            return None
+        values = self.db.get_message_by_frame_id(frame_id).decode(data, decode_choices=False)
+        return Decoded(kind[0], kind[1], self.protection.counter(data), values, timestamp or time.time())
 
     def decode(self, msg: can.Message) -> Decoded | None:
         """The frame's signals (scaled), or None if it is not one of ours. Check E2E first."""

@@ -30,6 +30,15 @@ from dataclasses import dataclass
 
 import cantools
 
+from bridge.secoc import (
+    AUTH_SIGNALS,
+    ID_AUTH_CTRL,
+    ID_AUTH_CTRL_STATUS,
+    ID_AUTH_PLANT,
+    ID_AUTH_PLANT_STATUS,
+    TRAILER_BYTES,
+)
+
 ID_SYNC = 0x080
 ID_SENSOR = 0x100
 ID_COMMAND = 0x200
@@ -71,6 +80,7 @@ class NodeFault(enum.IntEnum):
     PLANT_ERROR = 4
     INTERNAL = 5
     NO_COMMAND = 6
+    SENSOR_STUCK = 7  # the controller: a reading frozen while the arm must be moving (it sends no command)
 
 FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)
 
@@ -84,23 +94,25 @@ class Layout:
     fd: bool
     tau_range: tuple[float, ...]
     header_bits: int = 16  # reserved for the frame protection at the start of each payload
+    sensor_trailer_bits: int = 0  # CAN FD with authentication: reserved at the end of each sensor frame
+    command_trailer_bits: int = 0  # ... and of each command frame (bridge.secoc)
 
     @property
     def frame_bytes(self) -> int:
         return 64 if self.fd else 8
 
-    def _chunks(self, count: int, bits: int) -> list[range]:
-        per = max(1, (self.frame_bytes * 8 - self.header_bits) // bits)
+    def _chunks(self, count: int, bits: int, trailer: int = 0) -> list[range]:
+        per = max(1, (self.frame_bytes * 8 - self.header_bits - trailer) // bits)
         return [range(i, min(i + per, count)) for i in range(0, count, per)]
 
     @property
     def sensor_frames(self) -> list[range]:
         """Coordinate indices (0-based) per sensor frame: q_i and qd_i travel together."""
-        return self._chunks(max(self.nq, self.nv), Q_BITS + QD_BITS)
+        return self._chunks(max(self.nq, self.nv), Q_BITS + QD_BITS, self.sensor_trailer_bits)
 
     @property
     def command_frames(self) -> list[range]:
-        return self._chunks(self.nv, TAU_BITS)
+        return self._chunks(self.nv, TAU_BITS, self.command_trailer_bits)
 
     def tau_scale(self, i: int) -> float:
         return self.tau_range[i] / (2 ** (TAU_BITS - 1) - 1)
@@ -140,15 +152,21 @@ def _header(receiver: str, signals: tuple[tuple[str, int, int], ...]) -> list[st
 
 
 def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau: list[str],
-             name: str = "mtjsim", header: tuple[tuple[str, int, int], ...] = E2E_HEADER) -> str:
-    """The DBC for `layout` (units per coordinate, "" for none)."""
+             name: str = "mtjsim", header: tuple[tuple[str, int, int], ...] = E2E_HEADER, auth=None) -> str:
+    """The DBC for `layout` (units per coordinate, "" for none). `auth` (a :class:`bridge.secoc.Streams`)
+    adds the authenticator frames (classical CAN) or each protected frame's trailer (CAN FD)."""
     fd = layout.fd
     lines = ['VERSION "mtjsim"', "", "NS_ :", "", "BS_:", "", "BU_: PLANT CONTROLLER", ""]
     messages: list[tuple[int, str]] = []
 
     def message(frame_id: int, mname: str, sender: str, receiver: str, body: list[str], bits: int) -> None:
-        lines.append(f"BO_ {frame_id} {mname}: {_dlc(bits, fd)} {sender}")
+        trailer = auth is not None and fd and frame_id in auth.protected
+        dlc = _dlc(bits + 8 * TRAILER_BYTES if trailer else bits, fd)
+        lines.append(f"BO_ {frame_id} {mname}: {dlc} {sender}")
         lines.extend(_header(receiver, header) + body)
+        if trailer:
+            start = 8 * (dlc - TRAILER_BYTES)
+            lines.extend(_header(receiver, (("SecOC_FV", start, 16), ("SecOC_MAC", start + 16, 40))))
         lines.append("")
         messages.append((frame_id, mname))
 
@@ -177,6 +195,17 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
                  _signal("Fault", 20, 4, 1, "", receiver, signed=False),
                  _signal("Tick", 24, 32, 1, "", receiver, signed=False)], 56)
 
+    if auth is not None and not fd:
+        for frame_id, mname, sender, receiver in (
+                (ID_AUTH_PLANT, "AUTH_PLANT", "PLANT", "CONTROLLER"),
+                (ID_AUTH_CTRL, "AUTH_CTRL", "CONTROLLER", "PLANT"),
+                (ID_AUTH_PLANT_STATUS, "AUTH_PLANT_STATUS", "PLANT", "CONTROLLER"),
+                (ID_AUTH_CTRL_STATUS, "AUTH_CTRL_STATUS", "CONTROLLER", "PLANT")):
+            if frame_id in auth.sets:
+                lines.append(f"BO_ {frame_id} {mname}: 8 {sender}")
+                lines.extend(_header(receiver, AUTH_SIGNALS))
+                lines.append("")
+                messages.append((frame_id, mname))
     lines.append(f'CM_ "{name}: plant <-> controller frames (nq={layout.nq}, nv={layout.nv}, '
                  f'{"CAN FD" if fd else "classical CAN"}); E2E: AUTOSAR profile 2 (CRC byte 0, counter byte 1 '
                  f'low nibble = tick mod 16), data IDs SYNC 0x10, SENSOR_k 0x20+k, COMMAND_k 0x40+k, '

@@ -96,6 +96,14 @@ class E2EMonitor:
         self._last: dict[int, int] = {}
         self._candidate: dict[int, tuple[int, bytes]] = {}
 
+    def intact(self, frame_id: int, payload: bytes) -> bool:
+        """The stateless part of the check (the CRC): True if the frame is intact; a rejection counted if not.
+        Used before authentication, which must come before the counter supervision (bridge.secoc)."""
+        if len(payload) < 2 or payload[0] != profile2_crc(frame_id, payload):
+            self.rejected["crc"] += 1
+            return False
+        return True
+
     def check(self, frame_id: int, payload: bytes) -> bool:
         if len(payload) < 2 or payload[0] != profile2_crc(frame_id, payload):
             self.rejected["crc"] += 1

@@ -43,10 +43,22 @@ class FrameFaultRates:
     drop: float = 0.0
     duplicate: float = 0.0
     replay: float = 0.0
+    # per batch (the frames one node sends at once: a tick's set), drawn from a generator of their own
+    burst: float = 0.0  # a burst starts: this batch and the next burst_ticks − 1 are lost
+    burst_ticks: int = 5
+    delay: float = 0.0  # this batch arrives delay_ticks batches late (after the later batch)
+    delay_ticks: int = 2
+    reorder: float = 0.0  # this batch goes out in reverse order
+    bus_off: tuple[int, int] | None = None  # ticks [start, stop) in which the node sends nothing at all
+
+    @property
+    def per_batch(self) -> bool:
+        return bool(self.burst or self.delay or self.reorder)
 
     @property
     def any(self) -> bool:
-        return bool(self.corrupt or self.drop or self.duplicate or self.replay)
+        return bool(self.corrupt or self.drop or self.duplicate or self.replay or self.per_batch
+                    or self.bus_off is not None)
 
 
 REPLAY_AGE = 8  # a replayed frame is the one this many frames back on its ID: its counter is 8 ticks old
@@ -58,15 +70,38 @@ class FrameFaults:
     def __init__(self, rates: FrameFaultRates, seed: int):
         self.rates = rates
         self._rng = np.random.default_rng(seed)
+        self._batch_rng = np.random.default_rng([seed, 1])
         self._history: dict[int, list[can.Message]] = {}
-        self.injected = {"corrupt": 0, "drop": 0, "duplicate": 0, "replay": 0}
-        self.last_damaged = False  # the last apply() dropped or corrupted one of its frames
+        self.injected = {"corrupt": 0, "drop": 0, "duplicate": 0, "replay": 0, "burst": 0, "burst_dropped": 0,
+                         "delay": 0, "reorder": 0, "bus_off_dropped": 0}
+        self.last_damaged = False  # the last apply() dropped, corrupted or delayed one of its frames
+        self.tick = -1  # the tick the node is at (set by the node: bus-off spans are in ticks)
+        self._burst_left = 0
+        self._released: list[can.Message] = []
+        self._delayed: list[tuple[int, list[can.Message]]] = []  # (batches to wait, frames)
+
+    def silenced(self) -> bool:
+        """The node is bus-off at its current tick: nothing it sends reaches the bus."""
+        b = self.rates.bus_off
+        return b is not None and b[0] <= self.tick < b[1]
+
+    def drop_silenced(self, frames: list[can.Message]) -> list[can.Message]:
+        """Every frame, heartbeats and retransmissions too, is lost while the node is bus-off."""
+        if frames and self.silenced():
+            self.injected["bus_off_dropped"] += len(frames)
+            return []
+        return frames
 
     def apply(self, frames: list[can.Message]) -> list[can.Message]:
         """The frames as the (modelled) bus carries them; sets :attr:`last_damaged`."""
         self.last_damaged = False
         if not self.rates.any:
             return frames
+        if self.silenced():
+            self.last_damaged = True
+            return self.drop_silenced(frames)
+        if self.rates.per_batch:
+            frames = self._per_batch(frames)
         out: list[can.Message] = []
         r = self.rates
         for msg in frames:
@@ -93,4 +128,31 @@ class FrameFaults:
             if u[3] < r.replay and len(history) > REPLAY_AGE:
                 out.append(history[0])
                 self.injected["replay"] += 1
-        return out
+        return out + self._released
+
+    def _per_batch(self, frames: list[can.Message]) -> list[can.Message]:
+        """Bursts, delays and reordering of a whole batch; sets _released (delayed batches due now)."""
+        r = self.rates
+        u = self._batch_rng.random(3)  # always three draws per batch: the sequence does not depend on faults
+        self._released = []
+        due = [f for left, f in self._delayed if left <= 1]
+        self._delayed = [(left - 1, f) for left, f in self._delayed if left > 1]
+        for batch in due:
+            self._released += batch
+        if self._burst_left == 0 and u[0] < r.burst:
+            self._burst_left = r.burst_ticks
+            self.injected["burst"] += 1
+        if self._burst_left > 0:
+            self._burst_left -= 1
+            self.injected["burst_dropped"] += len(frames)
+            self.last_damaged = True
+            return []
+        if u[1] < r.delay:
+            self._delayed.append((r.delay_ticks, list(frames)))
+            self.injected["delay"] += 1
+            self.last_damaged = True
+            return []
+        if u[2] < r.reorder and len(frames) > 1:
+            self.injected["reorder"] += 1
+            return list(reversed(frames))
+        return frames

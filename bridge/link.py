@@ -10,11 +10,18 @@ duplicate on the bus): it carries no new data, is not passed to the supervisor (
 repeated counter) and is counted apart (``repeats``); the node still sees it, flagged, because a
 repeated SYNC is the plant asking again (lockstep recovery, see plant_fmu.node). Every frame sent and
 every frame of the peer's IDs received is recorded (:class:`~bridge.framelog.FrameRecords`).
+
+With authentication (:mod:`bridge.secoc`, ``security``) the order is: repeat (of the last accepted frame,
+or of the last verified authenticator) → length → E2E CRC → authentication (a protected frame is held
+until its authenticator verifies) → E2E counter supervision → the node. What the node sends is secured
+once, before the modelled bus (:attr:`last_sent` keeps the secured frames: a retransmission sends them
+again byte for byte, so that the receiver recognises it as a repeat and not as a replay).
 """
 
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import can
 import numpy as np
@@ -55,8 +62,11 @@ class LossyBus:
 
 class Link:
     def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
-                 faults: FrameFaults | None = None, records: FrameRecords | None = None):
+                 faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None):
         self.bus = bus
+        self.security = security  # bridge.secoc.Security, or None (no authentication)
+        self.last_sent: list[can.Message] = []  # the last frames sent, secured, before the modelled bus
+        self._ready: deque[Decoded] = deque()
         self.codec = codec
         self.accept_ids = accept_ids
         self.faults = faults or FrameFaults(FrameFaultRates(), 0)
@@ -74,9 +84,15 @@ class Link:
         retransmissions, whose originals already met the modelled bus). True if the injector dropped or
         corrupted one of them."""
         damaged = False
+        if self.security is not None and not retransmission:
+            messages = self.security.signer.secure(messages)
+        if not retransmission:
+            self.last_sent = messages
         if inject:
             messages = self.faults.apply(messages)
             damaged = self.faults.last_damaged
+        else:
+            messages = self.faults.drop_silenced(messages)  # a bus-off node sends nothing at all
         for m in messages:
             # stamped before sending: a frame this one causes (the peer's answer) is stamped after it
             self.records.add(m, tx=True, timestamp=time.time())
@@ -88,6 +104,8 @@ class Link:
 
     def receive(self, timeout: float) -> Decoded | None:
         """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped."""
+        if self._ready:
+            return self._ready.popleft()
         deadline = time.perf_counter() + timeout
         while True:
             msg = self.bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
@@ -99,18 +117,47 @@ class Link:
             self.rx += 1
             self.last_rx_time = time.perf_counter()
             data = bytes(msg.data)
-            self.records.add(msg, tx=False, timestamp=msg.timestamp or time.time())
+            stamp = msg.timestamp or time.time()
+            self.records.add(msg, tx=False, timestamp=stamp)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
-                decoded = self.codec.decode(msg)
+                decoded = self.codec.decode_payload(ident, data, stamp)
                 return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
                                                             decoded.values, decoded.timestamp, repeat=True)
-            if self.monitor.check(ident, data):
-                self._last_accepted[ident] = data
-                return self.codec.decode(msg)
+            for fid, payload in self._admit(ident, data):
+                if self.monitor.check(fid, payload):
+                    self._last_accepted[fid] = payload
+                    decoded = self.codec.decode_payload(fid, payload, stamp)
+                    if decoded is not None:
+                        self._ready.append(decoded)
+            if self._ready:
+                return self._ready.popleft()
+
+    def _admit(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
+        """The frames (ID, payload) this one lets through to E2E's counter supervision: itself, a set it
+        completes (authentication), or none (rejected and counted, or held)."""
+        sec = self.security
+        if sec is not None and sec.verifier.is_authenticator(ident):
+            if sec.verifier.last_verified.get(ident) == data:  # an authenticator sent again unchanged
+                self.repeats += 1
+                return []
+            return sec.verifier.authenticator(ident, data)
+        if len(data) != self.codec.length(ident):
+            self.monitor.reject("invalid")
+            return []
+        if sec is None or not sec.verifier.protects(ident):
+            return [(ident, data)]
+        if not self.monitor.intact(ident, data):
+            return []
+        if sec.signer.streams.fd:
+            return [(ident, data)] if sec.verifier.check_trailer(ident, data) else []
+        return sec.verifier.hold(ident, data)
 
     def figures(self) -> dict:
-        return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(),
+        sec = self.security
+        auth = ({"auth": {**sec.verifier.figures(), "signed": sec.signer.signed}, "security": sec.describe()}
+                if sec is not None else {"security": {"auth": "none"}})
+        return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(), **auth,
                 "repeats_rx": self.repeats, "retransmitted_tx": self.retransmitted,
                 "transport_discarded": getattr(self.bus, "discarded", 0),
                 "faults_injected": dict(self.faults.injected)}

@@ -21,6 +21,7 @@ from bridge.dbc import NodeFault, NodeState
 from bridge.framelog import FrameRecords
 from bridge.link import Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
+from bridge.secoc import ENV_KEY_FILE, KEY_MISMATCH_FAILURES, KeyMismatch
 
 HEARTBEAT_TICKS = 10  # a heartbeat every 10 ticks while running
 HEARTBEAT_S = 0.1  # and every 100 ms while waiting for the peer
@@ -84,12 +85,27 @@ class NodeShell(ABC):
         next_beat = 0.0
         while not done():
             now = time.perf_counter()
+            self.check_key()
             if now > deadline:
                 raise StartupTimeout(f"no {what} within {timeout:g} s")
             if now >= next_beat:
                 self.heartbeat(0)
                 next_beat = now + HEARTBEAT_S
             self.drain(0.02)
+
+    def check_key(self) -> None:
+        """Start-up: the peer's frames arrive but none verifies, while several fail authentication — the two
+        nodes do not share a key (KeyMismatch, naming this node's key by its id, never the key)."""
+        sec = self.link.security
+        if sec is None or self.peer_seen:
+            return
+        v = sec.verifier
+        if v.verified == 0 and v.mac_failures >= KEY_MISMATCH_FAILURES:
+            raise KeyMismatch(
+                f"key mismatch: {v.mac_failures} frames of the {self.peer_name} failed authentication and none "
+                f"verified: the two nodes do not share a key (this node's key id {sec.key.key_id}, "
+                f"{sec.key_origin}{' ' + sec.key.source if sec.key.source else ''}); give both nodes the same "
+                f"security.key_file (or {ENV_KEY_FILE})")
 
     # -- logs -------------------------------------------------------------------------------------
 
@@ -121,7 +137,7 @@ class NodeShell(ABC):
         except (NodeStop, KeyboardInterrupt):
             ending = f"stopped at tick {self.progress_tick}"
             self.state = NodeState.STOPPED
-        except StartupTimeout as exc:
+        except (StartupTimeout, KeyMismatch) as exc:
             ending = f"startup: {exc}"
             self.state = NodeState.FAULT
         with contextlib.suppress(Exception):  # the bus may be gone already: the logs matter more

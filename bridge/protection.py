@@ -3,7 +3,9 @@
 A protection reserves ``header_bits`` at the start of each payload (named ``header_signals`` in the
 DBC), fills them on sending (:meth:`protect`, given the frame's ID, payload and counter) and gives each
 receiver a supervisor whose ``check(frame_id, payload) -> bool`` accepts or rejects a frame and counts
-rejections by reason (``figures()``). The codec and the links take one by name (``bus.protection``);
+rejections by reason (``figures()``); ``intact(frame_id, payload)`` is its stateless part (the CRC), which
+runs before authentication (:mod:`bridge.secoc`) while the stateful part runs after it. The codec and
+the links take one by name (``bus.protection``);
 a new protection is one module that defines the class and registers it here.
 """
 
@@ -16,6 +18,8 @@ from bridge.e2e import E2EProfile2
 
 class Supervisor(Protocol):
     def check(self, frame_id: int, payload: bytes) -> bool: ...
+
+    def intact(self, frame_id: int, payload: bytes) -> bool: ...  # check's stateless part (counts a rejection)
 
     def reject(self, reason: str, n: int = 1) -> None: ...
 

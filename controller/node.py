@@ -38,6 +38,7 @@ from controller.law import ControlLaw
 from controller.trajectory import Trajectory
 
 AFTER_LAST_S = 2.0  # lockstep: after answering the last tick, wait this long for the plant to ask again
+STUCK_TICKS = 3  # a reading (q_i, q̇_i) bit-identical over this many sets while the arm must move: stuck
 
 
 @dataclass
@@ -91,6 +92,10 @@ class ControllerNode(NodeShell):
         self.compute: list[float] = []
         self.deadline_misses = 0
         self.skipped = 0
+        self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
+        self._same = None  # per coordinate: consecutive sets with an identical reading
+        self.stuck_ticks = 0
+        self.stuck_detected_at: int | None = None
 
     def handle(self, frame: Decoded) -> None:
         """Collects SYNC and sensor frames into sets by counter. A repeated SYNC of the tick last answered
@@ -122,10 +127,19 @@ class ControllerNode(NodeShell):
         n = sensors.tick
         if n == self.cfg.kill_at:
             os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
+        self.link.faults.tick = n  # bus-off spans are in ticks
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
         ref = self.trajectory.sample(n * self.cfg.dt)
         out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
         self.last_tick = n
+        if self.sensor_stuck(n, q, qd, ref):
+            self.stuck_ticks += 1  # no command from a frozen reading: the plant holds, then its watchdog acts
+            self.fault = NodeFault.SENSOR_STUCK
+            self.answer = None
+            self.say_no_command(n)
+            return
+        if self.fault == NodeFault.SENSOR_STUCK:
+            self.fault = NodeFault.NONE  # the reading moves again: commands resume
         if not np.all(np.isfinite(out.tau)):
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
             self.answer = None
@@ -135,7 +149,7 @@ class ControllerNode(NodeShell):
         self.cmd_clipped += clipped
         frames = self.codec.commands(n, tau)
         damaged = self.link.send(frames)
-        self.answer = frames
+        self.answer = self.link.last_sent  # as secured: answered again byte for byte
         if damaged and self.cfg.mode == "lockstep":
             self.answer = None  # the modelled bus lost this tick's command: there is none for tick n
             self.say_no_command(n)
@@ -144,6 +158,23 @@ class ControllerNode(NodeShell):
         r = self.log.rows
         if r < self.cfg.ticks:
             self.record(r, tick=n, tau_cmd=tau, k=out.k, e_meas=out.e)
+
+    def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray, ref) -> bool:
+        """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
+        the arm must be moving (the reference moves, or q̇_i reads non-zero): a frozen sensor. An arm at rest
+        holding a point reads constant legitimately; that case cannot be told apart, and is not flagged."""
+        last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
+        if last is None:
+            self._same = np.zeros(len(q), dtype=int)
+            return False
+        nv = len(qd)
+        same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
+        self._same = np.where(same, self._same + 1, 0)
+        moving = bool(np.any(np.asarray(ref.xd) != 0))
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and (moving or (i < nv and qd[i] != 0)) for i in range(len(q)))
+        if stuck and self.stuck_detected_at is None:
+            self.stuck_detected_at = n
+        return stuck
 
     def say_no_command(self, n: int) -> None:
         if self.cfg.mode == "lockstep":
@@ -232,6 +263,8 @@ class ControllerNode(NodeShell):
             "nonfinite_commands": self.nonfinite,
             "no_command_ticks": self.no_command_ticks,
             "answers_resent": self.answers_resent,
+            "stuck_sensor_ticks": self.stuck_ticks,
+            "stuck_sensor_detected_at": self.stuck_detected_at,
             "wake_lateness_us": percentiles_us(self.lateness),
             "sample_age_us": percentiles_us(self.sample_age),
             "compute_us": percentiles_us(self.compute),

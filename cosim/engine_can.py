@@ -20,9 +20,11 @@ import contextlib
 import ctypes
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -31,13 +33,14 @@ import can
 import numpy as np
 
 from bridge import bus as busmod
+from bridge import secoc
 from bridge.codec import Codec
 from bridge.dbc import NodeState
 from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.recorder import frame_bits
 from cosim.nodes import run_node
-from cosim.plan import RunPlan, load_scenario, make_plan
+from cosim.plan import RunPlan, key_source, load_scenario, make_plan
 from cosim.results import TickLog
 
 PR_SET_PDEATHSIG = 1
@@ -170,11 +173,14 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)
     scenario_json = nodes_dir / "scenario.json"
-    scenario_json.write_text(json.dumps(node_scenario(plan, config), indent=2) + "\n")
+    node_s = node_scenario(plan, config)
+    key_dir = ephemeral_key(plan, node_s)
+    scenario_json.write_text(json.dumps(node_s, indent=2) + "\n")  # the key's path, never the key
     watch = BusWatch(codec)
     watch_bus = busmod.open_bus(config)
     notifier = can.Notifier(watch_bus, [watch], timeout=0.05)
     plant, ctrl = Node("plant", nodes_dir), Node("controller", nodes_dir)
+    pause: dict = {}
     failure: str | None = None
     interrupted = False
     wall0 = time.perf_counter()
@@ -187,11 +193,14 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             for node in (ctrl, plant):
                 node.start_process([sys.executable, "-m", "mtjsim", node.name, str(scenario_json),
                                     "--node-out", str(nodes_dir), "--quiet"])
-        failure = _supervise(plan, plant, ctrl, watch, progress)
+        failure = _supervise(plan, plant, ctrl, watch, progress, pause)
     except KeyboardInterrupt:
         interrupted = True
         failure = f"interrupted at tick {max(watch.tick, 0)}"
     finally:
+        if pause.get("stopped") and ctrl.proc is not None:  # never leave it stopped (SIGTERM waits for SIGCONT)
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(ctrl.proc.pid, signal.SIGCONT)
         for node in (plant, ctrl):
             node.stop()
         for node in (plant, ctrl):
@@ -200,9 +209,14 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             node.close()
         notifier.stop()
         watch_bus.shutdown()
+        if key_dir is not None:
+            shutil.rmtree(key_dir, ignore_errors=True)  # the run's key lives as long as the run
     wall = time.perf_counter() - wall0
     log, figures = _join(plan, nodes_dir)
     figures.update(_bus_figures(plan, figures, log, config, nodes_dir, out / f"bus.{s.bus.log}", wall))
+    figures.update(_security_figures(plan, figures, key_dir is not None))
+    if pause.get("at_tick") is not None:
+        figures["controller_paused"] = {"at_tick": pause["at_tick"], "s": pause.get("s")}
     figures["interface"] = busmod.describe(config)
     figures["can_log"] = f"bus.{s.bus.log}"
     if failure is None and not (plant.ok() and ctrl.ok()):
@@ -216,13 +230,53 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
     return log, figures
 
 
-def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: BusWatch, progress) -> str | None:
+def ephemeral_key(plan: RunPlan, node_s: dict) -> Path | None:
+    """With authentication on and no key given, a fresh key for this run only, in a private folder (0700,
+    the file 0600): its path goes into the nodes' scenario; the folder is removed after the run."""
+    s = plan.scenario
+    if s.security.auth != "secoc" or key_source(s) is not None:
+        return None
+    key_dir = Path(tempfile.mkdtemp(prefix="mtjsim-key-"))
+    node_s["security"]["key_file"] = str(secoc.new_key_file(key_dir / "run.key", s.security.mac))
+    return key_dir
+
+
+def _security_figures(plan: RunPlan, figures: dict, ephemeral: bool) -> dict:
+    """What the summary says of authentication: on or off, how, and every rejection by reason."""
+    plant, ctrl = figures.get("plant", {}), figures.get("controller", {})
+    described = plant.get("security") or ctrl.get("security") or {"auth": plan.scenario.security.auth}
+    if ephemeral and described.get("auth") == "secoc":
+        described = {**described, "key": "ephemeral per run"}
+    rejected: dict = {}
+    for fig in (plant, ctrl):
+        for reason, n in fig.get("auth", {}).get("rejected", {}).items():
+            rejected[reason] = rejected.get(reason, 0) + n
+    return {"security": described, "auth_rejected": sum(rejected.values()), "auth_rejected_by_reason": rejected,
+            "auth_verified": plant.get("auth", {}).get("verified", 0) + ctrl.get("auth", {}).get("verified", 0)}
+
+
+def _pause_controller(s, ctrl: Node, watch: BusWatch, pause: dict) -> None:
+    """faults.pause_controller_at: SIGSTOP the controller when the bus reaches that tick, SIGCONT pause_s later."""
+    at = s.faults.pause_controller_at
+    if at < 0 or ctrl.proc is None or ctrl.proc.poll() is not None:
+        return
+    now = time.monotonic()
+    if "at_tick" not in pause and watch.tick >= at:
+        os.kill(ctrl.proc.pid, signal.SIGSTOP)
+        pause.update(at_tick=watch.tick, since=now, stopped=True)
+    elif pause.get("stopped") and now - pause["since"] >= s.faults.pause_s:
+        os.kill(ctrl.proc.pid, signal.SIGCONT)
+        pause.update(stopped=False, s=now - pause["since"])
+
+
+def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: BusWatch, progress, pause: dict) -> str | None:
     s = plan.scenario
     t0 = time.monotonic()
     hang = s.timing.cmd_timeout + 10.0  # the plant resends an unanswered tick at least every 0.5 s
     realtime_grace = s.timing.watchdog_ticks * s.timing.dt + 2.0
     while plant.alive() or ctrl.alive():
         time.sleep(POLL_S)
+        _pause_controller(s, ctrl, watch, pause)
         now = time.monotonic()
         if progress is not None and watch.tick >= 0:
             progress(watch.tick + 1)
@@ -342,6 +396,12 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
         "cmd_clipped_ticks": ctrl.get("cmd_clipped_ticks", 0),
         "sensor_clipped_ticks": plant.get("sensor_clipped_ticks", 0),
         "nonfinite_commands": ctrl.get("nonfinite_commands", 0),
+        # the faults of the modelled bus and the rig, and what the nodes detected of them
+        "faults_injected": {"plant": plant.get("faults_injected", {}), "controller": ctrl.get("faults_injected", {})},
+        "controller_bus_off_ticks": plant.get("controller_bus_off_ticks", 0),
+        "stuck_sensor_ticks": ctrl.get("stuck_sensor_ticks", 0),
+        "stuck_sensor_detected_at": ctrl.get("stuck_sensor_detected_at"),
+        "longest_command_gap_ticks": plant.get("longest_command_gap_ticks", 0),
     }
     if not complete:
         missing = [name for name in ("plant", "controller") if name not in figures]

@@ -25,11 +25,12 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
     if config is None:
         config = busmod.resolve(plan.bus_config(), fresh=False)
     receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
+    security = plan.security(codec, role)  # before the bus opens: a missing key is bad input (exit 2)
     bus = busmod.open_bus(config, receive)
     loss = plan.scenario.bus.rx_loss
     if loss > 0:
         bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
-    return Link(bus, codec, receive, plan.frame_faults(role))
+    return Link(bus, codec, receive, plan.frame_faults(role), security=security)
 
 
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,

@@ -9,6 +9,7 @@ engine's constraints) and returns a :class:`RunPlan`, which both engines consume
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,9 +17,10 @@ import numpy as np
 from fmpy import read_model_description
 
 import scenarios
+from bridge import secoc
 from bridge.bus import BusConfig
 from bridge.codec import Codec
-from bridge.dbc import Layout, dbc_text
+from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.impairments import FrameFaultRates, FrameFaults, SensorNoise
 from bridge.protection import make_protection
 from controller.errors import ConfigError
@@ -192,24 +194,85 @@ def codec(s: scn.Scenario, spec: PlantSpec) -> Codec:
             raise scenario_error(s, "bus.tau_range", f"range {tau_range[-1]:g} of tau{i + 1} is below its "
                                                      f"actuator limit {s.actuators.tau_max[i]:g}")
     protection = make_protection(s.bus.protection)
-    layout = Layout(spec.nq, spec.nv, s.bus.fd, tuple(tau_range), header_bits=protection.header_bits)
+    trailer = 8 * secoc.TRAILER_BYTES if s.security.auth == "secoc" and s.bus.fd else 0
+    layout = Layout(spec.nq, spec.nv, s.bus.fd, tuple(tau_range), header_bits=protection.header_bits,
+                    sensor_trailer_bits=trailer if s.security.scope == "all" else 0, command_trailer_bits=trailer)
+    streams = auth_streams(s, layout)
     text = dbc_text(layout, list(spec.units_q), list(spec.units_qd), list(spec.units_tau),
-                    header=protection.header_signals)
-    return Codec(layout, text, protection)
+                    header=protection.header_signals, auth=streams)
+    return Codec(layout, text, protection, auth=streams)
+
+
+def auth_streams(s: scn.Scenario, layout: Layout) -> secoc.Streams | None:
+    """What security.auth/scope authenticate, for this layout's frames (None: authentication off)."""
+    if s.security.auth != "secoc":
+        return None
+    return secoc.Streams.of(s.security.scope, layout.fd,
+                            [ID_SENSOR + k for k in range(1, len(layout.sensor_frames) + 1)],
+                            [ID_COMMAND + k for k in range(1, len(layout.command_frames) + 1)])
+
+
+def key_source(s: scn.Scenario) -> tuple[str, str] | None:
+    """Where this node's key comes from: (path, "file" | "environment"), or None (none given)."""
+    if s.security.key_file:
+        return s.security.key_file, "file"
+    env = os.environ.get(secoc.ENV_KEY_FILE, "")
+    return (env, "environment") if env else None
+
+
+def read_key(s: scn.Scenario) -> tuple[secoc.Key, str]:
+    """The shared key of a node (ScenarioError naming security.key_file when there is none or it is unusable)."""
+    found = key_source(s)
+    if found is None:
+        raise scenario_error(s, "security.key_file",
+                             "security.auth = secoc needs the key both nodes share: give both nodes "
+                             f"--set security.key_file=FILE or {secoc.ENV_KEY_FILE}=FILE (mtjsim key FILE makes "
+                             "one; mtjsim run makes one per run by itself), or --set security.auth=none")
+    path, origin = found
+    try:
+        return secoc.read_key_file(path, s.security.mac), origin
+    except secoc.KeyError_ as exc:
+        key = "security.key_file" if origin == "file" else secoc.ENV_KEY_FILE
+        raise scenario_error(s, key, str(exc)) from None
+
+
+def security(s: scn.Scenario, codec: Codec, role: str) -> secoc.Security | None:
+    """One node's authentication (its signer and verifier), or None when security.auth = none."""
+    if codec.auth is None:
+        return None
+    key, origin = read_key(s)
+    peer = codec.ctrl_ids if role == "plant" else codec.plant_ids
+    return secoc.make_security(key, origin, codec.auth, codec.protection, peer)
 
 
 def frame_faults(s: scn.Scenario, role: str) -> FrameFaults:
     """The fault injector of one node's sending side: the plant's sensor frames or the controller's commands."""
     f = s.faults
     prefix = "sensor" if role == "plant" else "command"
-    rates = FrameFaultRates(*(getattr(f, f"{prefix}_{k}") for k in ("corrupt", "drop", "duplicate", "replay")))
+    node = "plant" if role == "plant" else "controller"
+    bus_off = (f.bus_off_at, f.bus_off_at + f.bus_off_ticks) if f.bus_off_node == node and f.bus_off_at >= 0 else None
+    rates = FrameFaultRates(*(getattr(f, f"{prefix}_{k}") for k in ("corrupt", "drop", "duplicate", "replay")),
+                            burst=getattr(f, f"{prefix}_burst"), burst_ticks=f.burst_ticks,
+                            delay=getattr(f, f"{prefix}_delay"), delay_ticks=f.delay_ticks,
+                            reorder=getattr(f, f"{prefix}_reorder"), bus_off=bus_off)
     return FrameFaults(rates, f.seed * 2 + (role != "plant"))
 
 
 def faults_active(s: scn.Scenario) -> bool:
     f = s.faults
     return (frame_faults(s, "plant").rates.any or frame_faults(s, "controller").rates.any
-            or f.kill_controller_at >= 0 or f.kill_plant_at >= 0)
+            or f.kill_controller_at >= 0 or f.kill_plant_at >= 0 or (f.stuck_sensor > 0 and f.stuck_at >= 0)
+            or f.pause_controller_at >= 0)
+
+
+def plant_fault_config(s: scn.Scenario) -> dict:
+    """The plant node's share of the fault plan: its stuck sensor, and (lockstep) the span in which the
+    modelled bus lets nothing of the controller through (its bus-off)."""
+    f = s.faults
+    stuck = (f.stuck_sensor - 1, f.stuck_at, f.stuck_ticks) if f.stuck_sensor > 0 and f.stuck_at >= 0 else None
+    silent = (f.bus_off_at, f.bus_off_at + f.bus_off_ticks) if f.bus_off_node == "controller" and \
+        f.bus_off_at >= 0 else None
+    return {"stuck_sensor": stuck, "controller_bus_off": silent}
 
 
 # -- the plan ------------------------------------------------------------------------------------------
@@ -272,6 +335,9 @@ class RunPlan:
     def frame_faults(self, role: str) -> FrameFaults:
         return frame_faults(self.scenario, role)
 
+    def security(self, codec: Codec, role: str) -> secoc.Security | None:
+        return security(self.scenario, codec, role)
+
     def plant_node_config(self, out: Path | None) -> PlantNodeConfig:
         s = self.scenario
         t = s.timing
@@ -280,7 +346,7 @@ class RunPlan:
                                tau_max=np.array(s.actuators.tau_max), mode=t.mode, rt_wait=t.rt_wait,
                                watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
                                resend_after=t.resend_after, startup_timeout=t.startup_timeout,
-                               kill_at=s.faults.kill_plant_at, out=out)
+                               kill_at=s.faults.kill_plant_at, out=out, **plant_fault_config(s))
 
     def controller_node_config(self, out: Path | None) -> ControllerNodeConfig:
         s = self.scenario
@@ -302,9 +368,23 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
                                                         s.faults.kill_plant_at >= 0):
         raise scenario_error(s, "faults", "a node crash needs nodes in processes of their own; "
                                           "virtual runs them in this one")
+    if s.bus.interface == "virtual" and not inproc and s.faults.pause_controller_at >= 0:
+        raise scenario_error(s, "faults.pause_controller_at", "pausing the controller (SIGSTOP) needs it in a "
+                                                              "process of its own; virtual runs it in this one")
+    if s.faults.bus_off_at >= 0 and not s.faults.bus_off_node:
+        raise scenario_error(s, "faults.bus_off_node", "bus_off_at is set: say which node goes bus-off "
+                                                       "(plant | controller)")
+    if s.security.key_file and s.security.auth == "secoc":
+        try:
+            secoc.read_key_file(s.security.key_file, s.security.mac)
+        except secoc.KeyError_ as exc:
+            raise scenario_error(s, "security.key_file", str(exc)) from None
     if s.bus.ideal and not inproc:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
     spec = plant_spec(s, build=build)
+    if s.faults.stuck_sensor > spec.nq:
+        raise scenario_error(s, "faults.stuck_sensor", f"coordinate {s.faults.stuck_sensor} does not exist: the "
+                                                       f"plant has {spec.nq} (1-based; 0: none)")
     make_controller(s, spec)
     codec(s, spec)
     return RunPlan(s, spec)

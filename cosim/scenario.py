@@ -162,6 +162,47 @@ class Faults:
     command_replay: float = _rate("send an 8-tick-old command frame again")
     kill_controller_at: int = _key(-1, "int", low=-1.0, doc="tick at which the controller node crashes (SIGKILL)")
     kill_plant_at: int = _key(-1, "int", low=-1.0, doc="tick at which the plant node crashes (SIGKILL)")
+    sensor_burst: float = _key(0.0, "float", low=0.0, high=1.0,
+                               doc="probability per tick that a burst of lost SYNC/sensor sets starts")
+    command_burst: float = _key(0.0, "float", low=0.0, high=1.0,
+                                doc="probability per tick that a burst of lost command sets starts")
+    burst_ticks: int = _key(5, "int", low=1.0, doc="ticks a burst of drops lasts")
+    sensor_delay: float = _key(0.0, "float", low=0.0, high=1.0,
+                               doc="probability per tick that its SYNC/sensor set arrives delay_ticks late")
+    command_delay: float = _key(0.0, "float", low=0.0, high=1.0,
+                                doc="probability per tick that its command set arrives delay_ticks late")
+    delay_ticks: int = _key(2, "int", low=1.0, high=7.0,
+                            doc="how late a delayed set arrives, ticks (≤ 7: its E2E counter, mod 16, must "
+                                "not pass for a recent one)")
+    sensor_reorder: float = _key(0.0, "float", low=0.0, high=1.0,
+                                 doc="probability per tick that its SYNC/sensor frames go out in reverse order")
+    command_reorder: float = _key(0.0, "float", low=0.0, high=1.0,
+                                  doc="probability per tick that its command frames go out in reverse order")
+    bus_off_node: str = _key("", "str", choices=("", "plant", "controller"),
+                             doc="the node whose CAN controller goes bus-off (sends nothing) for a span")
+    bus_off_at: int = _key(-1, "int", low=-1.0, doc="tick at which the bus-off starts")
+    bus_off_ticks: int = _key(20, "int", low=1.0, doc="ticks the bus-off lasts")
+    stuck_sensor: int = _key(0, "int", low=0.0, doc="coordinate (1-based) whose reading (q and q̇) freezes; 0: none")
+    stuck_at: int = _key(-1, "int", low=-1.0, doc="tick at which that reading freezes at its value")
+    stuck_ticks: int = _key(0, "int", low=0.0, doc="ticks it stays frozen (0: to the end)")
+    pause_controller_at: int = _key(-1, "int", low=-1.0,
+                                    doc="tick at which the controller process is paused (SIGSTOP)")
+    pause_s: float = _key(1.0, "float", low=0.0, low_open=True, unit="s",
+                          doc="wall seconds until it is resumed (SIGCONT)")
+
+
+@dataclass
+class Security:
+    """SecOC-style authentication of the frames (bridge.secoc); the threat model is docs/security.md."""
+
+    auth: str = _key("secoc", "str", choices=("secoc", "none"),
+                     doc="secoc: a truncated MAC and a freshness value on every protected frame; none: off")
+    key_file: str = _key("", "str", doc="the shared key (hex, mode 0600; default: $MTJSIM_KEY_FILE, else mtjsim run "
+                                        "makes an ephemeral one per run; mtjsim key FILE makes one)")
+    scope: str = _key("all", "str", choices=("all", "commands"),
+                      doc="all: both directions; commands: the frames that move the plant (commands, the "
+                          "controller's heartbeat)")
+    mac: str = _key("aes-cmac", "str", choices=("aes-cmac", "hmac-sha256"), doc="the MAC (truncated to 40 bits)")
 
 
 @dataclass
@@ -173,6 +214,9 @@ SECTIONS: dict[str, type] = {
     "plant": Plant, "controller": Controller, "trajectory": Trajectory, "timing": Timing, "bus": Bus,
     "noise": Noise, "actuators": Actuators, "faults": Faults, "metrics": Metrics,
 }
+
+
+SECTIONS["security"] = Security
 
 
 @dataclass
@@ -190,6 +234,7 @@ class Scenario:
     faults: Faults = field(default_factory=Faults)
     metrics: Metrics = field(default_factory=Metrics)
     overrides: list[str] = field(default_factory=list)
+    security: Security = field(default_factory=Security)
 
     @property
     def ticks(self) -> int:

@@ -71,6 +71,8 @@ class PlantNodeConfig:
     resend_after: float = 0.05  # lockstep: wall seconds before tick n's frames are sent again
     startup_timeout: float = 60.0
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
+    stuck_sensor: tuple[int, int, int] | None = None  # fault: (coordinate, from tick, for ticks; 0: to the end)
+    controller_bus_off: tuple[int, int] | None = None  # fault, lockstep: ticks [a, b) no controller frame crosses
     out: Path | None = None
     figures: dict = field(default_factory=dict)
 
@@ -106,6 +108,9 @@ class PlantNode(NodeShell):
         self.resends = 0
         self._sync_sent: dict[int, float] = {}
         self.loop_wall = 0.0
+        self.controller_bus_off_ticks = 0
+        self.longest_gap = 0
+        self._stuck_value: tuple[float, float] | None = None
 
     # -- frames -----------------------------------------------------------------------------------
 
@@ -144,6 +149,7 @@ class PlantNode(NodeShell):
         """Sends tick n's frames; returns them (clean, for a resend), whether the modelled bus damaged
         them, and what the controller receives: the quantised readings, decoded from these frames."""
         qn, qdn = self.noise.apply(q, qd)
+        qn, qdn = self.stuck(n, qn, qdn)
         qn, qdn, clipped = self.codec.clamp_sensors(qn, qdn)
         self.sensor_clipped += clipped
         frames = [self.codec.sync(n), *self.codec.sensors(n, qn, qdn)]
@@ -151,7 +157,23 @@ class PlantNode(NodeShell):
         if len(self._sync_sent) > 64:
             self._sync_sent.pop(min(self._sync_sent))
         damaged = self.link.send(frames)
-        return frames, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+        # a resend sends the frames exactly as they first went out (secured: authenticators included)
+        return self.link.last_sent, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+
+    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
+        if self.cfg.stuck_sensor is None:
+            return q, qd
+        i, at, ticks = self.cfg.stuck_sensor
+        if n < at or (ticks > 0 and n >= at + ticks):
+            return q, qd
+        if self._stuck_value is None:
+            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
+        q, qd = q.copy(), qd.copy()
+        q[i] = self._stuck_value[0]
+        if i < len(qd):
+            qd[i] = self._stuck_value[1]
+        return q, qd
 
     def answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
@@ -164,6 +186,12 @@ class PlantNode(NodeShell):
     def _answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         if damaged:
             self.sensor_sets_lost += 1
+            return None
+        off = self.cfg.controller_bus_off
+        if off is not None and off[0] <= n < off[1]:
+            # the modelled bus lets nothing of the controller through (bus-off), not even its word that it
+            # has no command: the plant takes that from the bus model, as it applies the hold policy
+            self.controller_bus_off_ticks += 1
             return None
         start = time.perf_counter()
         resend_at, backoff = start + self.cfg.resend_after, self.cfg.resend_after
@@ -222,6 +250,7 @@ class PlantNode(NodeShell):
         try:
             for n in range(cfg.ticks):
                 self.tick = n
+                self.link.faults.tick = n  # bus-off spans are in ticks
                 if n == cfg.kill_at:
                     os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
                 if clock is not None:
@@ -235,6 +264,7 @@ class PlantNode(NodeShell):
                 else:
                     fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
                 tau_cmd, age = self.hold.update(n, fresh)
+                self.longest_gap = max(self.longest_gap, age)
                 self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
                 tau = saturate(tau_cmd, cfg.tau_max)
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
@@ -267,6 +297,8 @@ class PlantNode(NodeShell):
             "no_command_ticks": self.no_command_ticks,
             "sensor_sets_lost": self.sensor_sets_lost,
             "resends": self.resends,
+            "controller_bus_off_ticks": self.controller_bus_off_ticks,
+            "longest_command_gap_ticks": self.longest_gap,
             "latency_us": percentiles_us(self.latency),
             "tick_lateness_us": percentiles_us(self.lateness),
             "final_qd": None if self.final_qd is None else self.final_qd.tolist(),
