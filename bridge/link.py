@@ -158,6 +158,7 @@ class Link:
         auth = ({"auth": {**sec.verifier.figures(), "signed": sec.signer.signed}, "security": sec.describe()}
                 if sec is not None else {"security": {"auth": "none"}})
         return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(), **auth,
-                "repeats_rx": self.repeats, "retransmitted_tx": self.retransmitted,
+                "repeats_rx": self.repeats + (sec.verifier.held_repeats if sec is not None else 0),
+                "retransmitted_tx": self.retransmitted,
                 "transport_discarded": getattr(self.bus, "discarded", 0),
                 "faults_injected": dict(self.faults.injected)}

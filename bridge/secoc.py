@@ -28,8 +28,9 @@ resends tick n's frames unchanged and the controller answers a repeated SYNC(n) 
 frames, authenticator included) and is passed on flagged, never as new data; then E2E's stateless CRC
 check (``crc``); then authentication, whose rejections are counted by reason (:data:`REASONS`):
 
-- ``replay``          — an authentic-looking authenticator whose FV was accepted already (a copy of an
-                        earlier authentic frame; decided from the FV, before any MAC is computed);
+- ``replay``          — an FV accepted already: a copy of an earlier authentic frame (CAN FD: its MAC
+                        verifies; classical: an authenticator is judged by its FV first, as the frames
+                        it covered are long gone);
 - ``stale_freshness`` — an FV older than the acceptance window (:data:`WINDOW` values behind the
                         newest accepted);
 - ``bad_mac``         — the MAC does not verify against the frames received (forged, corrupted, another
@@ -316,6 +317,8 @@ class Verifier:
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
         self.verified = 0  # authenticators that verified
         self.mac_failures = 0  # authenticators checked against a complete set (or trailers) that failed
+        self.held_repeats = 0  # copies of a frame already held (a repeat, like Link's)
+        self.early = 0  # sets verified when their last frame came after the authenticator (reordered)
         self._windows: dict[int, FreshnessWindow] = {}
         self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
         self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
@@ -340,16 +343,18 @@ class Verifier:
             return False
         w = self.window(frame_id)
         fv = w.reconstruct(int.from_bytes(data[-TRAILER_BYTES:-TRAILER_BYTES + 2], "little"))
-        reason = w.verdict(fv)
-        if reason is not None:
-            self.rejected[reason] += 1
-            return False
         zero = bytearray(data)
         zero[-TRAILER_BYTES:] = bytes(TRAILER_BYTES)
         zeroed = self.protection.protect(frame_id, bytes(zero), self.protection.counter(zero))
+        # the frame carries all it is judged by: the MAC first (a forgery is bad_mac whatever its FV), then
+        # the freshness of an authentic frame (an old one sent again is a replay, or stale)
         if not self.mac.verify(_mac_input(frame_id, fv, b"", ((frame_id, bytes(zeroed)),)), data[-5:]):
             self.rejected["bad_mac"] += 1
             self.mac_failures += 1
+            return False
+        reason = w.verdict(fv)
+        if reason is not None:
+            self.rejected[reason] += 1
             return False
         w.accept(fv)
         self.verified += 1
@@ -362,6 +367,7 @@ class Verifier:
         key = (frame_id, self.protection.counter(data))
         held = self._held.setdefault(key, [])
         if data in held:  # the same frame again (a retransmission of one still held): kept once
+            self.held_repeats += 1
             return []
         held.append(data)
         if len(held) > HOLD_MAX:
@@ -373,7 +379,7 @@ class Verifier:
                     if a[0] & 0x0F == key[1]:
                         released = self._try(auth, a)
                         if released:
-                            self._auth_held[auth].remove(a)
+                            self.early += 1  # its authenticator came first: the set arrived out of order
                             return released
         return []
 
@@ -417,6 +423,9 @@ class Verifier:
                 w.accept(fv)
                 self.verified += 1
                 self.last_verified[auth] = data
+                pending = self._auth_held.get(auth, [])
+                if data in pending:
+                    pending.remove(data)
                 for i, payload in zip(ids, combo, strict=True):
                     held = self._held.pop((i, counter))
                     held.remove(payload)
@@ -446,7 +455,8 @@ class Verifier:
         rejected = Counter(self.rejected)
         for reason, n in self.pending().items():
             rejected[reason] += n
-        return {"verified": self.verified, "mac_failures": self.mac_failures, "rejected": dict(rejected),
+        return {"verified": self.verified, "mac_failures": self.mac_failures, "reordered_sets": self.early,
+                "rejected": dict(rejected),
                 "rejected_total": sum(rejected.values())}
 
 

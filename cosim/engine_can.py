@@ -252,7 +252,8 @@ def _security_figures(plan: RunPlan, figures: dict, ephemeral: bool) -> dict:
         for reason, n in fig.get("auth", {}).get("rejected", {}).items():
             rejected[reason] = rejected.get(reason, 0) + n
     return {"security": described, "auth_rejected": sum(rejected.values()), "auth_rejected_by_reason": rejected,
-            "auth_verified": plant.get("auth", {}).get("verified", 0) + ctrl.get("auth", {}).get("verified", 0)}
+            "auth_verified": plant.get("auth", {}).get("verified", 0) + ctrl.get("auth", {}).get("verified", 0),
+            "reordered_sets_rx": sum(f.get("auth", {}).get("reordered_sets", 0) for f in (plant, ctrl))}
 
 
 def _pause_controller(s, ctrl: Node, watch: BusWatch, pause: dict) -> None:

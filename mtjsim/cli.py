@@ -172,6 +172,21 @@ def cmd_demo(args: argparse.Namespace) -> None:
     run_demo(Path(args.out), duration=args.duration)
 
 
+def cmd_key(args: argparse.Namespace) -> None:
+    from bridge import secoc
+
+    path = Path(args.file)
+    if path.exists():
+        raise BadInput(f"{path}: exists already; a key file is never overwritten (remove it first)")
+    try:
+        secoc.new_key_file(path, args.mac)
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot create the key file: {exc.strerror or exc}") from None
+    key = secoc.read_key_file(path, args.mac)
+    print(f"{path}: new {args.mac} key, id {key.key_id} (mode 0600; give both nodes "
+          f"--set 'security.key_file=\"{path}\"' or {secoc.ENV_KEY_FILE}={path})")
+
+
 def _parser() -> argparse.ArgumentParser:
     from cosim.scenario import keys_text
 
@@ -238,6 +253,11 @@ def _parser() -> argparse.ArgumentParser:
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     dbc.add_argument("--out", metavar="FILE", help="write to FILE (default: stdout)")
     dbc.set_defaults(func=cmd_dbc)
+
+    key = sub.add_parser("key", help="write a new random key for the frames' authentication (mode 0600)")
+    key.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
+    key.add_argument("--mac", default="aes-cmac", choices=["aes-cmac", "hmac-sha256"], help="security.mac")
+    key.set_defaults(func=cmd_key)
 
     demo = sub.add_parser("demo", help="a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")

@@ -105,7 +105,8 @@ def test_seeds(tmp_path):
 
 
 def test_injected_frame_faults_are_rejected_counted_and_deterministic(tmp_path):
-    faults = ("faults.seed=2", "faults.command_corrupt=0.03", "faults.command_duplicate=0.03",
+    # E2E's accounting, on its own (with authentication, tests/test_security.py counts the same faults)
+    faults = ("security.auth=none", "faults.seed=2", "faults.command_corrupt=0.03", "faults.command_duplicate=0.03",
               "faults.command_replay=0.03", "faults.sensor_drop=0.02")
     summary = cosim(tmp_path / "udp", *faults)
     plant, ctrl = summary["plant"], summary["controller"]

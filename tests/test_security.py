@@ -1,0 +1,387 @@
+"""Authentication of the frames (bridge/secoc.py): what gets through and what does not, the counts, the
+key's life, and a rogue third process on the bus that never moves the arm."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from inproc_helpers import EXAMPLE1, mtjsim, run, run_case, user_env
+
+from bridge import secoc
+from bridge.codec import Codec
+from bridge.dbc import ID_COMMAND, ID_CTRL_STATUS, NodeFault, NodeState, dbc_text
+from bridge.dbc import Layout as DbcLayout
+from bridge.link import Link
+from cosim.errors import RunFailed
+from cosim.plan import load_scenario
+
+TESTS = Path(__file__).resolve().parent
+
+
+# -- the layer on its own: two links on a virtual bus ------------------------------------------------
+
+
+def make_codec(fd=False, scope="all") -> Codec:
+    trailer = 8 * secoc.TRAILER_BYTES if fd else 0
+    layout = DbcLayout(2, 2, fd, (1000.0, 1000.0), sensor_trailer_bits=trailer if scope == "all" else 0,
+                       command_trailer_bits=trailer)
+    streams = secoc.Streams.of(scope, fd, [0x100 + k for k in range(1, len(layout.sensor_frames) + 1)],
+                               [ID_COMMAND + k for k in range(1, len(layout.command_frames) + 1)])
+    return Codec(layout, dbc_text(layout, ["rad"] * 2, ["rad/s"] * 2, ["N.m"] * 2, auth=streams), auth=streams)
+
+
+def key(secret=b"k" * 16, algorithm="aes-cmac") -> secoc.Key:
+    return secoc.Key(algorithm, secret[: secoc.MACS[algorithm]], "test")
+
+
+def pair(fd=False, ctrl_key=None, plant_key=None):
+    """A controller link and a plant link on one virtual bus, each with its own key (the same by default)."""
+    codec = make_codec(fd)
+    channel = f"secoc-{random.getrandbits(40)}"
+    links = {}
+    for role, k in (("ctrl", ctrl_key or key()), ("plant", plant_key or key())):
+        accept = codec.ctrl_ids if role == "plant" else codec.plant_ids
+        sec = secoc.make_security(k, "test", codec.auth, codec.protection, accept)
+        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        links[role] = Link(bus, codec, accept, security=sec)
+    links["plant"].channel = channel
+    return codec, links["ctrl"], links["plant"]
+
+
+def receive_all(link: Link) -> list:
+    out = []
+    while (f := link.receive(0.05)) is not None:
+        out.append(f)
+    return out
+
+
+def close(*links: Link) -> None:
+    for link in links:
+        link.bus.shutdown()
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_authentic_frames_pass_and_arrive_unchanged(fd):
+    codec, ctrl, plant = pair(fd)
+    try:
+        for n in range(40):
+            ctrl.send(codec.commands(n, np.array([n * 0.5, -1.0])))
+            got = receive_all(plant)
+            assert [f.kind for f in got] == ["command"] and got[0].counter == n % 16
+            assert codec.command_values(got) == pytest.approx([n * 0.5, -1.0], abs=1e-3)
+        fig = plant.figures()["auth"]
+        assert fig["rejected_total"] == 0 and fig["verified"] == 40
+        # classical CAN: one authenticator frame per command set; FD: the MAC rides in the frame
+        assert ctrl.tx == (40 if fd else 80)
+    finally:
+        close(ctrl, plant)
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_a_forged_frame_with_valid_e2e_never_gets_through_nor_disturbs_the_counter(fd):
+    codec, ctrl, plant = pair(fd)
+    rogue = can.Bus(interface="virtual", channel=plant.channel, receive_own_messages=False)
+    try:
+        ctrl.send(codec.commands(0, np.zeros(2)))
+        assert len(receive_all(plant)) == 1
+        for i in range(5):  # valid CRC, the counter the plant expects next, made-up torques
+            rogue.send(codec.commands(1, np.array([99.0 + i, 99.0]))[0])
+        assert receive_all(plant) == []
+        ctrl.send(codec.commands(1, np.array([1.0, 2.0])))  # the genuine tick 1 still passes E2E and MAC
+        got = receive_all(plant)
+        assert codec.command_values(got) == pytest.approx([1.0, 2.0], abs=1e-3)
+        rejected = plant.figures()["auth"]["rejected"]
+        assert (rejected["unauthenticated"] if not fd else rejected["bad_mac"]) == 5
+        assert plant.figures()["e2e"]["rejected_total"] == 0
+    finally:
+        close(ctrl, plant)
+        rogue.shutdown()
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_a_replay_fails_freshness_while_a_retransmission_is_a_repeat(fd):
+    codec, ctrl, plant = pair(fd)
+    try:
+        recorded = []
+        for n in range(30):
+            ctrl.send(codec.commands(n, np.array([float(n), 0.0])))
+            recorded.append(list(ctrl.last_sent))
+            assert len(receive_all(plant)) == 1
+        # the lockstep retransmission: tick 29's frames again, byte for byte -> recognised as a repeat
+        ctrl.send(recorded[-1], inject=False, retransmission=True)
+        again = receive_all(plant)
+        assert again and all(f.repeat for f in again)
+        assert plant.figures()["auth"]["rejected_total"] == 0
+        # a replay of older authentic frames (with their authenticators): rejected by freshness
+        for frames in (recorded[25], recorded[10]):
+            for m in frames:  # sent on the bus directly, as a third party's would be
+                ctrl.bus.send(m)
+        assert receive_all(plant) == []
+        rejected = plant.figures()["auth"]["rejected"]
+        if fd:
+            assert rejected["replay"] == 2
+        else:  # the authenticators by their FV; the command frames they covered are never authenticated again
+            assert rejected["replay"] == 2 and plant.figures()["auth"]["rejected_total"] == 4
+        # a replay from beyond the window: stale
+        many = []
+        for n in range(30, 30 + secoc.WINDOW + 5):
+            ctrl.send(codec.commands(n, np.array([float(n), 0.0])))
+            many.append(list(ctrl.last_sent))
+            receive_all(plant)
+        for m in many[0]:
+            ctrl.bus.send(m)
+        assert receive_all(plant) == []
+        assert plant.figures()["auth"]["rejected"]["stale_freshness"] == 1
+    finally:
+        close(ctrl, plant)
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_another_key_fails_the_mac(fd):
+    codec, ctrl, plant = pair(fd, ctrl_key=key(b"A" * 16), plant_key=key(b"B" * 16))
+    try:
+        for n in range(5):
+            ctrl.send(codec.commands(n, np.zeros(2)))
+            assert receive_all(plant) == []
+        v = plant.security.verifier
+        assert v.mac_failures == 5 and v.verified == 0
+        assert plant.figures()["auth"]["rejected"]["bad_mac"] == 5
+    finally:
+        close(ctrl, plant)
+
+
+def test_an_authenticator_before_its_frames_still_verifies_and_is_counted_as_reordered():
+    codec, ctrl, plant = pair()
+    try:
+        ctrl.send(codec.commands(0, np.zeros(2)))
+        receive_all(plant)
+        frames = ctrl.security.signer.secure(codec.commands(1, np.array([3.0, 4.0])))
+        for m in reversed(frames):
+            ctrl.bus.send(m)
+        got = receive_all(plant)
+        assert codec.command_values(got) == pytest.approx([3.0, 4.0], abs=1e-3)
+        assert plant.security.verifier.early == 1 and plant.figures()["auth"]["rejected_total"] == 0
+    finally:
+        close(ctrl, plant)
+
+
+def test_heartbeats_are_authenticated_too():
+    codec, ctrl, plant = pair()
+    try:
+        ctrl.send([codec.status("ctrl", NodeState.RUNNING, NodeFault.NO_COMMAND, 7, 0)], inject=False)
+        got = receive_all(plant)
+        assert got[0].kind == "ctrl_status" and got[0].fault == NodeFault.NO_COMMAND
+        forged = codec.status("ctrl", NodeState.DONE, NodeFault.NONE, 8, 1)  # valid E2E, no authenticator
+        assert forged.arbitration_id == ID_CTRL_STATUS
+        ctrl.bus.send(forged)
+        assert receive_all(plant) == []  # a forged "done" never ends the plant's run
+    finally:
+        close(ctrl, plant)
+
+
+def test_key_files(tmp_path):
+    path = secoc.new_key_file(tmp_path / "k", "aes-cmac")
+    assert (path.stat().st_mode & 0o777) == 0o600
+    k = secoc.read_key_file(path, "aes-cmac")
+    assert len(k.secret) == 16 and k.secret.hex() not in repr(k)
+    with pytest.raises(FileExistsError):
+        secoc.new_key_file(path)
+    os.chmod(path, 0o644)
+    with pytest.raises(secoc.KeyError_, match="readable by others"):
+        secoc.read_key_file(path, "aes-cmac")
+    os.chmod(path, 0o600)
+    with pytest.raises(secoc.KeyError_, match="hmac-sha256 needs 32"):
+        secoc.read_key_file(path, "hmac-sha256")
+    with pytest.raises(secoc.KeyError_, match="cannot read"):
+        secoc.read_key_file(tmp_path / "missing", "aes-cmac")
+
+
+def test_aes_cmac_is_the_standard_one():
+    # RFC 4493 example 2 (AES-128, 16-byte message): the first 5 bytes of 070a16b46b4d4144f79bdd9dd04a287c
+    rfc_key = bytes.fromhex("2b7e151628aed2a6abf7158809cf4f3c")
+    mac = secoc.Mac(secoc.Key("aes-cmac", rfc_key))
+    assert mac.tag(bytes.fromhex("6bc1bee22e409f96e93d7e117393172a")) == bytes.fromhex("070a16b46b")
+    # RFC 4231 test case 2 for HMAC-SHA256 (truncated): key "Jefe"
+    import hmac as std
+
+    h = std.digest(b"Jefe", b"what do ya want for nothing?", "sha256")
+    assert h.hex().startswith("5bdcc146bf60754e6a042426089575c7")
+
+
+# -- whole runs ---------------------------------------------------------------------------------------
+
+
+def _group() -> tuple[str, int]:
+    rng = random.SystemRandom()
+    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
+
+
+def test_the_key_is_ephemeral_private_and_never_written_anywhere(tmp_path, monkeypatch):
+    made = {}
+    original = secoc.new_key_file
+
+    def spy(path, algorithm="aes-cmac"):
+        out = original(path, algorithm)
+        made.update(path=Path(out), mode=Path(out).stat().st_mode & 0o777, dir_mode=Path(out).parent.stat().st_mode
+                    & 0o777, secret=bytes.fromhex(Path(out).read_text().strip()))
+        return out
+
+    monkeypatch.setattr(secoc, "new_key_file", spy)
+    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", "timing.duration=1"])
+    summary = run(s, tmp_path, plots=False)
+    assert made["mode"] == 0o600 and made["dir_mode"] == 0o700
+    assert not made["path"].exists() and not made["path"].parent.exists()  # gone with the run
+    node_s = json.loads((tmp_path / "nodes" / "scenario.json").read_text())
+    assert node_s["security"]["key_file"] == str(made["path"])  # the path went to the nodes, not the key
+    assert json.loads((tmp_path / "scenario.json").read_text())["security"]["key_file"] == ""  # rerunnable
+    assert summary["security"]["auth"] == "secoc" and summary["security"]["key"] == "ephemeral per run"
+    secret = made["secret"]
+    for f in tmp_path.rglob("*"):
+        if f.is_file():
+            data = f.read_bytes()
+            assert secret not in data and secret.hex().encode() not in data, f
+    assert summary["auth_verified"] > 0 and summary["auth_rejected"] == 0
+
+
+def test_auth_none_is_said_in_the_summary(tmp_path):
+    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", "timing.duration=0.5", "security.auth=none"])
+    summary = run(s, tmp_path, plots=False)
+    assert summary["security"] == {"auth": "none"} and summary["auth_verified"] == 0
+
+
+@pytest.fixture(scope="module")
+def attack_reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("unattacked")
+    run_case(out, "timing.duration=40")
+    return (out / "ticks.csv").read_bytes()
+
+
+N_ATTACK = 10_000
+
+
+def attack(tmp_path, interface: str, channel: str, port: int, extra=()) -> tuple[dict, dict]:
+    """A run with the rogue of tests/rogue.py on the same bus; (summary, what the rogue sent)."""
+    sets = [f"bus.interface={interface}", f"bus.channel={channel}", "timing.duration=40", *extra]
+    if interface == "udp_multicast":
+        sets.append(f"bus.port={port}")
+    rogue = subprocess.Popen([sys.executable, str(TESTS / "rogue.py"), str(EXAMPLE1), interface, channel, str(port),
+                              str(N_ATTACK)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=dict(user_env(), PYTHONPATH=str(TESTS)))
+    try:
+        summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
+        out, err = rogue.communicate(timeout=120)
+    finally:
+        if rogue.poll() is None:
+            rogue.kill()
+    assert rogue.returncode == 0, err
+    return summary, json.loads(out)
+
+
+def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> None:
+    assert sent["forged"] == N_ATTACK and sent["replayed"] == N_ATTACK, sent
+    assert sent["replayed_authenticators"] > 1000 and sent["replayed_frames"] > 1000
+    assert sent["replayed_to_plant"] > 1000 and sent["replayed_to_controller"] > 1000
+    assert ticks == reference  # nothing the rogue sent moved the arm
+    plant, ctrl = summary["plant"], summary["controller"]
+    # every rogue frame is counted, once, by the node it was meant for: forged frames and replayed frames
+    # were never covered by a valid authenticator; replayed authenticators fail freshness (FV seen already,
+    # or beyond the window)
+    assert plant["auth"]["rejected_total"] == sent["forged"] + sent["replayed_to_plant"], plant["auth"]
+    assert ctrl["auth"]["rejected_total"] == sent["replayed_to_controller"], ctrl["auth"]
+    by = summary["auth_rejected_by_reason"]
+    assert by["unauthenticated"] == sent["forged"] + sent["replayed_frames"]
+    assert by["replay"] + by["stale_freshness"] == sent["replayed_authenticators"] and by["bad_mac"] == 0
+    # the genuine frames were never rejected, and the attack was recorded
+    assert summary["e2e_rejected"] == 0 and summary["auth_rejected"] == 2 * N_ATTACK
+    assert summary["frames_foreign"] == 2 * N_ATTACK
+    assert summary["ticks"] == 4000 and not summary["partial"]
+
+
+def test_a_rogue_on_udp_multicast_never_gets_through_and_every_frame_is_counted(tmp_path, attack_reference):
+    channel, port = _group()
+    summary, sent = attack(tmp_path, "udp_multicast", channel, port)
+    check_attack(summary, sent, (tmp_path / "ticks.csv").read_bytes(), attack_reference)
+    print("rogue sent", sent, "rejected", summary["auth_rejected_by_reason"], "wall", summary["run_wall_s"])
+
+
+def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_reference):
+    """The reason for all this: E2E alone takes the forged frames with valid CRC and counter."""
+    channel, port = _group()
+    try:
+        attack(tmp_path, "udp_multicast", channel, port, ("security.auth=none",))
+    except RunFailed:
+        pass  # the replayed sensor sets and forged commands can wreck the lockstep altogether
+    ticks = (tmp_path / "ticks.csv").read_bytes()
+    assert ticks != attack_reference[: len(ticks)] or len(ticks) < len(attack_reference)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["security"] == {"auth": "none"} and summary["auth_rejected"] == 0
+
+
+# -- keys for nodes started by hand ----------------------------------------------------------------------
+
+
+def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5"):
+    channel, port = _group()
+    sets = ["--set", "bus.interface=udp_multicast", "--set", f"bus.channel={channel}", "--set", f"bus.port={port}",
+            "--set", f"timing.duration={duration}", "--set", "timing.startup_timeout=20"]
+
+    def key_sets(k):
+        return ["--set", f'security.key_file="{k}"'] if k else []
+
+    e = user_env(**(env or {}))
+    ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets, *key_sets(ctrl_key),
+                             "--node-out", str(tmp_path / "c")], env=e, stderr=subprocess.PIPE, text=True)
+    plant = subprocess.run([sys.executable, "-m", "mtjsim", "plant", str(EXAMPLE1), *sets, *key_sets(plant_key),
+                            "--node-out", str(tmp_path / "p")], env=e, capture_output=True, text=True, timeout=120)
+    try:
+        _, ctrl_err = ctrl.communicate(timeout=60)
+    finally:
+        if ctrl.poll() is None:
+            ctrl.kill()
+    return plant, ctrl.returncode, ctrl_err
+
+
+def test_a_wrong_key_on_one_node_fails_both_at_start_up_naming_the_mismatch(tmp_path):
+    a = secoc.new_key_file(tmp_path / "a.key")
+    b = secoc.new_key_file(tmp_path / "b.key")
+    plant, ctrl_rc, ctrl_err = _split(tmp_path, str(a), str(b))
+    for rc, err in ((plant.returncode, plant.stderr), (ctrl_rc, ctrl_err)):
+        assert rc == 1, err
+        assert "key mismatch" in err and "do not share a key" in err, err
+    ka, kb = secoc.read_key_file(a, "aes-cmac"), secoc.read_key_file(b, "aes-cmac")
+    assert kb.key_id in plant.stderr and ka.key_id in ctrl_err  # each names its own key by id
+    assert ka.secret.hex() not in plant.stderr + ctrl_err and kb.secret.hex() not in plant.stderr + ctrl_err
+    figures = json.loads((tmp_path / "p" / "plant.json").read_text())
+    assert figures["rows"] == 0  # nothing moved: the FMU never stepped
+    assert figures["ending"].startswith("startup: key mismatch")
+
+
+def test_nodes_by_hand_share_a_key_file_or_the_environment(tmp_path):
+    k = secoc.new_key_file(tmp_path / "run.key")
+    plant, ctrl_rc, ctrl_err = _split(tmp_path, str(k), str(k))
+    assert plant.returncode == 0 and ctrl_rc == 0, plant.stderr + ctrl_err
+    assert json.loads((tmp_path / "p" / "plant.json").read_text())["auth"]["verified"] > 0
+    plant, ctrl_rc, ctrl_err = _split(tmp_path / "env", None, None, env={secoc.ENV_KEY_FILE: str(k)})
+    assert plant.returncode == 0 and ctrl_rc == 0, plant.stderr + ctrl_err
+    assert json.loads((tmp_path / "env" / "p" / "plant.json").read_text())["security"]["key"] == "environment"
+
+
+def test_a_node_by_hand_without_a_usable_key_is_bad_input(tmp_path):
+    r = mtjsim("plant", str(EXAMPLE1), "--set", "bus.interface=udp_multicast", timeout=60,
+               env={secoc.ENV_KEY_FILE: ""})
+    assert r.returncode == 2 and "security.key_file" in r.stderr and "mtjsim key" in r.stderr, r.stderr
+    loose = tmp_path / "loose.key"
+    loose.write_text("00" * 16)
+    os.chmod(loose, 0o644)
+    r = mtjsim("run", str(EXAMPLE1), "--set", f'security.key_file="{loose}"', timeout=60)
+    assert r.returncode == 2 and "security.key_file" in r.stderr and "readable by others" in r.stderr, r.stderr
+    r = mtjsim("key", str(loose))
+    assert r.returncode == 2 and "never overwritten" in r.stderr
