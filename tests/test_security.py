@@ -3,6 +3,7 @@ key's life, and a rogue third process on the bus that never moves the arm."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -312,13 +313,12 @@ def test_a_rogue_on_udp_multicast_never_gets_through_and_every_frame_is_counted(
     print("rogue sent", sent, "rejected", summary["auth_rejected_by_reason"], "wall", summary["run_wall_s"])
 
 
+@pytest.mark.slow
 def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_reference):
     """The reason for all this: E2E alone takes the forged frames with valid CRC and counter."""
     channel, port = _group()
-    try:
+    with contextlib.suppress(RunFailed):  # the replayed sensor sets and forged commands can wreck the lockstep
         attack(tmp_path, "udp_multicast", channel, port, ("security.auth=none",))
-    except RunFailed:
-        pass  # the replayed sensor sets and forged commands can wreck the lockstep altogether
     ticks = (tmp_path / "ticks.csv").read_bytes()
     assert ticks != attack_reference[: len(ticks)] or len(ticks) < len(attack_reference)
     summary = json.loads((tmp_path / "summary.json").read_text())
