@@ -139,8 +139,10 @@ class Link:
         sec = self.security
         if sec is not None and sec.verifier.is_authenticator(ident):
             if sec.verifier.last_verified.get(ident) == data:  # an authenticator sent again unchanged
-                self.repeats += 1
-                return []
+                again = sec.verifier.again(ident, data)
+                if not again:
+                    self.repeats += 1
+                return again
             return sec.verifier.authenticator(ident, data)
         if len(data) != self.codec.length(ident):
             self.monitor.reject("invalid")

@@ -323,6 +323,8 @@ class Verifier:
         self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
         self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
         self.last_verified: dict[int, bytes] = {}  # auth ID -> the last authenticator that verified
+        self.last_fv: dict[int, int] = {}  # ... and its full FV
+        self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
 
     def is_authenticator(self, frame_id: int) -> bool:
         return frame_id in self.peer_sets
@@ -338,6 +340,8 @@ class Verifier:
 
     # CAN FD: each frame on its own
     def check_trailer(self, frame_id: int, data: bytes) -> bool:
+        if self._trailer_ok.get(frame_id) == data:
+            return True  # the last verified frame again (a retransmission E2E refused before): E2E judges again
         if len(data) < TRAILER_BYTES + 2:
             self.rejected["bad_mac"] += 1
             return False
@@ -358,6 +362,7 @@ class Verifier:
             return False
         w.accept(fv)
         self.verified += 1
+        self._trailer_ok[frame_id] = data
         return True
 
     # classical: sets and their authenticators
@@ -381,6 +386,26 @@ class Verifier:
                         if released:
                             self.early += 1  # its authenticator came first: the set arrived out of order
                             return released
+        return []
+
+    def again(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
+        """The last verified authenticator once more, byte for byte: a lockstep retransmission, not a replay.
+        If frames it covers are held again (their first copies were refused by E2E's counter check after a
+        gap, so they were never accepted), they are released again, for E2E to judge once more (its rule for
+        the same frame sent again after a gap); otherwise it is a plain repeat (empty)."""
+        counter = data[0] & 0x0F
+        ids = self.peer_sets[auth]
+        candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]
+        if not all(candidates):
+            return []
+        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
+            if self.mac.verify(_mac_input(auth, self.last_fv[auth], data[:1], zip(ids, combo, strict=True)),
+                               data[3:8]):
+                for i, payload in zip(ids, combo, strict=True):
+                    self._held[(i, counter)].remove(payload)
+                    if not self._held[(i, counter)]:
+                        del self._held[(i, counter)]
+                return list(zip(ids, combo, strict=True))
         return []
 
     def authenticator(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
@@ -423,6 +448,7 @@ class Verifier:
                 w.accept(fv)
                 self.verified += 1
                 self.last_verified[auth] = data
+                self.last_fv[auth] = fv
                 pending = self._auth_held.get(auth, [])
                 if data in pending:
                     pending.remove(data)

@@ -163,7 +163,11 @@ def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, v
         t.join()
     by = summary["e2e_rejected_by_reason"]
     assert sent["bad_crc"] > 5 and by["crc"] >= sent["bad_crc"]
-    assert by["wrong_sequence"] + by["repeated"] >= 1  # a stale counter is refused
+    # a valid CRC with a counter from long ago: E2E alone would refuse it by its counter; with the default
+    # authentication it never gets that far (no authenticator covers it); the same bytes again are repeats
+    auth = summary["auth_rejected_by_reason"]
+    assert summary["security"]["auth"] == "secoc" and auth["unauthenticated"] >= 1
+    assert auth["unauthenticated"] + summary["plant"]["repeats_rx"] >= sent["stale"]
     assert summary["frames_logged"] == summary["frames_tx"] + sum(sent.values())  # the forgeries are in the log
     print("forged", sent, "rejected", by)
 
@@ -181,7 +185,9 @@ def test_can_fd_over_vcan(tmp_path, vcan0, candump):
 
 def test_split_set_up_on_vcan1(tmp_path, vcan0):
     _require("vcan1")
-    env = user_env()
+    key = tmp_path / "shared.key"
+    subprocess.run([sys.executable, "-m", "mtjsim", "key", str(key)], check=True, env=user_env(), capture_output=True)
+    env = user_env(MTJSIM_KEY_FILE=str(key))  # nodes started by hand share a key (mtjsim run makes its own)
     sets = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan1", "--set", "timing.duration=1"]
     ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets,
                              "--node-out", str(tmp_path)], env=env, stderr=subprocess.PIPE, text=True)
@@ -192,3 +198,33 @@ def test_split_set_up_on_vcan1(tmp_path, vcan0):
     assert ctrl.returncode == 0, ctrl_err
     figures = json.loads((tmp_path / "plant.json").read_text())
     assert figures["rows"] == 100 and figures["e2e"]["rejected_total"] == 0
+
+
+@pytest.fixture(scope="module")
+def unattacked(tmp_path_factory):
+    out = tmp_path_factory.mktemp("unattacked")
+    run_case(out, "timing.duration=40")
+    return (out / "ticks.csv").read_bytes()
+
+
+def test_a_rogue_on_vcan0_never_gets_through_and_every_frame_is_counted(tmp_path, vcan0, unattacked):
+    """tests/test_security.py's rogue third process (10^4 forged command frames with valid E2E, 10^4
+    replays of authentic frames), on the kernel's vcan0: none accepted, ticks.csv unchanged, all counted."""
+    from test_security import attack, check_attack
+
+    summary, sent = attack(tmp_path, "socketcan", "vcan0", 0)
+    assert summary["interface"].startswith("socketcan vcan0")
+    check_attack(summary, sent, (tmp_path / "ticks.csv").read_bytes(), unattacked)
+    print("rogue sent", sent, "rejected", summary["auth_rejected_by_reason"], "wall", summary["run_wall_s"])
+
+
+def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, vcan0, candump):
+    cap = Capture("vcan0", tmp_path / "candump.log")
+    summary = over_vcan(tmp_path / "run", "bus.fd=true")
+    frames = cap.stop()
+    assert summary["security"]["layout"] == "in-frame trailer (CAN FD)" and summary["auth_rejected"] == 0
+    assert not any(fid in (0x1F0, 0x2F0, 0x702, 0x703) for fid, _ in frames)  # no authenticator frames
+    assert summary["auth_verified"] >= 3 * 200  # SYNC, one sensor frame, one command frame a tick, each verified
+    assert all(len(data) > 8 for _, data in frames)  # the 7-byte trailer makes every frame longer than 8 bytes
+    run_case(tmp_path / "inproc", *SHORT)
+    assert (tmp_path / "run" / "ticks.csv").read_bytes() == (tmp_path / "inproc" / "ticks.csv").read_bytes()
