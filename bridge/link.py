@@ -138,7 +138,7 @@ class Link:
         completes (authentication), or none (rejected and counted, or held)."""
         sec = self.security
         if sec is not None and sec.verifier.is_authenticator(ident):
-            if sec.verifier.last_verified.get(ident) == data:  # an authenticator sent again unchanged
+            if sec.verifier.is_recent(ident, data):  # an authenticator sent again unchanged
                 again = sec.verifier.again(ident, data)
                 if not again:
                     self.repeats += 1

@@ -23,10 +23,13 @@ Layout, by frame format:
   payload with a zero trailer and its E2E CRC), and the E2E CRC is then computed over the whole frame.
 
 The receiver, in this order (:class:`bridge.link.Link`): a frame byte-identical to the last one it
-accepted on its ID is a *repeat* (a lockstep retransmission, which must stay recognisable: the plant
+accepted on its ID, or an authenticator byte-identical to one of the last :data:`RECENT` that verified
+on its stream, is a *repeat* (a lockstep retransmission, which must stay recognisable: the plant
 resends tick n's frames unchanged and the controller answers a repeated SYNC(n) again with its same
-frames, authenticator included) and is passed on flagged, never as new data; then E2E's stateless CRC
-check (``crc``); then authentication, whose rejections are counted by reason (:data:`REASONS`):
+frames, authenticator included) and is passed on flagged, never as new data (if the frames it covers
+are held again because E2E refused their first copies after a gap, they go to E2E once more); then
+E2E's stateless CRC check (``crc``); then authentication, whose rejections are counted by reason
+(:data:`REASONS`):
 
 - ``replay``          — an FV accepted already: a copy of an earlier authentic frame (CAN FD: its MAC
                         verifies; classical: an authenticator is judged by its FV first, as the frames
@@ -322,8 +325,7 @@ class Verifier:
         self._windows: dict[int, FreshnessWindow] = {}
         self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
         self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
-        self.last_verified: dict[int, bytes] = {}  # auth ID -> the last authenticator that verified
-        self.last_fv: dict[int, int] = {}  # ... and its full FV
+        self.recent: dict[int, dict[bytes, int]] = {}  # auth ID -> its last RECENT verified authenticators: FV
         self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
 
     def is_authenticator(self, frame_id: int) -> bool:
@@ -388,8 +390,13 @@ class Verifier:
                             return released
         return []
 
+    def is_recent(self, auth: int, data: bytes) -> bool:
+        """`data` is one of the stream's last RECENT verified authenticators, byte for byte."""
+        return data in self.recent.get(auth, ())
+
     def again(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
-        """The last verified authenticator once more, byte for byte: a lockstep retransmission, not a replay.
+        """A recently verified authenticator once more, byte for byte: a lockstep retransmission (the plant
+        resends tick n's frames unchanged; a delayed set may have verified in between), not a replay.
         If frames it covers are held again (their first copies were refused by E2E's counter check after a
         gap, so they were never accepted), they are released again, for E2E to judge once more (its rule for
         the same frame sent again after a gap); otherwise it is a plain repeat (empty)."""
@@ -399,7 +406,7 @@ class Verifier:
         if not all(candidates):
             return []
         for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
-            if self.mac.verify(_mac_input(auth, self.last_fv[auth], data[:1], zip(ids, combo, strict=True)),
+            if self.mac.verify(_mac_input(auth, self.recent[auth][data], data[:1], zip(ids, combo, strict=True)),
                                data[3:8]):
                 for i, payload in zip(ids, combo, strict=True):
                     self._held[(i, counter)].remove(payload)
@@ -447,8 +454,10 @@ class Verifier:
             if self.mac.verify(_mac_input(auth, fv, data[:1], zip(ids, combo, strict=True)), data[3:8]):
                 w.accept(fv)
                 self.verified += 1
-                self.last_verified[auth] = data
-                self.last_fv[auth] = fv
+                recent = self.recent.setdefault(auth, {})
+                recent[data] = fv
+                if len(recent) > RECENT:
+                    del recent[next(iter(recent))]
                 pending = self._auth_held.get(auth, [])
                 if data in pending:
                     pending.remove(data)

@@ -51,6 +51,7 @@ class ControllerNodeConfig:
     cmd_timeout: float = 20.0  # lockstep: wall seconds without any frame of the plant before the node stops
     startup_timeout: float = 60.0
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) on the sensor set of this tick
+    bus_off: tuple[int, int] | None = None  # fault: ticks [a, b) in which this node is off the bus
     out: Path | None = None
 
 
@@ -95,6 +96,7 @@ class ControllerNode(NodeShell):
         self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
         self._same = None  # per coordinate: consecutive sets with an identical reading
         self.stuck_ticks = 0
+        self.bus_off_ticks = 0
         self.stuck_detected_at: int | None = None
 
     def handle(self, frame: Decoded) -> None:
@@ -121,10 +123,23 @@ class ControllerNode(NodeShell):
             self.completed_seq = self.seq
             s.tick, s.frames, s.seqs = -1, None, {}
 
+    def off_bus(self, n: int) -> bool:
+        """faults.bus_off_*: a bus-off node neither sends nor receives; the sets of those ticks never reach
+        it (decided by the set's tick, so that it does not depend on how fast the plant goes meanwhile)."""
+        off = self.cfg.bus_off
+        if off is None or not off[0] <= n < off[1]:
+            return False
+        self.link.faults.tick = n
+        self.last_tick = n
+        self.bus_off_ticks += 1
+        return True
+
     def step(self, sensors: SensorSet) -> None:
         """Runs the law on one sensor set and sends the command (or says there is none)."""
         t0 = time.perf_counter()
         n = sensors.tick
+        if self.off_bus(n):
+            return
         if n == self.cfg.kill_at:
             os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
         self.link.faults.tick = n  # bus-off spans are in ticks
@@ -213,7 +228,7 @@ class ControllerNode(NodeShell):
             if self.newest is not None and self.newest.tick > self.last_tick:
                 sensors, self.newest = self.newest, None
                 self.step(sensors)
-                if sensors.tick % HEARTBEAT_TICKS == 0:
+                if sensors.tick % HEARTBEAT_TICKS == 0 and not self.link.faults.silenced():
                     self.heartbeat(sensors.tick)
             elif self.asked_again:
                 self.answer_again()
@@ -264,6 +279,7 @@ class ControllerNode(NodeShell):
             "no_command_ticks": self.no_command_ticks,
             "answers_resent": self.answers_resent,
             "stuck_sensor_ticks": self.stuck_ticks,
+            "bus_off_sets_ignored": self.bus_off_ticks,
             "stuck_sensor_detected_at": self.stuck_detected_at,
             "wake_lateness_us": percentiles_us(self.lateness),
             "sample_age_us": percentiles_us(self.sample_age),

@@ -265,14 +265,18 @@ def faults_active(s: scn.Scenario) -> bool:
             or f.pause_controller_at >= 0)
 
 
+def controller_bus_off(s: scn.Scenario) -> tuple[int, int] | None:
+    f = s.faults
+    return (f.bus_off_at, f.bus_off_at + f.bus_off_ticks) if f.bus_off_node == "controller" and f.bus_off_at >= 0 \
+        else None
+
+
 def plant_fault_config(s: scn.Scenario) -> dict:
     """The plant node's share of the fault plan: its stuck sensor, and (lockstep) the span in which the
     modelled bus lets nothing of the controller through (its bus-off)."""
     f = s.faults
     stuck = (f.stuck_sensor - 1, f.stuck_at, f.stuck_ticks) if f.stuck_sensor > 0 and f.stuck_at >= 0 else None
-    silent = (f.bus_off_at, f.bus_off_at + f.bus_off_ticks) if f.bus_off_node == "controller" and \
-        f.bus_off_at >= 0 else None
-    return {"stuck_sensor": stuck, "controller_bus_off": silent}
+    return {"stuck_sensor": stuck, "controller_bus_off": controller_bus_off(s)}
 
 
 # -- the plan ------------------------------------------------------------------------------------------
@@ -353,7 +357,8 @@ class RunPlan:
         t = s.timing
         return ControllerNodeConfig(dt=t.dt, ticks=s.ticks, mode=t.mode, rt_phase=t.rt_phase,
                                     stale_timeout=t.stale_timeout, cmd_timeout=t.cmd_timeout,
-                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out)
+                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out,
+                                    bus_off=controller_bus_off(s))
 
 
 def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:

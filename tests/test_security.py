@@ -121,8 +121,9 @@ def test_a_replay_fails_freshness_while_a_retransmission_is_a_repeat(fd):
         again = receive_all(plant)
         assert again and all(f.repeat for f in again)
         assert plant.figures()["auth"]["rejected_total"] == 0
-        # a replay of older authentic frames (with their authenticators): rejected by freshness
-        for frames in (recorded[25], recorded[10]):
+        # a replay of older authentic frames (with their authenticators, older than the last RECENT, which
+        # would count as retransmissions): rejected by freshness
+        for frames in (recorded[29 - secoc.RECENT - 1], recorded[10]):
             for m in frames:  # sent on the bus directly, as a third party's would be
                 ctrl.bus.send(m)
         assert receive_all(plant) == []
