@@ -172,6 +172,21 @@ def cmd_demo(args: argparse.Namespace) -> None:
     run_demo(Path(args.out), duration=args.duration)
 
 
+def cmd_faults(args: argparse.Namespace) -> None:
+    from studies.faults import study
+
+    out = Path(args.out) if args.out else _default_out(args.scenario, "-faults")
+    laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
+    print(f"Fault matrix of {args.scenario} -> {out}/ ...", flush=True)
+    r = study(args.scenario, out, overrides=args.set, quick=args.quick, laws=laws,
+              progress=lambda text: print(f"  {text}", flush=True))
+    for law, t in r["target"].items():
+        ratio = "-" if t["ratio"] is None else f"{t['ratio']:.3g}x"
+        print(f"{law}: 5 % of command sets dropped -> steady error {ratio} the fault-free run "
+              f"(target <= 2x: {'holds' if t['holds'] else 'does NOT hold'})")
+    print(f"report: {out / 'faults.md'} (and faults.html, faults.json, faults.png)")
+
+
 def cmd_key(args: argparse.Namespace) -> None:
     from bridge import secoc
 
@@ -253,6 +268,15 @@ def _parser() -> argparse.ArgumentParser:
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     dbc.add_argument("--out", metavar="FILE", help="write to FILE (default: stdout)")
     dbc.set_defaults(func=cmd_dbc)
+
+    faults = sub.add_parser("faults", help="the fault matrix: each fault at several rates against the fault-free run")
+    faults.add_argument("scenario", metavar="SCENARIO")
+    faults.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-faults)")
+    faults.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    faults.add_argument("--quick", action="store_true", help="one rate per fault")
+    faults.add_argument("--laws", default="", help="comma-separated laws to run the matrix for (default: the "
+                                                     "scenario's), e.g. mtj,tj")
+    faults.set_defaults(func=cmd_faults)
 
     key = sub.add_parser("key", help="write a new random key for the frames' authentication (mode 0600)")
     key.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
