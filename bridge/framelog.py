@@ -21,6 +21,7 @@ import can
 
 _RECORD = struct.Struct("<dIBB64s")  # timestamp, arbitration ID, flags, length, data
 FLAG_TX, FLAG_FD, FLAG_BRS = 1, 2, 4
+FLUSH_BYTES = 1 << 18  # records kept in memory before they are written, at most
 
 
 class FrameRecords:
@@ -37,6 +38,8 @@ class FrameRecords:
         flags = (FLAG_TX if tx else 0) | (FLAG_FD if msg.is_fd else 0) | (FLAG_BRS if msg.bitrate_switch else 0)
         data = bytes(msg.data)
         self._buf += _RECORD.pack(timestamp, msg.arbitration_id, flags, len(data), data)
+        if len(self._buf) >= FLUSH_BYTES:  # bounded memory whatever the node's ticks (a realtime node that
+            self.flush()  # skips ticks, a flood of foreign frames)
         if tx:
             self.tx += 1
         else:
