@@ -82,7 +82,7 @@ AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STAT
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
 
 
-class KeyError_(ValueError):
+class KeyFileError(ValueError):
     """A key file that cannot be used; the message says why (never what the key is)."""
 
 
@@ -119,17 +119,17 @@ def new_key_file(path: Path, algorithm: str = "aes-cmac") -> Path:
 
 def read_key_file(path: str | Path, algorithm: str) -> Key:
     """The key in `path`: hex text (or raw bytes) of the length `algorithm` needs, readable by its owner
-    only. KeyError_ naming the file and the reason otherwise."""
+    only. KeyFileError naming the file and the reason otherwise."""
     path = Path(path)
     try:
         st = path.stat()
         raw = path.read_bytes()
     except OSError as exc:
-        raise KeyError_(f"cannot read key file {str(path)!r}: {exc.strerror or exc}") from None
+        raise KeyFileError(f"cannot read key file {str(path)!r}: {exc.strerror or exc}") from None
     if not stat.S_ISREG(st.st_mode):
-        raise KeyError_(f"key file {str(path)!r} is not a regular file")
+        raise KeyFileError(f"key file {str(path)!r} is not a regular file")
     if st.st_mode & 0o077:
-        raise KeyError_(f"key file {str(path)!r} is readable by others (mode {stat.S_IMODE(st.st_mode):04o}): "
+        raise KeyFileError(f"key file {str(path)!r} is readable by others (mode {stat.S_IMODE(st.st_mode):04o}): "
                         f"chmod 600 it")
     need = MACS[algorithm]
     text = raw.strip()
@@ -138,7 +138,7 @@ def read_key_file(path: str | Path, algorithm: str) -> Key:
     except (UnicodeDecodeError, ValueError):
         secret = raw
     if len(secret) != need:
-        raise KeyError_(f"key file {str(path)!r} holds {len(secret)} bytes; {algorithm} needs {need} "
+        raise KeyFileError(f"key file {str(path)!r} holds {len(secret)} bytes; {algorithm} needs {need} "
                         f"({2 * need} hex digits; mtjsim key FILE makes one)")
     return Key(algorithm, secret, str(path))
 
@@ -160,7 +160,7 @@ class Mac:
         elif key.algorithm == "hmac-sha256":
             self._cmac = None
         else:
-            raise KeyError_(f"unknown MAC {key.algorithm!r}; valid: {', '.join(MACS)}")
+            raise KeyFileError(f"unknown MAC {key.algorithm!r}; valid: {', '.join(MACS)}")
 
     def tag(self, data: bytes) -> bytes:
         if self._cmac is not None:

@@ -231,7 +231,7 @@ def read_key(s: scn.Scenario) -> tuple[secoc.Key, str]:
     path, origin = found
     try:
         return secoc.read_key_file(path, s.security.mac), origin
-    except secoc.KeyError_ as exc:
+    except secoc.KeyFileError as exc:
         key = "security.key_file" if origin == "file" else secoc.ENV_KEY_FILE
         raise scenario_error(s, key, str(exc)) from None
 
@@ -382,7 +382,7 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
     if s.security.key_file and s.security.auth == "secoc":
         try:
             secoc.read_key_file(s.security.key_file, s.security.mac)
-        except secoc.KeyError_ as exc:
+        except secoc.KeyFileError as exc:
             raise scenario_error(s, "security.key_file", str(exc)) from None
     if s.bus.ideal and not inproc:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")

@@ -197,12 +197,12 @@ def test_key_files(tmp_path):
     with pytest.raises(FileExistsError):
         secoc.new_key_file(path)
     os.chmod(path, 0o644)
-    with pytest.raises(secoc.KeyError_, match="readable by others"):
+    with pytest.raises(secoc.KeyFileError, match="readable by others"):
         secoc.read_key_file(path, "aes-cmac")
     os.chmod(path, 0o600)
-    with pytest.raises(secoc.KeyError_, match="hmac-sha256 needs 32"):
+    with pytest.raises(secoc.KeyFileError, match="hmac-sha256 needs 32"):
         secoc.read_key_file(path, "hmac-sha256")
-    with pytest.raises(secoc.KeyError_, match="cannot read"):
+    with pytest.raises(secoc.KeyFileError, match="cannot read"):
         secoc.read_key_file(tmp_path / "missing", "aes-cmac")
 
 
