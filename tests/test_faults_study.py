@@ -7,6 +7,8 @@ import json
 import pytest
 from inproc_helpers import EXAMPLE1, mtjsim
 
+pytestmark = pytest.mark.slow  # about 2 minutes: 16 runs of 4 s over the bus
+
 
 @pytest.fixture(scope="module")
 def matrix(tmp_path_factory):

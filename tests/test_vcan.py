@@ -111,7 +111,7 @@ def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0,
     # the same frames, byte for byte, and each node's in the order it sent them (the log is merged from
     # the nodes' own records: two senders' frames close in time may interleave differently)
     assert sorted(frames) == sorted(logged)
-    plant_ids = {0x080, 0x700} | {0x100 + k for k in range(1, 32)}
+    plant_ids = {0x080, 0x700, 0x1F0, 0x702} | {0x100 + k for k in range(1, 32)}  # with its authenticators
     for ids in (plant_ids, None):
         def mine(seq, ids=ids):
             return [f for f in seq if (f[0] in plant_ids) == (ids is not None)]
