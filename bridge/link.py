@@ -124,12 +124,18 @@ class Link:
                 decoded = self.codec.decode_payload(ident, data, stamp)
                 return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
                                                             decoded.values, decoded.timestamp, repeat=True)
-            for fid, payload in self._admit(ident, data):
+            released = self._admit(ident, data)
+            accepted = True
+            for fid, payload in released:
                 if self.monitor.check(fid, payload):
                     self._last_accepted[fid] = payload
                     decoded = self.codec.decode_payload(fid, payload, stamp)
                     if decoded is not None:
                         self._ready.append(decoded)
+                else:
+                    accepted = False
+            if released and self.security is not None:
+                self.security.verifier.judged(accepted)
             if self._ready:
                 return self._ready.popleft()
 

@@ -27,7 +27,8 @@ accepted on its ID, or an authenticator byte-identical to one of the last :data:
 on its stream, is a *repeat* (a lockstep retransmission, which must stay recognisable: the plant
 resends tick n's frames unchanged and the controller answers a repeated SYNC(n) again with its same
 frames, authenticator included) and is passed on flagged, never as new data (if the frames it covers
-are held again because E2E refused their first copies after a gap, they go to E2E once more); then
+are held again because E2E refused their first copies after a gap, they go to E2E once more — only
+then: a copy of a recent authenticator whose frames were accepted re-offers nothing); then
 E2E's stateless CRC check (``crc``); then authentication, whose rejections are counted by reason
 (:data:`REASONS`):
 
@@ -326,6 +327,8 @@ class Verifier:
         self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
         self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
         self.recent: dict[int, dict[bytes, int]] = {}  # auth ID -> its last RECENT verified authenticators: FV
+        self.refused: set[tuple[int, bytes]] = set()  # verified authenticators whose frames E2E refused
+        self.released_by: tuple[int, bytes] | None = None  # the authenticator of the last set released
         self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
 
     def is_authenticator(self, frame_id: int) -> bool:
@@ -400,6 +403,8 @@ class Verifier:
         If frames it covers are held again (their first copies were refused by E2E's counter check after a
         gap, so they were never accepted), they are released again, for E2E to judge once more (its rule for
         the same frame sent again after a gap); otherwise it is a plain repeat (empty)."""
+        if (auth, data) not in self.refused:  # its frames were accepted: a plain repeat
+            return []
         counter = data[0] & 0x0F
         ids = self.peer_sets[auth]
         candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]
@@ -412,8 +417,20 @@ class Verifier:
                     self._held[(i, counter)].remove(payload)
                     if not self._held[(i, counter)]:
                         del self._held[(i, counter)]
+                self.released_by = (auth, data)
                 return list(zip(ids, combo, strict=True))
         return []
+
+    def judged(self, accepted: bool) -> None:
+        """E2E's verdict on the set just released: if it refused any frame, a retransmission of that set (the
+        same authenticator, byte for byte) may offer its frames once more (:meth:`again`); if not, never."""
+        if self.released_by is None:
+            return
+        if accepted:
+            self.refused.discard(self.released_by)
+        else:
+            self.refused.add(self.released_by)
+        self.released_by = None
 
     def authenticator(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
         """An authenticator arrived: the frames of its set if it verifies (now or, held, later)."""
@@ -457,7 +474,9 @@ class Verifier:
                 recent = self.recent.setdefault(auth, {})
                 recent[data] = fv
                 if len(recent) > RECENT:
+                    self.refused.discard((auth, next(iter(recent))))
                     del recent[next(iter(recent))]
+                self.released_by = (auth, data)
                 pending = self._auth_held.get(auth, [])
                 if data in pending:
                     pending.remove(data)

@@ -217,14 +217,17 @@ class PlantNode(NodeShell):
     def answer_realtime(self, n: int, deadline: float) -> np.ndarray | None:
         """The newest command set if one arrived since the last tick (waiting for tick n's until `deadline`)."""
         before = self.newest_cmd_tick
+        late = False
         if self.cfg.rt_wait > 0:
             while self.newest_cmd_tick < n:
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0 or self.peer_state.over:
-                    self.late_commands += 1
+                    late = True
                     break
                 self.drain(remaining)
         self.drain()
+        # late: not here by the wait limit, nor in what was queued just after it (then it is applied, on time)
+        self.late_commands += late and self.newest_cmd_tick < n
         return self.newest_cmd if self.newest_cmd_tick > before else None
 
     def main(self) -> str:

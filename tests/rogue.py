@@ -4,7 +4,7 @@ It listens to the run, and for every SYNC(n) it sees sends
 
 - forged command frames, to the plant, with a valid E2E profile 2 protection — the right CRC and the counter the plant
   expects for tick n (n mod 16) — and made-up torques (nobody can compute their MAC without the key);
-- replays of authentic frames it captured earlier in the run (both nodes' frames and their
+- replays of authentic frames it captured earlier in the run (both nodes' per-tick frames and their
   authenticators, to the plant and to the controller, at least REPLAY_AGE ticks old, so never a copy
   of the newest accepted one; each once, so that every copy is a frame of its own to count),
 
@@ -44,6 +44,10 @@ def main(scenario: str, interface: str, channel: str, port: int, n: int) -> None
             "replayed_to_plant": 0, "replayed_to_controller": 0}
     tick = -1
     auth_ids = set(secoc.AUTH_IDS)
+    # the per-tick frames and their authenticators; not the heartbeats (one every 10 ticks: 20 ticks back is
+    # among the last 8 a stream verified, where a byte-identical copy counts as a repeat, not a rejection)
+    data_ids = (codec.plant_ids | codec.ctrl_ids) - {0x700, 0x701, secoc.ID_AUTH_PLANT_STATUS,
+                                                      secoc.ID_AUTH_CTRL_STATUS}
     deadline = time.monotonic() + 600
     udp = interface == "udp_multicast"
     acted = -1
@@ -53,7 +57,7 @@ def main(scenario: str, interface: str, channel: str, port: int, n: int) -> None
         while (sent["forged"] < n or sent["replayed"] < n) and time.monotonic() < deadline:
             msg = bus.recv(0.5)
             while msg is not None:  # everything queued: act on the newest tick only
-                if msg.channel != "rogue" and msg.arbitration_id in codec.plant_ids | codec.ctrl_ids:
+                if msg.channel != "rogue" and msg.arbitration_id in data_ids:
                     captured.append((tick, msg))
                     if msg.arbitration_id == ID_SYNC:
                         tick = max(tick, int(codec.sync_msg.decode(bytes(msg.data))["Tick"]))

@@ -189,6 +189,28 @@ def test_heartbeats_are_authenticated_too():
         close(ctrl, plant)
 
 
+def test_a_recent_authentic_frame_replayed_twice_never_passes_for_a_retransmission():
+    """A byte-identical copy of a recent authenticator re-offers its frames to E2E only when E2E refused them
+    the first time (a lockstep retransmission after a gap); otherwise it is a repeat, however often it comes —
+    or E2E's rule for the same frame sent again would take an old heartbeat on its second copy."""
+    codec, ctrl, plant = pair()
+    try:
+        beats = []
+        for i in range(4):
+            ctrl.send([codec.status("ctrl", NodeState.RUNNING, NodeFault.NONE, 10 * i, i)], inject=False)
+            beats.append(list(ctrl.last_sent))
+            assert len(receive_all(plant)) == 1
+        for _ in range(2):
+            for m in beats[1]:
+                ctrl.bus.send(m)
+            assert receive_all(plant) == []
+        assert plant.figures()["e2e"]["rejected_total"] == 0
+        assert plant.figures()["auth"]["rejected"]["unauthenticated"] == 1  # the status frame, held once
+        assert plant.figures()["repeats_rx"] == 3  # its second copy, and the authenticator twice
+    finally:
+        close(ctrl, plant)
+
+
 def test_key_files(tmp_path):
     path = secoc.new_key_file(tmp_path / "k", "aes-cmac")
     assert (path.stat().st_mode & 0o777) == 0o600
