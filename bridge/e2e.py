@@ -8,7 +8,8 @@ byte 1) and its supervision are ours, as no Python library has them:
 
 - CRC wrong                      → rejected, reason ``crc``
 - counter equal to the last one  → rejected, ``repeated`` (a duplicate or a replayed frame)
-- counter 1..MAX_DELTA ahead     → accepted; ``lost`` counts the frames skipped
+- counter 1..MAX_DELTA ahead     → accepted; ``lost`` counts the frames skipped (heartbeats, which are
+                                   never sent again: 1..STATUS_MAX_DELTA)
 - anything else                  → rejected, ``wrong_sequence``; the next frame that continues from it
                                    resynchronises (so one replayed old frame costs one rejection, and a
                                    real gap costs one), as does the same frame sent again (a lockstep
@@ -24,11 +25,15 @@ from __future__ import annotations
 
 from collections import Counter
 
-from bridge.dbc import data_id
+from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, data_id
 
 MAX_DELTA = 3
+# Heartbeats are never sent again (a lost one is just lost; lockstep recovers data frames only), so their
+# counter may jump further: up to 6 lost in a row (an 8-old replay, faults.*_replay, is still refused).
+STATUS_MAX_DELTA = 7
 REASONS = ("crc", "repeated", "wrong_sequence", "timeout", "invalid")
 COUNTER_MODULUS = 16  # profile 2's 4-bit counter
+STATUS_IDS = frozenset((ID_PLANT_STATUS, ID_CTRL_STATUS))
 RECENT = COUNTER_MODULUS // 2  # a counter this close behind another belongs to a recent tick
 
 
@@ -115,7 +120,7 @@ class E2EMonitor:
             if delta == 0:
                 self.rejected["repeated"] += 1
                 return False
-            if delta > MAX_DELTA:
+            if delta > (STATUS_MAX_DELTA if frame_id in STATUS_IDS else MAX_DELTA):
                 candidate = self._candidate.get(frame_id)
                 self._candidate[frame_id] = (c, bytes(payload))
                 continues = candidate is not None and (c - candidate[0]) % COUNTER_MODULUS == 1

@@ -38,9 +38,11 @@ E2E's stateless CRC check (``crc``); then authentication, whose rejections are c
 - ``stale_freshness`` — an FV older than the acceptance window (:data:`WINDOW` values behind the
                         newest accepted);
 - ``bad_mac``         — the MAC does not verify against the frames received (forged, corrupted, another
-                        key; classical: also an authenticator whose frames never arrived);
+                        key);
 - ``unauthenticated`` — (classical) a protected frame no valid authenticator covered: a forgery, a
                         replayed old frame, or a genuine frame whose authenticator was lost;
+- ``incomplete``      — (classical) an authenticator whose frames never all arrived (lost on the way, or
+                        a forgery for a slot nobody sent frames in);
 
 and only the frames of a verified set go on to E2E's counter supervision, so a forged frame with a
 valid CRC and the expected counter never disturbs it. The window accepts an FV not yet seen up to
@@ -69,7 +71,7 @@ WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
 HOLD_MAX = 32  # protected frames held per (ID, counter) waiting for an authenticator
 TRIES_MAX = 64  # combinations of held frames one authenticator is checked against
 RECENT = 8  # a held frame whose counter is this many ticks behind a verified set's is given up
-REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated")
+REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
 MACS = {"aes-cmac": 16, "hmac-sha256": 32}  # algorithm -> key bytes
 ENV_KEY_FILE = "MTJSIM_KEY_FILE"
@@ -321,6 +323,7 @@ class Verifier:
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
         self.verified = 0  # authenticators that verified
         self.mac_failures = 0  # authenticators checked against a complete set (or trailers) that failed
+        self._failed: set[bytes] = set()  # held authenticators that failed against a complete set
         self.held_repeats = 0  # copies of a frame already held (a repeat, like Link's)
         self.early = 0  # sets verified when their last frame came after the authenticator (reordered)
         self._windows: dict[int, FreshnessWindow] = {}
@@ -453,9 +456,17 @@ class Verifier:
         if data not in pending:
             pending.append(data)
             if len(pending) > HOLD_MAX:
-                pending.pop(0)
-                self.rejected["bad_mac"] += 1
+                self._give_up(pending.pop(0))
         return []
+
+    def _give_up(self, data: bytes) -> None:
+        """A held authenticator that never verified: bad_mac if it failed against a complete set, else
+        incomplete (its frames never all arrived)."""
+        if data in self._failed:
+            self._failed.discard(data)
+            self.rejected["bad_mac"] += 1
+        else:
+            self.rejected["incomplete"] += 1
 
     def _try(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
         ids = self.peer_sets[auth]
@@ -471,6 +482,7 @@ class Verifier:
             if self.mac.verify(_mac_input(auth, fv, data[:1], zip(ids, combo, strict=True)), data[3:8]):
                 w.accept(fv)
                 self.verified += 1
+                self._failed.discard(data)
                 recent = self.recent.setdefault(auth, {})
                 recent[data] = fv
                 if len(recent) > RECENT:
@@ -487,6 +499,7 @@ class Verifier:
                 self._expire(auth, counter)
                 return list(zip(ids, combo, strict=True))
         self.mac_failures += 1
+        self._failed.add(data)
         return []
 
     def _expire(self, auth: int, counter: int) -> None:
@@ -498,11 +511,13 @@ class Verifier:
         old = [a for a in pending if (counter - (a[0] & 0x0F)) % 16 >= RECENT or a[0] & 0x0F == counter]
         for a in old:
             pending.remove(a)
-            self.rejected["bad_mac"] += 1
+            self._give_up(a)
 
     def pending(self) -> dict[str, int]:
-        return {"unauthenticated": sum(len(v) for v in self._held.values()),
-                "bad_mac": sum(len(v) for v in self._auth_held.values())}
+        held = [a for v in self._auth_held.values() for a in v]
+        failed = sum(a in self._failed for a in held)
+        return {"unauthenticated": sum(len(v) for v in self._held.values()), "bad_mac": failed,
+                "incomplete": len(held) - failed}
 
     def figures(self) -> dict:
         """Rejections by reason; what is still held (never verified) is counted as rejected."""

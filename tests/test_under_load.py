@@ -55,6 +55,9 @@ def test_datagrams_lost_below_the_codec_cost_time_not_results(tmp_path, referenc
     assert summary["transport_discarded"] > 50  # ~10 % of ~2500 frames received
     assert summary["lockstep_resends"] > 0 and summary["frames_retransmitted"] > 0
     assert summary["e2e_rejected"] == 0  # a recovered frame is not a rejected one
+    # authentication: a genuine frame never fails its MAC; what the transport lost of the heartbeats (never
+    # sent again) is counted as incomplete sets or frames no authenticator covered, not as bad MACs
+    assert summary["auth_rejected_by_reason"]["bad_mac"] == 0 and summary["auth_verified"] > 0
     assert summary["frames_logged"] == summary["frames_tx"] and summary["log_complete"]
     print("discarded", summary["transport_discarded"], "resends", summary["lockstep_resends"],
           "retransmitted", summary["frames_retransmitted"], "wall", summary["run_wall_s"])
