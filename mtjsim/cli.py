@@ -256,6 +256,36 @@ def cmd_demo(args: argparse.Namespace) -> None:
     run_demo(Path(args.out), duration=args.duration)
 
 
+def cmd_faults(args: argparse.Namespace) -> None:
+    from studies.faults import study
+
+    out = Path(args.out) if args.out else _default_out(args.scenario, "-faults")
+    laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
+    print(f"Fault matrix of {args.scenario} -> {out}/ ...", flush=True)
+    r = study(args.scenario, out, overrides=args.set, quick=args.quick, laws=laws,
+              progress=lambda text: print(f"  {text}", flush=True))
+    for law, t in r["target"].items():
+        ratio = "-" if t["ratio"] is None else f"{t['ratio']:.3g}x"
+        print(f"{law}: 5 % of command sets dropped -> steady error {ratio} the fault-free run "
+              f"(target <= 2x: {'holds' if t['holds'] else 'does NOT hold'})")
+    print(f"report: {out / 'faults.md'} (and faults.html, faults.json, faults.png)")
+
+
+def cmd_key(args: argparse.Namespace) -> None:
+    from bridge import secoc
+
+    path = Path(args.file)
+    if path.exists():
+        raise BadInput(f"{path}: exists already; a key file is never overwritten (remove it first)")
+    try:
+        secoc.new_key_file(path, args.mac)
+    except OSError as exc:
+        raise BadInput(f"{path}: cannot create the key file: {exc.strerror or exc}") from None
+    key = secoc.read_key_file(path, args.mac)
+    print(f"{path}: new {args.mac} key, id {key.key_id} (mode 0600; give both nodes "
+          f"--set 'security.key_file=\"{path}\"' or {secoc.ENV_KEY_FILE}={path})")
+
+
 def _parser() -> argparse.ArgumentParser:
     from cosim.scenario import keys_text
 
@@ -340,6 +370,20 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help=SET_HELP + "; applies to every point (not to a key the sweep varies)")
     sweep.set_defaults(func=cmd_sweep)
+
+    faults = sub.add_parser("faults", help="the fault matrix: each fault at several rates against the fault-free run")
+    faults.add_argument("scenario", metavar="SCENARIO")
+    faults.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-faults)")
+    faults.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    faults.add_argument("--quick", action="store_true", help="one rate per fault")
+    faults.add_argument("--laws", default="", help="comma-separated laws to run the matrix for (default: the "
+                                                     "scenario's), e.g. mtj,tj")
+    faults.set_defaults(func=cmd_faults)
+
+    key = sub.add_parser("key", help="write a new random key for the frames' authentication (mode 0600)")
+    key.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
+    key.add_argument("--mac", default="aes-cmac", choices=["aes-cmac", "hmac-sha256"], help="security.mac")
+    key.set_defaults(func=cmd_key)
 
     demo = sub.add_parser("demo", help="a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus")
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")

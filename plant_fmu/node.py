@@ -73,6 +73,8 @@ class PlantNodeConfig:
     resend_after: float = 0.05  # lockstep: wall seconds before tick n's frames are sent again
     startup_timeout: float = 60.0
     kill_at: int = -1  # fault injection: the node crashes (SIGKILL) at this tick
+    stuck_sensor: tuple[int, int, int] | None = None  # fault: (coordinate, from tick, for ticks; 0: to the end)
+    controller_bus_off: tuple[int, int] | None = None  # fault, lockstep: ticks [a, b) no controller frame crosses
     out: Path | None = None
     quaternions: tuple[int, ...] = ()  # where a unit quaternion starts in q: its noise is a small rotation
     actuation: Actuation = IDENTITY  # the command signals → the FMU's generalised forces (bridge.actuation)
@@ -110,6 +112,9 @@ class PlantNode(NodeShell):
         self.resends = 0
         self._sync_sent: dict[int, float] = {}
         self.loop_wall = 0.0
+        self.controller_bus_off_ticks = 0
+        self.longest_gap = 0
+        self._stuck_value: tuple[float, float] | None = None
 
     # -- frames -----------------------------------------------------------------------------------
 
@@ -148,6 +153,7 @@ class PlantNode(NodeShell):
         """Sends tick n's frames; returns them (clean, for a resend), whether the modelled bus damaged
         them, and what the controller receives: the quantised readings, decoded from these frames."""
         qn, qdn = self.noise.apply(q, qd)
+        qn, qdn = self.stuck(n, qn, qdn)
         qn, qdn, clipped = self.codec.clamp_sensors(qn, qdn)
         self.sensor_clipped += clipped
         frames = [self.codec.sync(n), *self.codec.sensors(n, qn, qdn)]
@@ -155,7 +161,23 @@ class PlantNode(NodeShell):
         if len(self._sync_sent) > 64:
             self._sync_sent.pop(min(self._sync_sent))
         damaged = self.link.send(frames)
-        return frames, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+        # a resend sends the frames exactly as they first went out (secured: authenticators included)
+        return self.link.last_sent, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+
+    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
+        if self.cfg.stuck_sensor is None:
+            return q, qd
+        i, at, ticks = self.cfg.stuck_sensor
+        if n < at or (ticks > 0 and n >= at + ticks):
+            return q, qd
+        if self._stuck_value is None:
+            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
+        q, qd = q.copy(), qd.copy()
+        q[i] = self._stuck_value[0]
+        if i < len(qd):
+            qd[i] = self._stuck_value[1]
+        return q, qd
 
     def answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
@@ -168,6 +190,12 @@ class PlantNode(NodeShell):
     def _answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         if damaged:
             self.sensor_sets_lost += 1
+            return None
+        off = self.cfg.controller_bus_off
+        if off is not None and off[0] <= n < off[1]:
+            # the modelled bus lets nothing of the controller through (bus-off), not even its word that it
+            # has no command: the plant takes that from the bus model, as it applies the hold policy
+            self.controller_bus_off_ticks += 1
             return None
         start = time.perf_counter()
         resend_at, backoff = start + self.cfg.resend_after, self.cfg.resend_after
@@ -193,14 +221,17 @@ class PlantNode(NodeShell):
     def answer_realtime(self, n: int, deadline: float) -> np.ndarray | None:
         """The newest command set if one arrived since the last tick (waiting for tick n's until `deadline`)."""
         before = self.newest_cmd_tick
+        late = False
         if self.cfg.rt_wait > 0:
             while self.newest_cmd_tick < n:
                 remaining = deadline - time.perf_counter()
                 if remaining <= 0 or self.peer_state.over:
-                    self.late_commands += 1
+                    late = True
                     break
                 self.drain(remaining)
         self.drain()
+        # late: not here by the wait limit, nor in what was queued just after it (then it is applied, on time)
+        self.late_commands += late and self.newest_cmd_tick < n
         return self.newest_cmd if self.newest_cmd_tick > before else None
 
     def main(self) -> str:
@@ -226,6 +257,7 @@ class PlantNode(NodeShell):
         try:
             for n in range(cfg.ticks):
                 self.tick = n
+                self.link.faults.tick = n  # bus-off spans are in ticks
                 if n == cfg.kill_at:
                     os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
                 if clock is not None:
@@ -239,6 +271,7 @@ class PlantNode(NodeShell):
                 else:
                     fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
                 tau_cmd, age = self.hold.update(n, fresh)
+                self.longest_gap = max(self.longest_gap, age)
                 self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
                 tau = self.saturate(tau_cmd)
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
@@ -273,6 +306,8 @@ class PlantNode(NodeShell):
             "no_command_ticks": self.no_command_ticks,
             "sensor_sets_lost": self.sensor_sets_lost,
             "resends": self.resends,
+            "controller_bus_off_ticks": self.controller_bus_off_ticks,
+            "longest_command_gap_ticks": self.longest_gap,
             "latency_us": percentiles_us(self.latency),
             "tick_lateness_us": percentiles_us(self.lateness),
             "final_qd": None if self.final_qd is None else self.final_qd.tolist(),
