@@ -603,7 +603,7 @@ def reading_claims_table(claims_list: list[dict]) -> list[str]:
              "|---|---|" + "---|" * len(present)]
     for c in claims_list:
         cells = [_cell(c["readings"].get(n)) for n in present]
-        lines.append(f"| {c['statement']} | {c['unit']} ({c['criterion']}) | " + " | ".join(cells) + " |")
+        lines.append(md_row([c["statement"], f"{c['unit']} ({c['criterion']})", *cells]))
     return lines
 
 

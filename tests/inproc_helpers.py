@@ -54,3 +54,18 @@ def resent(frames: list[tuple[int, bytes]]) -> list[bool]:
         out.append(last.get(ident) == data)
         last[ident] = data
     return out
+
+
+def assert_tables_consistent(md: str) -> None:
+    """Every row of every Markdown table has its header's number of cells (a | inside a cell escaped)."""
+    from cosim.report import split_row
+
+    header = None
+    for line in md.splitlines():
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = split_row(line)
+        if header is None:
+            header = len(cells)
+        assert len(cells) == header, line

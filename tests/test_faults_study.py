@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from inproc_helpers import EXAMPLE1, mtjsim
+from inproc_helpers import EXAMPLE1, assert_tables_consistent, mtjsim
 
 pytestmark = pytest.mark.slow  # about 2 minutes: 16 runs of 4 s over the bus
 
@@ -47,6 +47,7 @@ def test_the_target_is_computed_and_reported_as_it_is(matrix):
     assert t["ratio"] == target_row["ratio"] and t["holds"] == (t["ratio"] <= 2.0)
     verdict = "holds" if t["holds"] else "does NOT hold"
     assert verdict in stdout and verdict in (out / "faults.md").read_text()
+    assert_tables_consistent((out / "faults.md").read_text())
     # the context the report gives for it: the linearised loop with and without a tick of delay
     analysis = data["laws"]["mtj"]["delay_analysis"]
     assert analysis["with_delay"] > analysis["without_delay"] > 0

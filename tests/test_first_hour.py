@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from inproc_helpers import MTJSIM, mtjsim, user_env
+from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
 
 from bridge.bus import interface_up
 from cosim.scenario import keys_markdown, schema
@@ -123,30 +123,15 @@ def test_every_ticks_column_has_a_unit(tmp_path):
     assert list(units) == header and units["q[1]"] == "rad" and units["tau[1]"] == "N.m" and units["t"] == "s"
 
 
-def _table_rows_consistent(md: str) -> None:
-    """Every row of every Markdown table has its header's number of cells (| inside a cell escaped)."""
-    from cosim.report import split_row
-
-    header = None
-    for line in md.splitlines():
-        if not line.startswith("|"):
-            header = None
-            continue
-        cells = split_row(line)
-        if header is None:
-            header = len(cells)
-        assert len(cells) == header, line
-
-
 def test_reports_read_right(tmp_path):
     assert mtjsim("run", "example1", *FAST, "--out", str(tmp_path / "run")).returncode == 0
     report = (tmp_path / "run" / "report.md").read_text()
-    _table_rows_consistent(report)
+    assert_tables_consistent(report)
     assert "{'" not in report and "['" not in report  # no raw Python values
     assert mtjsim("analyze", "example1", "--set", "controller.law=tj", "--set", "controller.kp=[60,60]",
                   "--set", "controller.kd=[120,120]", "--out", str(tmp_path / "an")).returncode == 0
     analysis = (tmp_path / "an" / "analysis.md").read_text()
-    _table_rows_consistent(analysis)
+    assert_tables_consistent(analysis)
     assert "['" not in analysis and "–°" not in analysis
 
 

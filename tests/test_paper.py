@@ -6,6 +6,7 @@ import copy
 import json
 
 import pytest
+from inproc_helpers import assert_tables_consistent
 
 from studies.paper_example1 import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
 
@@ -36,6 +37,7 @@ def test_every_file_case_and_key(reproduction):
                  "fig4_torques.png", "mtj_k.png"):
         assert (out / name).stat().st_size > 1000, name
     md = (out / "example1.md").read_text()
+    assert_tables_consistent(md)
     assert "![fig4 errors](fig4_errors.png)" in md
     assert "| paper | measure (criterion) | sampled 10 ms controller | continuous" in md  # a column per reading
     html = (out / "example1.html").read_text()

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from inproc_helpers import mtjsim
+from inproc_helpers import assert_tables_consistent, mtjsim
 
 from studies.paper_example2 import claims
 
@@ -64,4 +64,5 @@ def test_short_reproduction_writes_its_report(tmp_path):
     for name in ("example2.md", "example2.html", "fig6_10ms.png", "fig7_10ms.png", "mtj_k.png"):
         assert (out / name).stat().st_size > 0
     md = (out / "example2.md").read_text()
+    assert_tables_consistent(md)
     assert "## Linear analysis at the manoeuvre's start" in md and "Why the claims that do not hold" in md

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inproc_helpers import MTJSIM, mtjsim, user_env
+from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
 
 import scenarios
 from cosim.plan import load_scenario, make_plan
@@ -465,6 +465,7 @@ compare_analysis = true
     short = rows[-1]
     assert short["stable_analysis"] is False and short["stable_sim"] is True and short["verdict"] == "disagree"
     md = (out / "report.md").read_text()
+    assert_tables_consistent(md)
     assert "4 agree, **0 disagree**" in md and "0 agree, **1 disagree**" in md
     assert "k_heatmap_growth_rate_per_s.png" in md and (out / "k_heatmap_growth_rate_per_s.png").is_file()
     assert (out / "report.html").read_text().count("data:image/png;base64") == 1
