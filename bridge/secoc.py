@@ -290,7 +290,7 @@ class Signer:
     def _authenticator(self, auth: int, group: list[can.Message]) -> can.Message:
         fv = self._next(auth)
         counter = self.protection.counter(group[0].data)
-        head = bytes([(counter & 0x0F) | (len(group) << 4)])
+        head = bytes([(counter & 0x0F) | ((len(group) & 0x0F) << 4)])  # the set's size mod 16 (the MAC covers it all)
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
         data = head + (fv & 0xFFFF).to_bytes(2, "little") + mac
@@ -446,7 +446,7 @@ class Verifier:
         if reason is not None:
             self.rejected[reason] += 1
             return []
-        if data[0] >> 4 != len(self.peer_sets[auth]):
+        if data[0] >> 4 != len(self.peer_sets[auth]) & 0x0F:
             self.rejected["bad_mac"] += 1
             return []
         released = self._try(auth, data)

@@ -181,8 +181,9 @@ class ControllerNode(NodeShell):
 
     def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray, ref) -> bool:
         """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
-        the arm must be moving (the reference moves, or q̇_i reads non-zero): a frozen sensor. An arm at rest
-        holding a point reads constant legitimately; that case cannot be told apart, and is not flagged."""
+        q̇_i reads non-zero — physically impossible, q_i must then move: a frozen sensor. A coordinate that
+        reads constant with q̇_i = 0 is legitimate (at rest, or a coordinate the motion does not use, as on
+        the free-flyer), and a sensor frozen there cannot be told apart: it is not flagged."""
         last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
         if last is None:
             self._same = np.zeros(len(q), dtype=int)
@@ -190,8 +191,7 @@ class ControllerNode(NodeShell):
         nv = len(qd)
         same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
         self._same = np.where(same, self._same + 1, 0)
-        moving = bool(np.any(np.asarray(ref.xd) != 0))
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and (moving or (i < nv and qd[i] != 0)) for i in range(len(q)))
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and qd[i] != 0 for i in range(len(q)))
         if stuck and self.stuck_detected_at is None:
             self.stuck_detected_at = n
         return stuck

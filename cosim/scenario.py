@@ -289,7 +289,7 @@ def _frozen(value: Any) -> Any:
 
 # -- reading ---------------------------------------------------------------------------------------
 
-_BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_.:/+-]*$")
+_BARE_WORD = re.compile(r"^[A-Za-z_./~][A-Za-z0-9_.:/+~-]*$")  # a word, a name, a path
 
 
 def parse_override(text: str) -> tuple[str, Any]:

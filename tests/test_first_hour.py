@@ -144,8 +144,11 @@ def test_analyze_with_delay_compares_like_with_like(tmp_path):
 
 
 def test_nodes_by_hand_say_when_they_start_and_end_and_two_pairs_are_named(tmp_path):
+    key = tmp_path / "pair.key"
+    assert mtjsim("key", str(key)).returncode == 0  # nodes started by hand share a key (authentication on)
     group = ["--set", "bus.interface=udp_multicast", "--set", "bus.channel=ff11::4d54:4a53:fe:1",
-             "--set", "bus.port=47311", "--set", "timing.duration=0.5", "--set", "timing.startup_timeout=20"]
+             "--set", "bus.port=47311", "--set", "timing.duration=0.5", "--set", "timing.startup_timeout=20",
+             "--set", f"security.key_file={key}"]
     ctrl = subprocess.Popen([*MTJSIM, "controller", "example1", *group], env=user_env(), stderr=subprocess.PIPE,
                             text=True)
     plant = subprocess.run([*MTJSIM, "plant", "example1", *group], env=user_env(), capture_output=True, text=True,

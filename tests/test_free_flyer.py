@@ -336,10 +336,14 @@ def test_dbc_of_the_free_flyer():
     def messages(dbc: str) -> int:
         return sum(line.startswith("BO_ ") for line in dbc.splitlines())
 
-    assert messages(text) == 1 + 15 + 7 + 2  # SYNC, 15 sensor frames, 7 command frames, 2 heartbeats
+    # SYNC, 15 sensor frames, 7 command frames, 2 heartbeats, and (authentication on by default) the
+    # authenticator frames: one per sender's data and one per heartbeat (bridge.secoc)
+    assert messages(text) == 1 + 15 + 7 + 2 + 4
+    plain = mtjsim("dbc", "free_flyer", "--set", "security.auth=none")
+    assert messages(plain.stdout) == 1 + 15 + 7 + 2
     fd = mtjsim("dbc", "example2", "--set", "bus.fd=true")
     assert fd.returncode == 0, fd.stderr
-    assert messages(fd.stdout) == 1 + 2 + 1 + 2  # CAN FD: 10 coordinates or 20 torques a frame
+    assert messages(fd.stdout) == 1 + 2 + 1 + 2  # CAN FD: 10 coordinates or 20 torques a frame (the MAC inside)
     assert 'SG_ tau1 : 16|24@1- (4.768372150465506e-07,0) [-4.000000476837215|4.0] "N"' in fd.stdout  # 2 × 2 N
 
 
