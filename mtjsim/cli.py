@@ -151,7 +151,8 @@ def cmd_paper(args: argparse.Namespace) -> None:
     from studies.readings import QUICK_FINEST, STEPS, workers_default
 
     out = Path(args.out)
-    jobs = getattr(args, "jobs", None) or workers_default()
+    jobs = getattr(args, "jobs", None)
+    jobs = workers_default() if jobs is None else jobs
     if jobs < 1:
         raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick,

@@ -20,13 +20,15 @@ KP, KD, DELAY = 30.0, 60.0, 0.01
 # -- the keys --------------------------------------------------------------------------------------
 
 
-def test_continuous_is_refused_by_the_can_engine_naming_the_key():
+def test_continuous_is_refused_by_the_can_engine_naming_the_key(tmp_path):
     with pytest.raises(ScenarioError, match=r"timing\.control: continuous .* in-process only"):
         make_plan(load_scenario(EXAMPLE1, ["timing.control=continuous"]), build=False)
     with pytest.raises(ScenarioError, match=r"timing\.memory_delay: 0\.02 s: the controller node keeps"):
         make_plan(load_scenario(EXAMPLE1, ["timing.memory_delay=0.02"]), build=False)
     r = mtjsim("run", "example1", "--set", "timing.control=continuous")
     assert r.returncode == 2 and "timing.control" in r.stderr and "engine = inproc" in r.stderr
+    r = mtjsim("paper", "example1", "--jobs", "0", "--out", str(tmp_path / "paper"), timeout=60)
+    assert r.returncode == 2 and "--jobs" in r.stderr and not (tmp_path / "paper").exists()
 
 
 @pytest.mark.parametrize("sets,key", [
