@@ -182,7 +182,8 @@ def cmd_paper(args: argparse.Namespace) -> None:
     if args.duration is None:
         args.duration = 20.0
     out = Path(args.out)
-    jobs = getattr(args, "jobs", None) or workers_default()
+    jobs = getattr(args, "jobs", None)
+    jobs = workers_default() if jobs is None else jobs
     if jobs < 1:
         raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick,
