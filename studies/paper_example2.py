@@ -376,11 +376,15 @@ def _why(c: dict, block: dict, r: dict) -> str:
         failing = {law: v for law, v in c["measured"].items() if v is not None and
                    (v <= 2 if cid == "switch_transient" else v >= 0.1)}
         parts.append("not for " + ", ".join(f"{LABELS[law]} ({v:.3g})" for law, v in failing.items()))
-        if cid == "errors_vanish":
-            parts.append("after the capture the end effectors track a handle that keeps drifting at 2 cm/s, so a "
-                         "tracking error remains: MB and MTJ's slow pole −Kp/Kd = −0.5 s⁻¹ and TJ's lag")
+        kb = r["linear"].get("mtj", {}).get(_lin_key(block["dt"]), {}).get("k_boundary")
+        if "mtj" in failing and kb is not None and not math.isnan(kb):
+            parts.append("MTJ's error is its own oscillation (k near 1: see what shapes this reading), as large "
+                         "before the switch as after it, and it does not decay")
         elif "mtj" in failing:
-            parts.append("MTJ's error is already at the level of its actuators' chatter before the switch")
+            parts.append("MTJ's loop is unstable at this dt for every k (see what shapes this reading)")
+        if cid == "errors_vanish" and set(failing) - {"mtj"}:
+            parts.append("after the capture the end effectors track a handle that keeps drifting at 2 cm/s, so a "
+                         "tracking error remains: MB's slow pole −Kp/Kd = −0.5 s⁻¹ and TJ's lag")
     elif cid in ("fig7_peaks", "fig7_tj_mb_within"):
         ideal = _other(r, "1ms_ideal", cid)
         if ideal is not None and block is not r["readings"]["1ms_ideal"]:
@@ -535,8 +539,10 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
         for key, v in e.items():
             if key == "cond_J":
                 continue
+            kb = v.get("k_boundary")
+            kb_text = "–" if kb is None else ("unstable at k = 0" if math.isnan(kb) else f"{kb:.5f}")
             lines.append(f"| {LABELS[law]} | {e['cond_J']:.1f} | {key} | {v['spectral_radius']:.5g} | "
-                         f"{v['dt_kd_lambda_max']:.3g} | {_fmt(v.get('k_boundary'))} |")
+                         f"{v['dt_kd_lambda_max']:.3g} | {kb_text} |")
     need = r["plan_needs"]
     lines += ["", "## What the planned manoeuvre needs of each actuator (the rule of the limits: twice this)", "",
               "| | thrusters x/y/z / N | wheels x/y/z / N·m | joints (max) / N·m |", "|---|---|---|---|",
@@ -544,8 +550,10 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
               f"| limit | {_fmt(lim[0:3])} | {_fmt(lim[3:6])} | {lim[6]:g} |", "",
               f"(computed torque with the exact model on an ideal channel, which followed the reference within "
               f"{mm(need['tracking_max_m'])} mm)", "", "## Runs", "",
-              "| reading | law | RMS / max \\|e₁\\| / mm | thrusters saturated / ticks | base torques saturated "
-              "/ ticks | joints saturated / ticks | max cond J | wall / s | bus load |",
+              "Ticks with a command beyond its limit (saturated, or in a run without limits, beyond what the "
+              "actuators could do), per thruster and wheel axis, and over all joints:", "",
+              "| reading | law | RMS / max \\|e₁\\| / mm | thrusters x/y/z | wheels x/y/z | joints | max cond J "
+              "| wall / s | bus load |",
               "|---|---|---|---|---|---|---|---|---|"]
     for block in r["readings"].values():
         for law, s in block["summaries"].items():
