@@ -382,7 +382,13 @@ def _why(c: dict, block: dict, r: dict) -> str:
                          "before the switch as after it, and it does not decay")
         elif "mtj" in failing:
             parts.append("MTJ's loop is unstable at this dt for every k (see what shapes this reading)")
-        if cid == "errors_vanish" and set(failing) - {"mtj"}:
+        key = _lin_key(block["dt"])
+        others = set(failing) - {"mtj"}
+        unstable = {law for law in others if r["linear"].get(law, {}).get(key, {}).get("spectral_radius", 0) >= 1}
+        if unstable:
+            parts.append(", ".join(LABELS[law] for law in sorted(unstable)) + ": unstable at this dt (see what shapes "
+                         "this reading)")
+        if cid == "errors_vanish" and others - unstable:
             parts.append("after the capture the end effectors track a handle that keeps drifting at 2 cm/s, so a "
                          "tracking error remains: MB's slow pole −Kp/Kd = −0.5 s⁻¹ and TJ's lag")
     elif cid in ("fig7_peaks", "fig7_tj_mb_within"):
