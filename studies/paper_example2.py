@@ -388,7 +388,18 @@ def _why(c: dict, block: dict, r: dict) -> str:
         if unstable:
             parts.append(", ".join(LABELS[law] for law in sorted(unstable)) + ": unstable at this dt (see what shapes "
                          "this reading)")
-        if cid == "errors_vanish" and others - unstable:
+        stable = others - unstable
+        ideal = _other(r, "1ms_ideal", cid)
+        if ideal is not None and block is not r["readings"]["1ms_ideal"] and stable:
+            fixed = {law for law in stable if (ideal["measured"] or {}).get(law) is not None
+                     and (ideal["measured"][law] > 2 if cid == "switch_transient" else ideal["measured"][law] < 0.1)}
+            if fixed:
+                parts.append("on an ideal channel it holds for " + ", ".join(
+                    f"{LABELS[law]} ({ideal['measured'][law]:.3g})" for law in sorted(fixed))
+                    + ": the frames' quantisation (MB: Kd·M̂ times the 1e-4 m/s velocity resolution) sets the "
+                      "error floor here")
+                stable -= fixed
+        if cid == "errors_vanish" and stable:
             parts.append("after the capture the end effectors track a handle that keeps drifting at 2 cm/s, so a "
                          "tracking error remains: MB's slow pole −Kp/Kd = −0.5 s⁻¹ and TJ's lag")
     elif cid in ("fig7_peaks", "fig7_tj_mb_within"):
