@@ -30,7 +30,7 @@ import numpy as np
 
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
-from bridge.dbc import NodeFault, NodeState
+from bridge.dbc import Q_SCALE, NodeFault, NodeState
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
@@ -38,7 +38,7 @@ from controller.law import ControlLaw
 from controller.trajectory import Trajectory
 
 AFTER_LAST_S = 2.0  # lockstep: after answering the last tick, wait this long for the plant to ask again
-STUCK_TICKS = 3  # a reading (q_i, q̇_i) bit-identical over this many sets while the arm must move: stuck
+STUCK_TICKS = 3  # a reading (q_i, q̇_i) bit-identical over this many sets while q̇_i says it moves: stuck
 
 
 @dataclass
@@ -176,8 +176,10 @@ class ControllerNode(NodeShell):
 
     def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray, ref) -> bool:
         """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
-        the arm must be moving (the reference moves, or q̇_i reads non-zero): a frozen sensor. An arm at rest
-        holding a point reads constant legitimately; that case cannot be told apart, and is not flagged."""
+        its own velocity reading says it moves (|q̇_i|·dt above two steps of the position's resolution): the
+        two disagree, a frozen sensor. An arm at rest reads constant legitimately and is never flagged (so the
+        check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
+        q̇_i = 0 cannot be told from rest, and is not flagged either."""
         last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
         if last is None:
             self._same = np.zeros(len(q), dtype=int)
@@ -185,8 +187,8 @@ class ControllerNode(NodeShell):
         nv = len(qd)
         same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
         self._same = np.where(same, self._same + 1, 0)
-        moving = bool(np.any(np.asarray(ref.xd) != 0))
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and (moving or (i < nv and qd[i] != 0)) for i in range(len(q)))
+        moves = 2 * Q_SCALE / self.cfg.dt
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and abs(qd[i]) > moves for i in range(len(q)))
         if stuck and self.stuck_detected_at is None:
             self.stuck_detected_at = n
         return stuck

@@ -138,6 +138,8 @@ def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: 
         fpc = frames_per_command_set(plan)
         rows = []
         base = run(plan, out / "runs" / law / "fault-free", plots=False)
+        if base.interrupted:
+            raise KeyboardInterrupt(f"interrupted during the fault-free {law} run")
         if not base.ok:
             raise RuntimeError(f"the fault-free {law} run failed: {base.failure}")
         ref = base.summary["rms_error_steady_m"]
@@ -148,6 +150,8 @@ def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: 
             sets = [*law_sets, "faults.seed=1", *case.sets]
             where = out / "runs" / law / f"{i:02d}-{case.name.replace(' ', '_')}"
             r = run(make_plan(load_scenario(scenario, sets)), where, plots=False)
+            if r.interrupted:  # Ctrl-C or SIGTERM: the matrix stops (its runs so far are in runs/)
+                raise KeyboardInterrupt(f"interrupted during {law}: {case.name} {case.label}")
             rows.append(_row(case.name, case.label, list(case.sets), r, ref, case.injected(r.summary),
                              case.detected(r.summary), case.detected_by))
         target = next(r for r in rows if r["fault"] == "command_drop" and "5 %" in r["case"])
