@@ -9,6 +9,11 @@ the measurement, so that a leak shows as the difference.
 
     python bench/soak.py                      # 1 h
     python bench/soak.py --minutes 10 --out out/soak
+
+The law is TJ by default (``--set controller.law=mtj`` for the scenario's own): a realtime run on a
+loaded machine applies many commands a tick late, and MTJ at the paper's Table II gains is unstable with
+one tick of delay (spectral radius 1.256, ``mtjsim analyze example1 --delay``) — its arm diverges until
+the readings clip at the frames' range, which says nothing about the rig's plumbing this measures.
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     s = load_scenario(scenarios.path("example1"), ["timing.mode=realtime", f"timing.duration={args.minutes * 60:g}",
-                                                   "bus.interface=auto", *args.set])
+                                                   "bus.interface=auto", "controller.law=tj", *args.set])
     plan = make_plan(s)
     result: dict = {}
     thread = threading.Thread(target=lambda: result.update(r=run(plan, out, plots=False)), daemon=True)
@@ -91,7 +96,10 @@ def main() -> None:
     lost = {"e2e_lost": summary.get("frames_lost", 0), "transport_discarded": summary.get("transport_discarded", 0),
             "e2e_rejected": summary.get("e2e_rejected", 0), "auth_rejected": summary.get("auth_rejected", 0)}
     report = {
-        "completed": r.ok, "failure": r.failure, "sim_s": summary["sim_s"], "ticks": summary["ticks"],
+        "completed": r.ok, "failure": r.failure, "law": summary["law"], "sim_s": summary["sim_s"],
+        "ticks": summary["ticks"], "rms_error_steady_m": summary.get("rms_error_steady_m"),
+        "sensor_clipped_ticks": summary.get("sensor_clipped_ticks"),
+        "stuck_sensor_ticks": summary.get("stuck_sensor_ticks"),
         "run_wall_s": summary.get("run_wall_s"), "interface": summary.get("interface"),
         "security": summary.get("security"),
         "deadline_misses": summary.get("deadline_misses"),
