@@ -31,7 +31,7 @@ import numpy as np
 from bridge.actuation import IDENTITY, Actuation
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
-from bridge.dbc import NodeFault, NodeState
+from bridge.dbc import Q_SCALE, NodeFault, NodeState
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
@@ -39,7 +39,7 @@ from controller.law import ControlLaw
 from controller.trajectory import Trajectory
 
 AFTER_LAST_S = 2.0  # lockstep: after answering the last tick, wait this long for the plant to ask again
-STUCK_TICKS = 3  # a reading (q_i, q̇_i) bit-identical over this many sets while the arm must move: stuck
+STUCK_TICKS = 3  # a reading (q_i, q̇_i) bit-identical over this many sets while q̇_i says it moves: stuck
 
 
 @dataclass
@@ -181,9 +181,10 @@ class ControllerNode(NodeShell):
 
     def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray, ref) -> bool:
         """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
-        q̇_i reads non-zero — physically impossible, q_i must then move: a frozen sensor. A coordinate that
-        reads constant with q̇_i = 0 is legitimate (at rest, or a coordinate the motion does not use, as on
-        the free-flyer), and a sensor frozen there cannot be told apart: it is not flagged."""
+        its own velocity reading says it moves (|q̇_i|·dt above two steps of the position's resolution): the
+        two disagree, a frozen sensor. An arm at rest reads constant legitimately and is never flagged (so the
+        check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
+        q̇_i = 0 cannot be told from rest, and is not flagged either."""
         last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
         if last is None:
             self._same = np.zeros(len(q), dtype=int)
@@ -191,7 +192,8 @@ class ControllerNode(NodeShell):
         nv = len(qd)
         same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
         self._same = np.where(same, self._same + 1, 0)
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and qd[i] != 0 for i in range(len(q)))
+        moves = 2 * Q_SCALE / self.cfg.dt
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and abs(qd[i]) > moves for i in range(len(q)))
         if stuck and self.stuck_detected_at is None:
             self.stuck_detected_at = n
         return stuck
