@@ -29,7 +29,7 @@ from controller import analysis as an
 from controller.capture import EE1
 from cosim.execute import run
 from cosim.plan import load_scenario, make_plan, make_reference, plant_spec, truth_model
-from cosim.report import markdown_to_html, mm, save_figure
+from cosim.report import markdown_to_html, md_row, mm, save_figure
 from cosim.results import read_ticks
 from studies.analyze import linear_law, linearise, operating_point
 
@@ -522,7 +522,7 @@ def claims_table(r: dict) -> list[str]:
     first = r["readings"][readings[0]]["claims"]
     for i, c in enumerate(first):
         cells = [_verdict(r["readings"][k]["claims"][i]) for k in readings]
-        lines.append(f"| {c['statement']} | {c['unit']} ({c['criterion']}) | " + " | ".join(cells) + " |")
+        lines.append(md_row([c["statement"], f"{c['unit']} ({c['criterion']})", *cells]))
     return lines
 
 
@@ -576,7 +576,8 @@ def _report(out: Path, r: dict, plots: list[tuple[str, str]]) -> None:
         for law, s in block["summaries"].items():
             m = block["metrics"].get(law)
             if m is None:
-                lines.append(f"| {block['label']} | {LABELS[law]} | did not complete: {s.get('failure')} |||||||")
+                lines.append(md_row([block["label"], LABELS[law], f"did not complete: {s.get('failure')}",
+                                     *["–"] * 6]))
                 continue
             lines.append(f"| {block['label']} | {LABELS[law]} | {mm(m['ee1_rms_m'])} / {mm(m['ee1_max_m'])} | "
                          f"{_fmt(m['thrusters']['ticks'])} | {_fmt(m['torques']['ticks'])} | "
