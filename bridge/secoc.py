@@ -453,10 +453,12 @@ class Verifier:
         if released:
             return released
         pending = self._auth_held.setdefault(auth, [])
-        if data not in pending:
-            pending.append(data)
-            if len(pending) > HOLD_MAX:
-                self._give_up(pending.pop(0))
+        if data in pending:  # the same authenticator again while it waits for its frames: kept once
+            self.held_repeats += 1
+            return []
+        pending.append(data)
+        if len(pending) > HOLD_MAX:
+            self._give_up(pending.pop(0))
         return []
 
     def _give_up(self, data: bytes) -> None:

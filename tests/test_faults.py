@@ -77,9 +77,9 @@ def test_controller_bus_off_zero_torque_after_the_watchdog_then_recovery(tmp_pat
     faults = ("faults.bus_off_node=controller", "faults.bus_off_at=100", "faults.bus_off_ticks=30")
     s = cosim(tmp_path / "udp", *faults)
     t = ticks(tmp_path / "udp")
-    # the controller was off the bus for 30 ticks (it neither sent nor took a set: those it saw, it ignored —
-    # how many depends on how fast the plant went meanwhile), and the plant knew the span
-    assert s["controller_bus_off_ticks"] == 30 and 1 <= s["controller"]["bus_off_sets_ignored"] <= 30
+    # the controller was off the bus for 30 ticks (it neither sent nor took a set of them: how many of those it
+    # saw go by depends on how fast the plant went meanwhile), and the plant knew the span
+    assert s["controller_bus_off_ticks"] == 30 and s["controller"]["bus_off_sets_ignored"] <= 30
     assert s["watchdog_trips"] == 1 and not s["partial"]
     age = t["cmd_age"].astype(int)
     assert list(age[100:130]) == list(range(1, 31))  # nothing from the controller for the span

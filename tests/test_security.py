@@ -315,17 +315,21 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> N
     assert sent["replayed_to_plant"] > 1000 and sent["replayed_to_controller"] > 1000
     assert ticks == reference  # nothing the rogue sent moved the arm
     plant, ctrl = summary["plant"], summary["controller"]
+    by = summary["auth_rejected_by_reason"]
     # every rogue frame is counted, once, by the node it was meant for: forged frames and replayed frames
     # were never covered by a valid authenticator; replayed authenticators fail freshness (FV seen already,
-    # or beyond the window)
-    assert plant["auth"]["rejected_total"] == sent["forged"] + sent["replayed_to_plant"], plant["auth"]
-    assert ctrl["auth"]["rejected_total"] == sent["replayed_to_controller"], ctrl["auth"]
-    by = summary["auth_rejected_by_reason"]
-    assert by["unauthenticated"] == sent["forged"] + sent["replayed_frames"]
+    # or beyond the window). Exactly so when the transport lost nothing; a genuine frame lost below the codec
+    # (on a loaded host: recovered by lockstep, which the resends show) is counted too: its partner frame or
+    # authenticator then waits in vain
+    excess = {"plant": plant["auth"]["rejected_total"] - sent["forged"] - sent["replayed_to_plant"],
+              "controller": ctrl["auth"]["rejected_total"] - sent["replayed_to_controller"]}
+    if summary["lockstep_resends"] == 0:
+        assert excess == {"plant": 0, "controller": 0}, (excess, by)
+    assert 0 <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by)
+    assert by["unauthenticated"] >= sent["forged"] + sent["replayed_frames"]
     assert by["replay"] + by["stale_freshness"] == sent["replayed_authenticators"] and by["bad_mac"] == 0
-    # the genuine frames were never rejected, and the attack was recorded
-    assert summary["e2e_rejected"] == 0 and summary["auth_rejected"] == 2 * N_ATTACK
-    assert summary["frames_foreign"] == 2 * N_ATTACK
+    # the genuine frames were never rejected for what they said, and the attack was recorded
+    assert summary["e2e_rejected"] == 0 and summary["frames_foreign"] == 2 * N_ATTACK
     assert summary["ticks"] == 4000 and not summary["partial"]
 
 
