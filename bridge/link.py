@@ -20,6 +20,7 @@ again byte for byte, so that the receiver recognises it as a repeat and not as a
 
 from __future__ import annotations
 
+import os
 import time
 from collections import deque
 
@@ -62,8 +63,10 @@ class LossyBus:
 
 class Link:
     def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
-                 faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None):
+                 faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None,
+                 poll_s: float = 0.0):
         self.bus = bus
+        self.poll_s = poll_s  # s a receive polls before it blocks (see _next)
         self.security = security  # bridge.secoc.Security, or None (no authentication)
         self.last_sent: list[can.Message] = []  # the last frames sent, secured, before the modelled bus
         self._ready: deque[Decoded] = deque()
@@ -122,7 +125,7 @@ class Link:
         deadline = time.perf_counter() + timeout
         while True:
             t = time.perf_counter()
-            msg = self.bus.recv(timeout=max(0.0, deadline - t))
+            msg = self._next(deadline)
             t = costs.add("receive", t)  # the wait for the peer included
             if msg is None:
                 return None
@@ -159,6 +162,22 @@ class Link:
                 self.security.verifier.judged(accepted)
             if self._ready:
                 return self._ready.popleft()
+
+    def _next(self, deadline: float) -> can.Message | None:
+        """The next message on the bus by `deadline` (perf_counter), or None: polled for up to `poll_s` (the
+        CPU yielded between polls: other work on this core goes first), then waited for. An answer that comes
+        within the poll costs no wake-up of a sleeping process, which on a VM costs more than the answer."""
+        bus = self.bus
+        msg = bus.recv(timeout=0.0)
+        now = time.perf_counter()
+        until = min(deadline, now + self.poll_s)
+        while msg is None and now < until:
+            os.sched_yield()
+            msg = bus.recv(timeout=0.0)
+            now = time.perf_counter()
+        if msg is None and now < deadline:
+            msg = bus.recv(timeout=deadline - now)
+        return msg
 
     def _admit(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
         """The frames (ID, payload) this one lets through to E2E's counter supervision: itself, a set it

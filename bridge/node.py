@@ -22,6 +22,7 @@ from bridge.dbc import NodeFault, NodeState
 from bridge.framelog import FrameRecords
 from bridge.link import Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
+from bridge.progress import ProgressBoard
 from bridge.secoc import ENV_KEY_FILE, KEY_MISMATCH_FAILURES, KeyMismatch
 
 HEARTBEAT_TICKS = 10  # a heartbeat every 10 ticks while running
@@ -49,6 +50,7 @@ class NodeShell(ABC):
             out.mkdir(parents=True, exist_ok=True)
             self.log.stream(out / f"{name}_ticks.csv")
             self.link.records = FrameRecords(out / f"{name}_frames.bin")
+        self.board = ProgressBoard(None if out is None else out / f"{name}.progress")  # for the supervisor
 
     # -- frames -----------------------------------------------------------------------------------
 
@@ -58,7 +60,9 @@ class NodeShell(ABC):
         self.status_count += 1
 
     def drain(self, timeout: float = 0.0) -> bool:
-        """Handles every frame that arrives within `timeout` (then whatever is queued); True if any came."""
+        """Handles every frame that arrives within `timeout` (then whatever is queued); True if any came.
+        Every node waits here, so it is here that it tells its progress board it is alive."""
+        self.board.write(self.progress_tick, self.state, self.fault)
         frame = self.link.receive(timeout)
         got = frame is not None
         while frame is not None:
@@ -156,6 +160,8 @@ class NodeShell(ABC):
             for _ in range(END_REPEATS):
                 self.heartbeat(self.progress_tick)
                 time.sleep(0.002)
+        self.board.write(self.progress_tick, self.state, self.fault)
+        self.board.close()
         self.log.close()
         self.link.records.close()
         figures = {**self.figures(), "ending": ending}

@@ -3,10 +3,10 @@
 The engine resolves the bus (``auto``: vcan0 if up, else a fresh interface-local udp_multicast group),
 writes the DBC and the resolved scenario the nodes run from (``nodes/scenario.json``), and starts the
 two nodes as child processes (``python -m mtjsim plant|controller nodes/scenario.json``; with
-``virtual``, python-can's in-process bus, as two threads of this process). A watcher on the bus shows
-progress from the SYNC frames (it may miss frames under load: it decides nothing). The engine
+``virtual``, python-can's in-process bus, as two threads of this process). The nodes' progress boards
+(:mod:`bridge.progress`, files beside their logs) show progress; the engine is not on the bus itself. It
 supervises: a node that dies ends the run (in lockstep at once; in realtime the plant is given its
-watchdog's time to apply the safe state), a plant that stops sending anything is a hang, Ctrl-C or
+watchdog's time to apply the safe state), a plant whose loop stops running is a hang, Ctrl-C or
 SIGTERM stops both, and no child outlives the engine (PR_SET_PDEATHSIG).
 
 The bus log is merged from what each node itself recorded sending and receiving
@@ -29,15 +29,14 @@ import threading
 import time
 from pathlib import Path
 
-import can
 import numpy as np
 
 from bridge import bus as busmod
 from bridge import secoc
-from bridge.codec import Codec
-from bridge.dbc import NodeState
+from bridge.dbc import NodeFault, NodeState
 from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
+from bridge.progress import BoardReader
 from bridge.recorder import frame_bits
 from cosim.nodes import run_node
 from cosim.plan import RunPlan, key_source, load_scenario, make_plan
@@ -53,31 +52,37 @@ def _child_setup() -> None:  # runs in the child between fork and exec
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-class BusWatch(can.Listener):
-    """What the engine learns from the bus, decoded through the codec: the newest SYNC tick, each node's
-    last heartbeat state, and when the plant was last heard. Advisory: under load it may miss frames."""
+class Boards:
+    """What the engine knows of the nodes while they run: their progress boards (:mod:`bridge.progress`),
+    read every poll. ``tick`` is the plant's ticks done once it runs (−1 before)."""
 
-    def __init__(self, codec: Codec) -> None:
-        self.codec = codec
-        self.tick = -1
-        self.plant_heard = time.monotonic()
-        self.states = {"plant": NodeState.INIT, "controller": NodeState.INIT}
+    def __init__(self, nodes_dir: Path) -> None:
+        self.readers = {name: BoardReader(nodes_dir / f"{name}.progress") for name in ("plant", "controller")}
+        self.seen: dict[str, tuple[int, float, NodeState, NodeFault] | None] = dict.fromkeys(self.readers)
 
-    def on_message_received(self, msg: can.Message) -> None:
-        kind = self.codec.kind(msg.arbitration_id)
-        if kind is None or msg.is_error_frame:
-            return
-        try:
-            frame = self.codec.decode(msg)
-        except Exception:  # a corrupted or foreign frame: the watcher has no opinion
-            return
-        if kind[0] in ("sync", "sensor", "plant_status"):
-            self.plant_heard = time.monotonic()
-        if kind[0] == "sync":
-            self.tick = max(self.tick, frame.tick)
-        elif kind[0].endswith("status"):
-            with contextlib.suppress(ValueError):
-                self.states["plant" if kind[0] == "plant_status" else "controller"] = frame.state
+    def poll(self) -> None:
+        for name, reader in self.readers.items():
+            self.seen[name] = reader.read()
+
+    def state(self, name: str) -> NodeState:
+        seen = self.seen[name]
+        return NodeState.INIT if seen is None else seen[2]
+
+    @property
+    def tick(self) -> int:
+        seen = self.seen["plant"]
+        return -1 if seen is None or seen[2] in (NodeState.INIT, NodeState.READY) else seen[0]
+
+    def plant_silent_s(self) -> float:
+        """Seconds since the plant's loop last ran (0 before it made its board)."""
+        seen = self.seen["plant"]
+        return 0.0 if seen is None else seen[1]
+
+    def close(self) -> None:
+        """After the nodes: the boards are gone with the run (they are no result)."""
+        for reader in self.readers.values():
+            reader.close()
+            reader.path.unlink(missing_ok=True)
 
 
 class Node:
@@ -176,9 +181,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
     node_s = node_scenario(plan, config)
     key_dir = ephemeral_key(plan, node_s)
     scenario_json.write_text(json.dumps(node_s, indent=2) + "\n")  # the key's path, never the key
-    watch = BusWatch(codec)
-    watch_bus = busmod.open_bus(config)
-    notifier = can.Notifier(watch_bus, [watch], timeout=0.05)
+    watch = Boards(nodes_dir)
     plant, ctrl = Node("plant", nodes_dir), Node("controller", nodes_dir)
     pause: dict = {}
     failure: str | None = None
@@ -207,8 +210,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             if node.thread is not None:
                 node.thread.join(s.timing.stale_timeout + s.timing.cmd_timeout + 5)
             node.close()
-        notifier.stop()
-        watch_bus.shutdown()
+        watch.close()
         if key_dir is not None:
             shutil.rmtree(key_dir, ignore_errors=True)  # the run's key lives as long as the run
     wall = time.perf_counter() - wall0
@@ -256,8 +258,8 @@ def _security_figures(plan: RunPlan, figures: dict, ephemeral: bool) -> dict:
             "reordered_sets_rx": sum(f.get("auth", {}).get("reordered_sets", 0) for f in (plant, ctrl))}
 
 
-def _pause_controller(s, ctrl: Node, watch: BusWatch, pause: dict) -> None:
-    """faults.pause_controller_at: SIGSTOP the controller when the bus reaches that tick, SIGCONT pause_s later."""
+def _pause_controller(s, ctrl: Node, watch: Boards, pause: dict) -> None:
+    """faults.pause_controller_at: SIGSTOP the controller when the plant reaches that tick, SIGCONT pause_s later."""
     at = s.faults.pause_controller_at
     if at < 0 or ctrl.proc is None or ctrl.proc.poll() is not None:
         return
@@ -270,22 +272,23 @@ def _pause_controller(s, ctrl: Node, watch: BusWatch, pause: dict) -> None:
         pause.update(stopped=False, s=now - pause["since"])
 
 
-def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: BusWatch, progress, pause: dict) -> str | None:
+def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: Boards, progress, pause: dict) -> str | None:
     s = plan.scenario
     t0 = time.monotonic()
     hang = s.timing.cmd_timeout + 10.0  # the plant resends an unanswered tick at least every 0.5 s
     realtime_grace = s.timing.watchdog_ticks * s.timing.dt + 2.0
     while plant.alive() or ctrl.alive():
         time.sleep(POLL_S)
+        watch.poll()
         _pause_controller(s, ctrl, watch, pause)
         now = time.monotonic()
         if progress is not None and watch.tick >= 0:
-            progress(watch.tick + 1)
+            progress(watch.tick)
         # each node gives up by itself startup_timeout after it is up; starting (imports) can take long on a
         # busy or emulated machine, so the engine only steps in well after that
         if watch.tick < 0 and now - t0 > 2 * s.timing.startup_timeout + 30.0 and plant.alive() and ctrl.alive():
-            return (f"the nodes did not start within {s.timing.startup_timeout:g} s (heartbeats: plant "
-                    f"{watch.states['plant'].name}, controller {watch.states['controller'].name})")
+            return (f"the nodes did not start within {s.timing.startup_timeout:g} s (states: plant "
+                    f"{watch.state('plant').name}, controller {watch.state('controller').name})")
         if not ctrl.alive() and plant.alive() and not ctrl.ok():
             if s.timing.mode == "realtime":  # the rig goes on alone: let its watchdog apply the safe state
                 _wait(plant, realtime_grace)
@@ -293,10 +296,11 @@ def _supervise(plan: RunPlan, plant: Node, ctrl: Node, watch: BusWatch, progress
         if not plant.alive() and ctrl.alive() and not plant.ok():
             _wait(ctrl, 2.0)
             return None
-        if plant.alive() and watch.tick >= 0 and now - watch.plant_heard > hang:
-            return f"plant node hangs: nothing from it for {hang:g} s after tick {watch.tick}"
+        if plant.alive() and watch.tick >= 0 and watch.plant_silent_s() > hang:
+            return f"plant node hangs: its loop has not run for {hang:g} s, after tick {watch.tick}"
+    watch.poll()
     if progress is not None and watch.tick >= 0:
-        progress(watch.tick + 1)
+        progress(watch.tick)
     return None
 
 

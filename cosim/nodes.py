@@ -30,7 +30,8 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
     loss = plan.scenario.bus.rx_loss
     if loss > 0:
         bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
-    return Link(bus, codec, receive, plan.frame_faults(role), security=security)
+    poll_s = 0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6
+    return Link(bus, codec, receive, plan.frame_faults(role), security=security, poll_s=poll_s)
 
 
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,
