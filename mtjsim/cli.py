@@ -15,6 +15,10 @@ import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+# mtjsim never renders: without this, importing MuJoCo loads GLFW (≈ 65 ms in every process: the runner and
+# both nodes). A user's own setting wins.
+os.environ.setdefault("MUJOCO_GL", "disable")
+
 from cosim.errors import BadInput, RunFailed
 from cosim.scenario import ScenarioError
 from mtjsim import __version__
