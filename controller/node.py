@@ -51,7 +51,8 @@ class ControllerNodeConfig:
     stale_timeout: float = 1.0  # realtime: wall seconds without sensor frames before the node stops
     cmd_timeout: float = 20.0  # lockstep: wall seconds without any frame of the plant before the node stops
     startup_timeout: float = 60.0
-    kill_at: int = -1  # fault injection: the node crashes (SIGKILL) on the sensor set of this tick
+    kill_at: int = -1  # fault injection: the node crashes (SIGKILL) on the first sensor set of this tick or later
+    # (in realtime a stalled controller may skip the very tick)
     bus_off: tuple[int, int] | None = None  # fault: ticks [a, b) in which this node is off the bus
     out: Path | None = None
     actuation: Actuation = IDENTITY  # the law's generalised forces → the command signals (bridge.actuation)
@@ -142,7 +143,7 @@ class ControllerNode(NodeShell):
         n = sensors.tick
         if self.off_bus(n):
             return
-        if n == self.cfg.kill_at:
+        if 0 <= self.cfg.kill_at <= n:
             os.kill(os.getpid(), signal.SIGKILL)  # a crash: no log, no goodbye
         self.link.faults.tick = n  # bus-off spans are in ticks
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))

@@ -147,11 +147,16 @@ def test_killed_controller_in_realtime_trips_the_watchdog(tmp_path):
     with pytest.raises(RunFailed, match=r"controller node killed by SIGKILL"):
         cosim(tmp_path, "faults.kill_controller_at=100", "timing.mode=realtime", "timing.duration=10")
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["partial"] and summary["watchdog_trips"] == 1
+    assert summary["partial"] and summary["watchdog_trips"] >= 1
+    if summary["watchdog_trips"] > 1:  # a trip before the kill is the machine's (a stall of 5 ticks): it says so
+        assert summary["late_commands"] > 0 and summary["degraded"]
     ticks = np.genfromtxt(tmp_path / "ticks.csv", delimiter=",", names=True)
-    zero = ticks["cmd_age"] >= 5  # watchdog_ticks = 5
-    assert zero.sum() > 20 and np.all(ticks["tau1"][zero] == 0.0) and np.all(ticks["tau2"][zero] == 0.0)
-    assert np.all(ticks["cmd_age"][zero] == np.arange(5, 5 + zero.sum()))  # from the kill on, never a command
+    after = ticks[100:]  # killed at tick 100
+    zero = after["cmd_age"] >= 5  # watchdog_ticks = 5
+    assert zero.sum() > 20 and np.all(after["tau1"][zero] == 0.0) and np.all(after["tau2"][zero] == 0.0)
+    first = int(np.argmax(zero))
+    assert first <= 10 and np.all(zero[first:])  # tripped within the watchdog's ticks of the kill, for good
+    assert np.all(np.diff(after["cmd_age"][first:]) == 1)  # from the kill on, never a command
     assert _children(os.getpid()) == []
 
 
