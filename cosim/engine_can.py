@@ -2,8 +2,9 @@
 
 The engine resolves the bus (``auto``: vcan0 if up, else a fresh interface-local udp_multicast group),
 writes the DBC and the resolved scenario the nodes run from (``nodes/scenario.json``), and starts the
-two nodes as child processes (``python -m mtjsim plant|controller nodes/scenario.json``; with
-``virtual``, python-can's in-process bus, as two threads of this process). The nodes' progress boards
+two nodes as child processes (``mtjsim plant|controller nodes/scenario.json``, forked from this process
+when it has one thread, see :mod:`cosim.fork`; with ``virtual``, python-can's in-process bus, as two
+threads of this process). The nodes' progress boards
 (:mod:`bridge.progress`, files beside their logs) show progress; the engine is not on the bus itself. It
 supervises: a node that dies ends the run (in lockstep at once; in realtime the plant is given its
 watchdog's time to apply the safe state), a plant whose loop stops running is a hang, Ctrl-C or
@@ -38,6 +39,7 @@ from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.progress import BoardReader
 from bridge.recorder import frame_bits
+from cosim.fork import Forked, can_fork, fork_cli
 from cosim.nodes import run_node
 from cosim.plan import RunPlan, key_source, load_scenario, make_plan
 from cosim.results import TickLog
@@ -90,16 +92,21 @@ class Node:
 
     def __init__(self, name: str, log_dir: Path):
         self.name, self.log_dir = name, log_dir
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen | Forked | None = None
         self.thread: threading.Thread | None = None
         self.result: tuple[str, dict] | None = None
         self.error: BaseException | None = None
         self._stderr = None
 
-    def start_process(self, argv: list[str]) -> None:
+    def start_process(self, args: list[str]) -> None:
+        """Runs ``mtjsim ARGS`` as a child process: forked from this one if it can be (no imports to pay for,
+        :mod:`cosim.fork`), else spawned as ``python -m mtjsim ARGS``."""
         self._stderr = (self.log_dir / f"{self.name}.stderr").open("w")
-        self.proc = subprocess.Popen(argv, stdout=self._stderr, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     preexec_fn=_child_setup)
+        if can_fork():
+            self.proc = fork_cli(args, self._stderr.fileno(), _child_setup)
+        else:
+            self.proc = subprocess.Popen([sys.executable, "-m", "mtjsim", *args], stdout=self._stderr,
+                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_child_setup)
 
     def start_thread(self, target) -> None:
         def body():
@@ -194,8 +201,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             plant.start_thread(lambda: run_node(child, "plant", nodes_dir, config))
         else:
             for node in (ctrl, plant):
-                node.start_process([sys.executable, "-m", "mtjsim", node.name, str(scenario_json),
-                                    "--node-out", str(nodes_dir), "--quiet"])
+                node.start_process([node.name, str(scenario_json), "--node-out", str(nodes_dir), "--quiet"])
         failure = _supervise(plan, plant, ctrl, watch, progress, pause)
     except KeyboardInterrupt:
         interrupted = True

@@ -1,0 +1,93 @@
+"""Starting a node as a child process without paying for its imports: a fork of the runner.
+
+A node started as ``python -m mtjsim plant nodes/scenario.json …`` spends about half a second importing
+NumPy, MuJoCo, FMPy, cantools and python-can before it does anything; the runner has all of them loaded
+already. :func:`fork_cli` forks the runner and runs the same command line in the child through
+:func:`mtjsim.cli.main` (the same parsing, the same code, from the same resolved scenario file), its
+output going to the node's log, and never returns into the runner's code: the child ends with
+``os._exit``. :class:`Forked` is the parent's handle on it, shaped like ``subprocess.Popen`` for what the
+engine uses.
+
+Forking is safe only from a process with one thread (another thread may hold a lock the child would
+wait for forever): :func:`can_fork` says so, and the engine spawns the command instead otherwise (a run
+inside a Dask worker, a test's thread).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+
+
+def can_fork() -> bool:
+    return hasattr(os, "fork") and threading.active_count() == 1
+
+
+class Forked:
+    """The parent's handle on a forked child (``poll``, ``wait``, ``send_signal``, ``kill``, ``returncode``
+    as ``subprocess.Popen`` has them: a negative return code is the signal that ended it)."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() > deadline:
+                import subprocess
+
+                raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+            time.sleep(0.005)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+def fork_cli(args: Sequence[str], log_fd: int, setup: Callable[[], None]) -> Forked:
+    """Forks; the child runs ``mtjsim ARGS`` with stdout and stderr on `log_fd` and stdin on /dev/null,
+    after `setup()` (process group, parent-death signal)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid:
+        return Forked(pid)
+    code = 1
+    try:  # the child: whatever happens, it never returns into the caller
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        os.dup2(log_fd, 1)
+        os.dup2(log_fd, 2)
+        setup()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        from mtjsim.cli import main
+
+        code = main(list(args))
+    except SystemExit as exc:  # argparse's way
+        code = exc.code if isinstance(exc.code, int) else 2
+    except BaseException:  # reported in the node's log, then the child ends
+        traceback.print_exc()
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
