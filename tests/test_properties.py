@@ -1,5 +1,6 @@
 """Property-based tests (hypothesis): the codec's round trip at and beyond every signal's limits, any bytes
-into a node's receiving end (never anything but a counted rejection), and the scenario parser (any TOML
+into a node's receiving end (never anything but a counted rejection), the bits a frame occupies on the wire
+(the table-driven count against the bit lists it replaced), and the scenario parser (any TOML
 document or --set text gives a scenario or a ScenarioError naming where and which key)."""
 
 from __future__ import annotations
@@ -8,6 +9,7 @@ import dataclasses
 import json
 import math
 
+import bitlist_reference
 import can
 import cantools
 import numpy as np
@@ -19,6 +21,7 @@ from bridge import secoc
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Q_SCALE, QD_SCALE, Layout, dbc_text
 from bridge.link import Link
+from bridge.recorder import frame_bits, wire_bits
 from cosim import scenario as scn
 from cosim.plan import load_scenario
 
@@ -130,6 +133,31 @@ def test_any_bytes_into_a_node_are_rejected_and_counted_never_raised(key, data, 
         assert counted == ours  # every frame: a rejection by reason, or a copy of one already held
     else:  # E2E alone: a made-up frame with a valid CRC and counter gets through (that is what E2E is)
         assert counted + len(fresh) == ours
+
+
+# -- bits on the wire ------------------------------------------------------------------------------------
+
+# bytes that make long runs of equal bits (and so stuff bits, across byte boundaries too) as well as any byte
+wire_byte = st.one_of(st.sampled_from([0x00, 0xFF, 0x0F, 0xF0, 0x55, 0xAA, 0x07, 0xF8, 0x1F, 0xE0]),
+                      st.integers(0, 255))
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(extended=st.booleans(), remote=st.booleans(), fd=st.booleans(), data=st.data())
+def test_table_driven_frame_bits_equals_the_bit_list_count(extended, remote, fd, data):
+    """Any frame, standard or extended, data or remote, classical or FD: the table-driven count is the count of
+    the bit lists it replaced (tests/bitlist_reference.py), stuff bits and all."""
+    ident = data.draw(st.integers(0, (1 << 29) - 1 if extended else (1 << 11) - 1))
+    remote = remote and not fd  # CAN FD has no remote frames
+    payload = bytes(data.draw(st.lists(wire_byte, max_size=64 if fd else 8)))
+    if fd:
+        payload = payload[: max(n for n in FD_LENGTHS if n <= len(payload))]
+    dlc = data.draw(st.integers(0, 8)) if remote else None
+    msg = can.Message(arbitration_id=ident, data=b"" if remote else payload, is_extended_id=extended,
+                      is_remote_frame=remote, is_fd=fd, dlc=dlc)
+    assert frame_bits(msg) == bitlist_reference.frame_bits(msg)
+    assert wire_bits(ident, msg.data, extended=extended, remote=remote, fd=fd, dlc=msg.dlc) == frame_bits(msg)
 
 
 # -- the scenario parser ---------------------------------------------------------------------------------
