@@ -15,7 +15,9 @@ from __future__ import annotations
 import struct
 from collections import Counter
 from dataclasses import dataclass
+from operator import attrgetter
 from pathlib import Path
+from typing import NamedTuple
 
 import can
 
@@ -58,8 +60,7 @@ class FrameRecords:
             self._file = None
 
 
-@dataclass(frozen=True)
-class Record:
+class Record(NamedTuple):  # a tuple: some 80 000 of them are read after a 60 s run
     timestamp: float
     arbitration_id: int
     tx: bool
@@ -76,15 +77,16 @@ class Record:
         return self.arbitration_id, self.data
 
 
+_key = attrgetter("arbitration_id", "data")  # Record.key, for the many
+
+
 def read_records(path: Path) -> list[Record]:
     if not path.exists():
         return []
     raw = path.read_bytes()
     raw = raw[: len(raw) - len(raw) % _RECORD.size]  # a node killed mid-write: the whole records
-    out = []
-    for ts, ident, flags, n, data in _RECORD.iter_unpack(raw):
-        out.append(Record(ts, ident, bool(flags & FLAG_TX), bool(flags & FLAG_FD), bool(flags & FLAG_BRS), data[:n]))
-    return out
+    return [Record(ts, ident, flags & FLAG_TX != 0, flags & FLAG_FD != 0, flags & FLAG_BRS != 0, data[:n])
+            for ts, ident, flags, n, data in _RECORD.iter_unpack(raw)]
 
 
 @dataclass(frozen=True)
@@ -97,25 +99,23 @@ class Merged:
 
 def merge(records: dict[str, list[Record]]) -> Merged:
     """The bus as the nodes saw it: all tx records, plus rx records that match no node's tx."""
-    sent = Counter()
-    frames: list[Record] = []
-    for recs in records.values():
-        for r in recs:
-            if r.tx:
-                sent[r.key] += 1
-                frames.append(r)
-    n_sent = len(frames)
+    tx = {name: [r for r in recs if r.tx] for name, recs in records.items()}
+    frames = [r for recs in tx.values() for r in recs]
+    sent = Counter(map(_key, frames))
     foreign: list[Record] = []
     for recs in records.values():  # the nodes read disjoint IDs (each its peer's): no frame is seen twice
+        rx = [r for r in recs if not r.tx]
+        more = {k for k, n in Counter(map(_key, rx)).items() if n > sent[k]}  # more copies than were sent:
         seen = Counter()
-        for r in recs:
-            if not r.tx:
+        for r in rx if more else ():  # the copies after the sent ones came from elsewhere
+            if r.key in more:
                 seen[r.key] += 1
-                if seen[r.key] > sent[r.key]:  # more copies than were sent: the rest came from elsewhere
+                if seen[r.key] > sent[r.key]:
                     foreign.append(r)
+    n_sent = len(frames)
     frames += foreign
-    frames.sort(key=lambda r: r.timestamp)
-    return Merged(frames, n_sent, len(foreign), {name: sum(r.tx for r in recs) for name, recs in records.items()})
+    frames.sort(key=attrgetter("timestamp"))
+    return Merged(frames, n_sent, len(foreign), {name: len(recs) for name, recs in tx.items()})
 
 
 def write_log(path: Path, frames: list[Record]) -> int:

@@ -38,7 +38,7 @@ from bridge.codec import Codec
 from bridge.dbc import NodeState
 from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
-from bridge.recorder import frame_bits
+from bridge.recorder import wire_bits
 from cosim.nodes import run_node
 from cosim.plan import RunPlan, key_source, load_scenario, make_plan
 from cosim.results import TickLog
@@ -362,7 +362,7 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
     logged = write_log(log_path, merged.frames)
     frames_tx = plant.get("frames_tx", merged.sent_by["plant"]) + ctrl.get("frames_tx", merged.sent_by["controller"])
     complete = merged.sent == frames_tx and all(name in figures for name in ("plant", "controller"))
-    bits = sum(frame_bits(r.message()) for r in merged.frames if r.tx)
+    bits = sum(wire_bits(r.arbitration_id, r.data, fd=r.is_fd) for r in merged.frames if r.tx)  # base IDs, as logged
     sim_s = max(log.rows, 1) * s.timing.dt
     rejected: dict = {}
     for fig in (plant, ctrl):

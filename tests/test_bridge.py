@@ -15,6 +15,7 @@ from bridge import bus as busmod
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, ID_SYNC, Q_SCALE, QD_SCALE, Layout, data_id, dbc_text
 from bridge.e2e import E2EMonitor, profile2_crc, protect
+from bridge.framelog import FrameRecords, merge, read_records
 from bridge.recorder import frame_bits
 
 
@@ -168,6 +169,34 @@ def test_frame_bits():
         assert frame_bits(msg) == _reference_frame_bits(ident, data), (hex(ident), data.hex())
     assert frame_bits(can.Message(arbitration_id=0x2AA, data=bytes([0x55] * 8), is_extended_id=False)) >= 111
     assert max(_reference_frame_bits(i, d) for i, d in cases if len(d) == 8) <= 135  # Linux's worst case
+
+
+def test_bus_log_is_every_sent_frame_and_the_copies_seen_beyond_them(tmp_path):
+    a, b, forged = (can.Message(arbitration_id=i, data=d, is_extended_id=False)
+                    for i, d in ((0x100, b"\x01"), (0x200, b"\x02\x03"), (0x101, b"")))
+    plant, ctrl = FrameRecords(tmp_path / "plant.bin"), FrameRecords(tmp_path / "controller.bin")
+    plant.add(a, True, 1.0)
+    ctrl.add(a, False, 1.1)
+    ctrl.add(b, True, 2.0)
+    plant.add(b, False, 2.1)
+    ctrl.add(forged, False, 2.5)  # a third party's frame, seen by the controller
+    ctrl.add(a, False, 3.0)  # a replay of a: one copy more than were sent, by the end
+    plant.add(a, True, 4.0)
+    ctrl.add(a, False, 4.1)
+    plant.close()
+    ctrl.close()
+    with (tmp_path / "controller.bin").open("ab") as f:
+        f.write(b"\x00" * 30)  # a node killed mid-write: its last record cut short
+    records = {n: read_records(tmp_path / f"{n}.bin") for n in ("plant", "controller")}
+    assert [len(r) for r in records.values()] == [3, 5]
+    m = merge(records)
+    assert (m.sent, m.foreign, m.sent_by) == (3, 2, {"plant": 2, "controller": 1})
+    assert [(r.timestamp, r.tx) for r in m.frames] == [(1.0, True), (2.0, True), (2.5, False), (4.0, True),
+                                                       (4.1, False)]  # the copy beyond the two sent: the last
+    assert m.frames[2].key == (0x101, b"") and m.frames[1].data == b"\x02\x03"
+    # a node that left no records: what the other saw of it is all the log has of it
+    assert merge({"plant": records["plant"], "controller": []}).foreign == 1
+    assert read_records(tmp_path / "absent.bin") == []
 
 
 def test_auto_picks_udp_multicast_on_an_interface_local_group(monkeypatch):
