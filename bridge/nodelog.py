@@ -39,13 +39,13 @@ class ColumnLog:
         return names
 
     def _rows(self, start: int, stop: int):
-        parts = [(a[start:stop].reshape(stop - start, 1 if a.ndim == 1 else a.shape[1]),
-                  np.issubdtype(a.dtype, np.integer)) for a in self.data.values()]
-        for r in range(stop - start):
-            row: list[str] = []
-            for arr, is_int in parts:
-                row += [str(int(v)) for v in arr[r]] if is_int else [repr(float(v)) for v in arr[r]]
-            yield row
+        """Rows start … stop − 1 as Python ints and floats, which csv writes with str: a float's shortest repr,
+        so exactly (the columns converted by numpy at once, a 60 s run's ticks.csv has some 150 000 values)."""
+        columns: list[list] = []
+        for arr in self.data.values():
+            block = arr[start:stop]
+            columns += [block.tolist()] if block.ndim == 1 else block.T.tolist()
+        return zip(*columns, strict=True)
 
     def write(self, path: Path) -> None:
         with path.open("w", newline="") as f:

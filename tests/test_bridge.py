@@ -1,4 +1,5 @@
-"""The frames: DBC, strict codec, quantisation, E2E (CRC and counter supervision), bus selection, bit counts."""
+"""The frames: DBC, strict codec, quantisation, E2E (CRC and counter supervision), bus selection, bit counts; the
+bus log merged from the nodes' records, and their per-tick CSV logs."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, ID_SYNC, Q_SCALE, QD_SCALE, Layout, data_id, dbc_text
 from bridge.e2e import E2EMonitor, profile2_crc, protect
 from bridge.framelog import FrameRecords, merge, read_records
+from bridge.nodelog import ColumnLog, read_columns
 from bridge.recorder import frame_bits
 
 
@@ -197,6 +199,28 @@ def test_bus_log_is_every_sent_frame_and_the_copies_seen_beyond_them(tmp_path):
     # a node that left no records: what the other saw of it is all the log has of it
     assert merge({"plant": records["plant"], "controller": []}).foreign == 1
     assert read_records(tmp_path / "absent.bin") == []
+
+
+def test_column_log_writes_every_value_exactly_streamed_or_at_once(tmp_path):
+    tricky = [0.1, -0.0, 5e-324, 1.7976931348623157e308, 1 / 3, -2.5e-17, math.nan, -math.inf, 123456789.0]
+    rows = len(tricky)
+    log = ColumnLog(rows, {"t": 0, "q": 2, "count": 0}, ints=("count",))
+    for i, v in enumerate(tricky):
+        log.record(i, t=v, q=[i * 0.7, -v], count=2**62 + i if i % 2 else -i)
+    expected = "t,q[1],q[2],count\r\n" + "".join(
+        f"{tricky[i]!r},{i * 0.7!r},{-tricky[i]!r},{2**62 + i if i % 2 else -i}\r\n" for i in range(rows))
+    log.write(tmp_path / "all.csv")
+    assert (tmp_path / "all.csv").read_bytes().decode() == expected
+    streamed = ColumnLog(rows, {"t": 0, "q": 2, "count": 0}, ints=("count",))
+    streamed.stream(tmp_path / "streamed.csv")
+    for i in range(rows):
+        streamed.record(i, **{k: v[i] for k, v in log.data.items()})
+        if i % 4 == 1:
+            streamed.flush()
+    streamed.close()
+    assert (tmp_path / "streamed.csv").read_bytes().decode() == expected
+    back = read_columns(tmp_path / "all.csv")
+    np.testing.assert_array_equal(back["q[2]"], log.data["q"][:, 1])  # bit for bit (NaN where NaN)
 
 
 def test_auto_picks_udp_multicast_on_an_interface_local_group(monkeypatch):
