@@ -100,6 +100,12 @@ class RobotModel:
             H, C = self._H.copy(), d.qfrc_bias.copy()
         return ModelEval(x=x, xd=J @ qd, J=J, Jdot_qd=jdot_qd, H=H, C=C, task=None if self.task.plain else self.task)
 
+    def position(self, q: np.ndarray) -> np.ndarray:
+        """x at q: the task's position alone (the kinematics only; the same x as :meth:`evaluate`'s)."""
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.task.position(self.model, self.data)
+
     def task_error(self, x_des: np.ndarray, x: np.ndarray) -> np.ndarray:
         """e = x_des ⊖ x for this model's task."""
         return self.task.error(x_des, x)

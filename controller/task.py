@@ -113,6 +113,10 @@ class TaskBlock(ABC):
         """Resolves names to ids (ConfigError naming what is missing)."""
 
     @abstractmethod
+    def position(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        """x at the configuration in `d` (its kinematics already computed)."""
+
+    @abstractmethod
     def evaluate(self, m: mujoco.MjModel, d: mujoco.MjData, qd: np.ndarray) -> tuple[np.ndarray, ...]:
         """(x, J, J̇q̇) at the state in `d` (positions and velocities already propagated)."""
 
@@ -170,11 +174,14 @@ class PositionBlock(TaskBlock):
         self._jacp = np.zeros((3, model.nv))
         self._jdot = np.zeros((3, model.nv))
 
+    def position(self, m, d):
+        return d.site_xpos[self.site][self.rows].copy()
+
     def evaluate(self, m, d, qd):
         mujoco.mj_jacSite(m, d, self._jacp, None, self.site)
         mujoco.mj_jacDot(m, d, self._jdot, None, d.site_xpos[self.site], m.site_bodyid[self.site])
         rows = self.rows
-        return d.site_xpos[self.site][rows].copy(), self._jacp[rows].copy(), self._jdot[rows] @ qd
+        return self.position(m, d), self._jacp[rows].copy(), self._jdot[rows] @ qd
 
 
 class AttitudeBlock(TaskBlock):
@@ -192,11 +199,13 @@ class AttitudeBlock(TaskBlock):
         self._jacr = np.zeros((3, model.nv))
         self._jdot = np.zeros((3, model.nv))
 
+    def position(self, m, d):
+        return rotvec_from_quat(quat_from_mat(d.site_xmat[self.site]))
+
     def evaluate(self, m, d, qd):
         mujoco.mj_jacSite(m, d, None, self._jacr, self.site)
         mujoco.mj_jacDot(m, d, None, self._jdot, d.site_xpos[self.site], m.site_bodyid[self.site])
-        x = rotvec_from_quat(quat_from_mat(d.site_xmat[self.site]))
-        return x, self._jacr.copy(), self._jdot @ qd
+        return self.position(m, d), self._jacr.copy(), self._jdot @ qd
 
     def error(self, x_des, x):
         """log(R_des Rᵀ): the rotation (world frame) that takes the current attitude to the reference."""
@@ -244,9 +253,12 @@ class AngleBlock(TaskBlock):
         q = quat_mul(quat_conj(d.xquat[self.body]), quat_from_mat(d.site_xmat[self.site]))
         return -q if q[0] < 0 else q
 
-    def evaluate(self, m, d, qd):
+    def position(self, m, d):
         rel = self._relative(d)
-        x = np.array([2.0 * math.atan2(float(np.dot(rel[1:], self.axis)), float(rel[0]))])
+        return np.array([2.0 * math.atan2(float(np.dot(rel[1:], self.axis)), float(rel[0]))])
+
+    def evaluate(self, m, d, qd):
+        x = self.position(m, d)
         n_w = d.xmat[self.body].reshape(3, 3) @ self.axis
         mujoco.mj_jacSite(m, d, None, self._jrs, self.site)
         mujoco.mj_jacBody(m, d, None, self._jrb, self.body)
@@ -316,6 +328,11 @@ class Task:
     @property
     def text(self) -> str:
         return "; ".join(b.text for b in self.blocks)
+
+    def position(self, m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
+        if len(self.blocks) == 1:
+            return self.blocks[0].position(m, d)
+        return np.concatenate([b.position(m, d) for b in self.blocks])
 
     def evaluate(self, m: mujoco.MjModel, d: mujoco.MjData, qd: np.ndarray) -> tuple[np.ndarray, ...]:
         if len(self.blocks) == 1:

@@ -137,9 +137,8 @@ def fill_task_columns(log: TickLog, truth, trajectory) -> None:
     """
     d = log.data
     for n in range(log.rows):
-        ev = truth.evaluate(d["q"][n], d["qd"][n])
-        x_des = trajectory.sample(d["t"][n]).x
-        d["x"][n], d["x_des"][n], d["e"][n] = ev.x, x_des, ev.error(x_des)
+        x, x_des = truth.position(d["q"][n]), trajectory.sample(d["t"][n]).x
+        d["x"][n], d["x_des"][n], d["e"][n] = x, x_des, truth.task_error(x_des, x)
 
 
 @dataclass

@@ -181,9 +181,12 @@ def test_the_planar_arms_task_as_a_block_gives_the_same_run(tmp_path):
 
 def test_task_coordinates_against_independent_kinematics(task_model, tree):
     rng = np.random.default_rng(4)
-    for _ in range(5):
+    for i in range(5):
         q, qd = random_state(rng, q_hold())
+        q[3:7] *= 1.0 + 0.01 * i  # a measured quaternion is not quite of unit norm
+        position = task_model.position(q)  # the kinematics alone (ticks.csv's x), before evaluate
         x = task_model.evaluate(q, qd).x
+        np.testing.assert_array_equal(position, x)  # every block kind: bit for bit
         np.testing.assert_allclose(x[BASE_POS], q[:3], atol=1e-12)
         np.testing.assert_allclose(x[BASE_ATT], rotvec_from_quat(q[3:7]), atol=1e-12)
         np.testing.assert_allclose(x[EE1], tree.site("ee1", q), atol=1e-12)
