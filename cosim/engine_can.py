@@ -212,9 +212,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
         if key_dir is not None:
             shutil.rmtree(key_dir, ignore_errors=True)  # the run's key lives as long as the run
     wall = time.perf_counter() - wall0
-    log, figures = _join(plan, nodes_dir)
-    figures.update(_bus_figures(plan, figures, log, config, nodes_dir, out / f"bus.{s.bus.log}", wall))
-    figures.update(_security_figures(plan, figures, key_dir is not None))
+    log, figures = collect(plan, nodes_dir, out / f"bus.{s.bus.log}", config, wall, ephemeral_key=key_dir is not None)
     if pause.get("at_tick") is not None:
         figures["controller_paused"] = {"at_tick": pause["at_tick"], "s": pause.get("s")}
     figures["interface"] = busmod.describe(config)
@@ -227,6 +225,16 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
         figures["failure"] = failure
     if interrupted:
         figures["interrupted"] = True
+    return log, figures
+
+
+def collect(plan: RunPlan, nodes_dir: Path, log_path: Path, config: busmod.BusConfig, wall: float, *,
+            ephemeral_key: bool = False) -> tuple[TickLog, dict]:
+    """What the engine makes of what the nodes left in `nodes_dir` once they are done: their tick logs joined,
+    the bus log merged from their records and written to `log_path`, the bus and security figures."""
+    log, figures = _join(plan, nodes_dir)
+    figures.update(_bus_figures(plan, figures, log, config, nodes_dir, log_path, wall))
+    figures.update(_security_figures(plan, figures, ephemeral_key))
     return log, figures
 
 
