@@ -8,7 +8,7 @@ import math
 
 import can
 
-from bridge.recorder import TAIL_BITS
+TAIL_BITS = 1 + 1 + 1 + 7 + 3  # CRC delimiter, ACK slot, ACK delimiter, EOF, intermission
 
 
 def _crc15(bits: list[int]) -> int:
