@@ -38,7 +38,7 @@ from bridge.dbc import NodeFault, NodeState
 from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.progress import BoardReader
-from bridge.recorder import frame_bits
+from bridge.recorder import wire_bits
 from cosim.fork import Forked, can_fork, fork_cli
 from cosim.nodes import run_node
 from cosim.plan import RunPlan, key_source, load_scenario, make_plan
@@ -220,9 +220,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
         if key_dir is not None:
             shutil.rmtree(key_dir, ignore_errors=True)  # the run's key lives as long as the run
     wall = time.perf_counter() - wall0
-    log, figures = _join(plan, nodes_dir)
-    figures.update(_bus_figures(plan, figures, log, config, nodes_dir, out / f"bus.{s.bus.log}", wall))
-    figures.update(_security_figures(plan, figures, key_dir is not None))
+    log, figures = collect(plan, nodes_dir, out / f"bus.{s.bus.log}", config, wall, ephemeral_key=key_dir is not None)
     if pause.get("at_tick") is not None:
         figures["controller_paused"] = {"at_tick": pause["at_tick"], "s": pause.get("s")}
     figures["interface"] = busmod.describe(config)
@@ -235,6 +233,16 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
         figures["failure"] = failure
     if interrupted:
         figures["interrupted"] = True
+    return log, figures
+
+
+def collect(plan: RunPlan, nodes_dir: Path, log_path: Path, config: busmod.BusConfig, wall: float, *,
+            ephemeral_key: bool = False) -> tuple[TickLog, dict]:
+    """What the engine makes of what the nodes left in `nodes_dir` once they are done: their tick logs joined,
+    the bus log merged from their records and written to `log_path`, the bus and security figures."""
+    log, figures = _join(plan, nodes_dir)
+    figures.update(_bus_figures(plan, figures, log, config, nodes_dir, log_path, wall))
+    figures.update(_security_figures(plan, figures, ephemeral_key))
     return log, figures
 
 
@@ -372,7 +380,7 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
     logged = write_log(log_path, merged.frames)
     frames_tx = plant.get("frames_tx", merged.sent_by["plant"]) + ctrl.get("frames_tx", merged.sent_by["controller"])
     complete = merged.sent == frames_tx and all(name in figures for name in ("plant", "controller"))
-    bits = sum(frame_bits(r.message()) for r in merged.frames if r.tx)
+    bits = sum(wire_bits(r.arbitration_id, r.data, fd=r.is_fd) for r in merged.frames if r.tx)  # base IDs, as logged
     sim_s = max(log.rows, 1) * s.timing.dt
     rejected: dict = {}
     for fig in (plant, ctrl):
