@@ -6,13 +6,14 @@ if the program errors. Sections:
 - ``loop``: real-time factor of the in-process engine and of the lockstep co-simulation over
   udp_multicast (as ``mtjsim run`` does it: two processes, each recording its frames) and virtual, the
   runs interleaved, medians (``realtime_factor_inproc_2link``, ``realtime_factor_bus_2link``,
-  ``bus_over_inproc_2link``);
-- ``per_tick``: where each node's tick goes, from the nodes' own counters (``cost_us_per_tick``);
+  ``bus_over_inproc_2link``); with it, where each node's tick goes over udp_multicast, from the nodes'
+  own counters (``per_tick``, summary.json's ``cost_us_per_tick``), and the nodes' peak RSS (``rss_kb``);
+- ``loop_14dof``: the same for the 14-DOF free-flyer of Example 2 (in-process and udp_multicast:
+  ``realtime_factor_inproc_14dof``, ``realtime_factor_bus_14dof``, ``bus_over_inproc_14dof``);
 - ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop;
 - ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency;
 - ``bus_load``: bits per tick on the bus per frame format (classical, FD) against the unstuffed minimum
   of the same frames and the bare signal bits;
-- ``rss``: peak resident memory of each node and of the runner;
 - ``controller_cost``: µs per tick of TJ and MTJ on generated planar N-link chains (N = 2 … 64), with
   the fitted growth exponent beside the paper's Table I (3N² multiplications for both).
 
@@ -39,37 +40,52 @@ import numpy as np
 from cosim.execute import run
 from cosim.plan import load_scenario, make_plan
 
-SCENARIO = "example1"
+SCENARIO = "example1"  # the 2-link arm: the around-the-loop, realtime and bus-load sections run it
+NODES = ("plant", "controller")
+# the loop sections: label → (scenario, how it is run); "inproc" is the in-process engine, the others bus
+# interfaces of the lockstep co-simulation
+LOOPS = {"2link": ("example1", ("inproc", "udp_multicast", "virtual")),
+         "14dof": ("example2", ("inproc", "udp_multicast"))}
+SHORT = {"inproc": "inproc", "udp_multicast": "bus", "virtual": "virtual"}
 
 
-def _run(out: Path, *sets: str) -> dict:
-    r = run(make_plan(load_scenario(SCENARIO, list(sets))), out, plots=False)
+def _run(scenario: str, out: Path, *sets: str) -> dict:
+    r = run(make_plan(load_scenario(scenario, list(sets))), out, plots=False)
     if not r.ok:
-        raise RuntimeError(f"bench run failed: {r.failure}")
+        raise RuntimeError(f"bench run of {scenario} failed: {r.failure}")
     return r.summary
 
 
-def loop(tmp: Path, ticks: int, repeat: int) -> dict:
-    walls: dict[str, list[float]] = {"inproc": [], "udp_multicast": [], "virtual": []}
-    costs: dict[str, dict] = {}
-    duration = f"timing.duration={ticks * 0.01}"
+def _engine(kind: str) -> list[str]:
+    return ["engine=inproc"] if kind == "inproc" else [f"bus.interface={kind}"]
+
+
+def loop(tmp: Path, label: str, ticks: int, repeat: int) -> dict:
+    """Real-time factor of one scenario in-process and in lockstep over each bus interface, the runs
+    interleaved, medians of the tick loops' wall times; where each node's tick goes over udp_multicast
+    (the nodes' own counters, the median of the runs part by part) and the nodes' peak RSS (the largest)."""
+    scenario, kinds = LOOPS[label]
+    sim = ticks * load_scenario(scenario).timing.dt
+    walls: dict[str, list[float]] = {k: [] for k in kinds}
+    parts: dict[str, dict[str, list[float]]] = {n: {} for n in NODES}
+    rss = dict.fromkeys(NODES, 0)
     for r in range(repeat):
-        for kind in walls:
-            sets = ["engine=inproc"] if kind == "inproc" else [f"bus.interface={kind}"]
-            s = _run(tmp / f"loop-{kind}-{r}", *sets, duration)
+        for kind in kinds:
+            s = _run(scenario, tmp / f"loop-{label}-{kind}-{r}", *_engine(kind), f"timing.duration={sim}")
             walls[kind].append(s["wall_s"])
             if kind == "udp_multicast":
-                costs = {n: s[n]["cost_us_per_tick"] for n in ("plant", "controller")}
-                costs["rss_kb"] = {n: s[n]["max_rss_kb"] for n in ("plant", "controller")}
+                for n in NODES:
+                    for part, us in s[n]["cost_us_per_tick"].items():
+                        parts[n].setdefault(part, []).append(us)
+                    rss[n] = max(rss[n], s[n]["max_rss_kb"])
     med = {k: statistics.median(v) for k, v in walls.items()}
-    sim = ticks * 0.01
-    return {"ticks": ticks, "repeat": repeat,
-            "realtime_factor_inproc_2link": sim / med["inproc"],
-            "realtime_factor_bus_2link": sim / med["udp_multicast"],
-            "realtime_factor_virtual_2link": sim / med["virtual"],
-            "bus_over_inproc_2link": med["udp_multicast"] / med["inproc"],
+    per_tick = {n: {part: statistics.median(v) for part, v in by_part.items()} for n, by_part in parts.items()}
+    return {"scenario": scenario, "ticks": ticks, "repeat": repeat,
+            **{f"realtime_factor_{SHORT[k]}_{label}": sim / med[k] for k in kinds},
+            f"bus_over_inproc_{label}": med["udp_multicast"] / med["inproc"],
             "us_per_tick": {k: v / ticks * 1e6 for k, v in med.items()},
-            "per_tick": {k: v for k, v in costs.items() if k != "rss_kb"}, "rss_kb": costs.get("rss_kb", {})}
+            "per_tick": per_tick, "per_tick_accounted_us": {n: sum(p.values()) for n, p in per_tick.items()},
+            "rss_kb": rss}
 
 
 def around_loop(tmp: Path, ticks: int) -> dict:
@@ -124,7 +140,8 @@ def bus_load(tmp: Path) -> dict:
 
     out = {}
     for fd in (False, True):
-        s = _run(tmp / f"load-{fd}", "bus.interface=virtual", "timing.duration=1", f"bus.fd={str(fd).lower()}")
+        s = _run(SCENARIO, tmp / f"load-{fd}", "bus.interface=virtual", "timing.duration=1",
+                 f"bus.fd={str(fd).lower()}")
         recs = merge({n: read_records(tmp / f"load-{fd}" / "nodes" / f"{n}_frames.bin")
                       for n in ("plant", "controller")}).frames
         ticks = s["ticks"]
@@ -189,18 +206,26 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="CI-sized: under a minute, fails only on an error")
     ap.add_argument("--json", metavar="FILE", help="write the figures here")
+    ap.add_argument("--only", metavar="SECTION[,SECTION]", help="run these sections only")
     args = ap.parse_args()
     q = args.quick
     figures: dict = {"quick": q, "cpus": os.cpu_count(), "load_average": os.getloadavg()}
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        steps = [("loop", lambda: loop(tmp, 200 if q else 2000, 1 if q else 3)),
+        steps = [("loop", lambda: loop(tmp, "2link", 200 if q else 2000, 1 if q else 3)),
+                 ("loop_14dof", lambda: loop(tmp, "14dof", 100 if q else 1000, 1 if q else 3)),
                  ("around_loop", lambda: around_loop(tmp, 100 if q else 1000)),
                  ("realtime", lambda: realtime(tmp, 200 if q else 6000)),
                  ("bus_load", lambda: bus_load(tmp)),
                  ("controller_cost", lambda: controller_cost(tmp, (2, 8) if q else (2, 4, 8, 16, 32, 64),
                                                              200 if q else 2000))]
+        only = set(args.only.split(",")) if args.only else {key for key, _ in steps}
+        unknown = only - {key for key, _ in steps}
+        if unknown:
+            ap.error(f"no section {', '.join(sorted(unknown))}; sections: {', '.join(key for key, _ in steps)}")
         for key, fn in steps:
+            if key not in only:
+                continue
             t0 = time.perf_counter()
             figures[key] = fn()
             figures[key]["bench_s"] = time.perf_counter() - t0
