@@ -14,8 +14,10 @@ if the program errors. Sections:
 - ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency;
 - ``bus_load``: bits per tick on the bus per frame format (classical, FD) against the unstuffed minimum
   of the same frames and the bare signal bits;
-- ``controller_cost``: µs per tick of TJ and MTJ on generated planar N-link chains (N = 2 … 64), with
-  the fitted growth exponent beside the paper's Table I (3N² multiplications for both).
+- ``controller_cost``: µs per tick of TJ, MTJ and CT on generated planar N-link chains (N = 2 … 64) with
+  a square N-row task (the x, y of N/2 sites), split into the law's own arithmetic and the MuJoCo model
+  evaluation it asks for, the fitted growth exponents beside the paper's Table I (TJ 3N², MTJ 3N² + 2,
+  MB 2N³ + 7N² multiplications); TJ and MTJ on the 2-D task (the end effector's x, y) too.
 
 Runs from the checkout (``python -m bench``) or anywhere (``python path/to/bench/__main__.py``); it
 imports only the installed mtjsim packages.
@@ -155,51 +157,133 @@ def bus_load(tmp: Path) -> dict:
 
 
 def _chain_xml(n: int) -> str:
+    """A planar chain of n hinges, 2 m long, a site at the end of every second link (s0, s1, …: the square
+    task's points) and the end effector at the tip (the 2-D task's)."""
     link = 2.0 / n
     bodies, close = [], []
     for i in range(n):
+        site = f'<site name="s{i // 2}" pos="{link} 0 0"/>' if i % 2 else ""
         bodies.append(f'<body name="l{i}" pos="{0 if i == 0 else link} 0 0"><joint name="j{i}" type="hinge" '
-                      f'axis="0 0 1"/><geom type="capsule" fromto="0 0 0 {link} 0 0" size="0.02" mass="1"/>')
+                      f'axis="0 0 1"/><geom type="capsule" fromto="0 0 0 {link} 0 0" size="0.02" mass="1"/>{site}')
         close.append("</body>")
     site = f'<site name="end_effector" pos="{link} 0 0"/>'
     return (f'<mujoco model="chain{n}"><option gravity="0 0 0"/><worldbody>{"".join(bodies)}{site}'
             f'{"".join(close)}</worldbody></mujoco>')
 
 
-def controller_cost(tmp: Path, sizes: tuple[int, ...], steps: int) -> dict:
+def square_task(n: int) -> str:
+    """N task rows from the registered blocks: the x, y positions of the N/2 sites along the chain. J is block
+    lower-triangular, its 2 × 2 diagonal blocks those of a 2-link arm (regular when the odd joints are bent)."""
+    return "; ".join(f"position s{k} xy" for k in range(n // 2))
+
+
+class _Replay:
+    """A robot model that hands back evaluations made beforehand (x, J, J̇q̇, H, C of each state): a law timed
+    on it costs its own arithmetic only, none of MuJoCo's."""
+
+    def __init__(self, model, states):
+        self.nv, self.ntask = model.nv, model.ntask
+        self.evals = {id(q): model.evaluate(q, qd, dynamics=True) for q, qd in states}
+
+    def evaluate(self, q, qd, *, dynamics=False):
+        return self.evals[id(q)]
+
+
+def _us_per_call(step, states, calls: int) -> float:
+    """Best of 3 of µs per call of step(q, q̇, memory) → memory over `calls` calls, cycling the states."""
+    best = math.inf
+    for _ in range(3):
+        memory = None
+        t0 = time.perf_counter()
+        for i in range(calls):
+            q, qd = states[i % len(states)]
+            memory = step(q, qd, memory)
+        best = min(best, (time.perf_counter() - t0) / calls * 1e6)
+    return best
+
+
+def _str_keys(v):
+    """JSON's keys: the sizes N as strings."""
+    return {str(k): _str_keys(x) for k, x in v.items()} if isinstance(v, dict) else v
+
+
+def _exponents(by_n: dict[int, float]) -> dict[str, float]:
+    """The slope of log(µs) against log(N) fitted over N ≥ 8 (all N if fewer than two are), and between
+    the two largest N (the growth where the overhead of a numpy call matters least)."""
+    ns = np.array(sorted(by_n))
+    big = ns[ns >= 8] if np.sum(ns >= 8) >= 2 else ns
+    us = np.log([by_n[k] for k in ns])
+    return {"fit": float(np.polyfit(np.log(big), np.log([by_n[k] for k in big]), 1)[0]),
+            "largest_pair": float((us[-1] - us[-2]) / (np.log(ns[-1]) - np.log(ns[-2])))}
+
+
+PAPER_TABLE_I = {"tj": {"multiplications": "3N²", "additions": "3N² − 2N", "growth": 2},
+                 "mtj": {"multiplications": "3N² + 2", "additions": "3N² − N + 1", "growth": 2},
+                 "mb (ct)": {"multiplications": "2N³ + 7N²", "additions": "2N³ + 5N² − 4N", "growth": 3},
+                 "note": "J⁻¹ and J̇ taken as available symbolically, not counted"}
+
+
+def controller_cost(tmp: Path, sizes: tuple[int, ...], calls: int) -> dict:
+    """µs per tick of the laws on generated planar N-link chains. On the square task (N rows) TJ, MTJ and CT:
+    the whole law.compute, the law's own arithmetic (on replayed model evaluations) and the MuJoCo model
+    evaluation the law asks for (kinematics: x, J, J̇q̇; dynamics: those and H, C); on the 2-D task (the end
+    effector's x, y) TJ and MTJ whole. Exponents fitted over N ≥ 8."""
     from controller.law import LawConfig
     from controller.laws import make_law
     from controller.robot_model import RobotModel
     from controller.trajectory import Hold
 
     rng = np.random.default_rng(0)
-    us: dict[str, dict[int, float]] = {"tj": {}, "mtj": {}}
+    square = {"law_us": {"tj": {}, "mtj": {}, "ct": {}}, "arithmetic_us": {"tj": {}, "mtj": {}, "ct": {}},
+              "model_us": {"kinematics": {}, "dynamics": {}}, "cond_J_max": {}, "ct_ill_conditioned_states": {}}
+    task_2d: dict[str, dict[int, float]] = {"tj": {}, "mtj": {}}
     for n in sizes:
         path = tmp / f"chain{n}.xml"
         path.write_text(_chain_xml(n))
-        model = RobotModel(path)
-        ref = Hold((1.0, 0.5)).sample(0.0)
-        states = [(rng.normal(0, 0.3, n), rng.normal(0, 0.5, n)) for _ in range(steps)]
-        for name in us:
-            law = make_law(name, model, LawConfig(kp=np.array([30.0, 30.0]), kd=np.array([60.0, 60.0])))
-            best = math.inf
-            for _ in range(3):
-                memory = law.initial_memory()
-                t0 = time.perf_counter()
-                for q, qd in states:
-                    _, memory = law.compute(0.0, q, qd, ref, memory)
-                best = min(best, (time.perf_counter() - t0) / steps * 1e6)
-            us[name][n] = best
-    exponents = {}
-    for name, by_n in us.items():
-        ns = np.array(sorted(by_n))
-        big = ns[ns >= 8] if np.sum(ns >= 8) >= 2 else ns
-        exponents[name] = float(np.polyfit(np.log(big), np.log([by_n[k] for k in big]), 1)[0])
-    return {"controller_us_per_tick": {k: {str(n): v for n, v in d.items()} for k, d in us.items()},
-            "cost_exponents": exponents,
-            "paper_table_I": {"tj": "3N² multiplications", "mtj": "3N² + 2", "mb": "2N³ + 7N²"},
-            "note": "the 2-D task of a planar chain: J is 2×N, so the law's own arithmetic is O(N); the model "
-                    "evaluation (MuJoCo kinematics) is O(N) too. CT needs a square task (not on these chains)."}
+        states = []
+        for _ in range(50):
+            q = rng.normal(0, 0.3, n)
+            q[1::2] = rng.choice([-1.0, 1.0], n // 2) * rng.uniform(0.5, 1.2, n // 2)  # the 2 × 2 blocks regular
+            states.append((q, rng.normal(0, 0.5, n)))
+        for task, laws, by_law in ((square_task(n), ("tj", "mtj", "ct"), square["law_us"]),
+                                   ("", ("tj", "mtj"), task_2d)):
+            model = RobotModel(path, task=task)
+            ref = Hold(tuple(np.full(model.ntask, 0.5))).sample(0.0)
+            config = LawConfig(kp=np.full(model.ntask, 30.0), kd=np.full(model.ntask, 60.0))
+            for name in laws:
+                law = make_law(name, model, config)
+                by_law[name][n] = _us_per_call(lambda q, qd, m, law=law, ref=ref: law.compute(0.0, q, qd, ref, m)[1],
+                                               states, calls)
+            if not task:
+                continue
+            replay = _Replay(model, states)
+            for name in laws:
+                law = make_law(name, replay, config)
+                square["arithmetic_us"][name][n] = _us_per_call(
+                    lambda q, qd, m, law=law, ref=ref: law.compute(0.0, q, qd, ref, m)[1], states, calls)
+            for kind, dynamics in (("kinematics", False), ("dynamics", True)):
+                square["model_us"][kind][n] = _us_per_call(
+                    lambda q, qd, m, d=dynamics, model=model: model.evaluate(q, qd, dynamics=d), states, calls)
+            conds = [np.linalg.cond(ev.J) for ev in replay.evals.values()]
+            square["cond_J_max"][n] = float(max(conds))
+            square["ct_ill_conditioned_states"][n] = int(sum(not c <= 1e6 for c in conds))
+    exponents = {f"{group}_{k}": _exponents(d) for group in ("law_us", "arithmetic_us", "model_us")
+                 for k, d in square[group].items()}
+    return {"square_task": {**_str_keys(square), "exponents": exponents},
+            "task_2d": {"law_us": _str_keys(task_2d), "exponents": {k: _exponents(d) for k, d in task_2d.items()}},
+            "paper_table_I": PAPER_TABLE_I,
+            "what": {"law_us": "the whole law.compute per tick: MuJoCo model evaluation + the law's arithmetic",
+                     "arithmetic_us": "the law's own arithmetic on given x, J, J̇q̇ (and H, C for CT): CT's "
+                                      "includes cond(J) (an SVD) and the LU solve with J, both O(N³), which "
+                                      "Table I leaves out",
+                     "model_us": "RobotModel.evaluate: kinematics (TJ, MTJ: x, J, J̇q̇ of N/2 position blocks) "
+                                 "and dynamics (CT: those and H, C)",
+                     "square_task": "N rows: the x, y of N/2 sites along the chain (CT needs a square J)",
+                     "task_2d": "2 rows: the end effector's x, y (J is 2 × N: the law's arithmetic is O(N))",
+                     "exponents": "slope of log µs against log N, fitted over N ≥ 8 and between the two largest N: "
+                                  "Table I's growth is 2 (TJ, MTJ) and 3 (MB/CT) in the arithmetic; the "
+                                  "overhead of each numpy call (µs) flattens it at these N",
+                     "fit_over": [n for n in sizes if n >= 8] if sum(n >= 8 for n in sizes) >= 2 else list(sizes)}}
 
 
 def main() -> None:
@@ -217,8 +301,8 @@ def main() -> None:
                  ("around_loop", lambda: around_loop(tmp, 100 if q else 1000)),
                  ("realtime", lambda: realtime(tmp, 200 if q else 6000)),
                  ("bus_load", lambda: bus_load(tmp)),
-                 ("controller_cost", lambda: controller_cost(tmp, (2, 8) if q else (2, 4, 8, 16, 32, 64),
-                                                             200 if q else 2000))]
+                 ("controller_cost", lambda: controller_cost(tmp, (2, 8, 16) if q else (2, 4, 8, 16, 32, 64),
+                                                             100 if q else 2000))]
         only = set(args.only.split(",")) if args.only else {key for key, _ in steps}
         unknown = only - {key for key, _ in steps}
         if unknown:
