@@ -11,7 +11,10 @@ if the program errors. Sections:
 - ``loop_14dof``: the same for the 14-DOF free-flyer of Example 2 (in-process and udp_multicast:
   ``realtime_factor_inproc_14dof``, ``realtime_factor_bus_14dof``, ``bus_over_inproc_14dof``);
 - ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop;
-- ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency;
+- ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency; beside
+  each, the machine's own floor for as long under the same load (``machine``: the sleep overshoot of a
+  drift-free 10 ms WallClock loop doing nothing, the gaps a pure busy loop sees), to tell the program's
+  jitter from the machine's;
 - ``bus_load``: bits per tick on the bus per frame format (classical, FD) against the unstuffed minimum
   of the same frames and the bare signal bits;
 - ``controller_cost``: µs per tick of TJ, MTJ and CT on generated planar N-link chains (N = 2 … 64) with
@@ -114,14 +117,51 @@ def _spin() -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
+def machine_floor(ticks: int, dt: float) -> dict:
+    """The machine itself over as long as a realtime run, with no program in the way: (a) a drift-free dt
+    loop on bridge.clock's WallClock that does no work, as the plant node waits for its ticks: how late each
+    tick wakes (the sleep's overshoot) and the ticks a whole period late (a deadline miss, as the node counts
+    them); (b) a pure busy loop reading perf_counter: the gaps between consecutive reads (the process or the
+    vCPU descheduled), how many exceed 0.5 ms, and per dt window the largest gap (p99 and max over the windows,
+    comparable with the tick jitter)."""
+    from bridge.clock import WallClock
+
+    clock = WallClock(dt)
+    late = np.array([clock.wait(n) for n in range(ticks)])
+    clock_now = time.perf_counter
+    start = prev = clock_now()
+    end = start + ticks * dt
+    gaps = []  # (since start, gap) of the gaps above 10 µs: below that the loop is just running
+    while prev < end:
+        now = clock_now()
+        if now - prev > 1e-5:
+            gaps.append((now - start, now - prev))
+        prev = now
+    worst = np.zeros(ticks)
+    for at, gap in gaps:
+        w = min(int(at / dt), ticks - 1)
+        worst[w] = max(worst[w], gap)
+    return {"seconds": ticks * dt,
+            "sleep_overshoot_p50_ms": float(np.percentile(late, 50)) * 1e3,
+            "sleep_overshoot_p99_ms": float(np.percentile(late, 99)) * 1e3,
+            "sleep_overshoot_max_ms": float(late.max()) * 1e3, "sleep_deadline_misses": int(np.sum(late > dt)),
+            "busy_gaps_over_0_5ms": sum(g > 5e-4 for _, g in gaps),
+            "busy_gap_p99_ms": float(np.percentile(worst, 99)) * 1e3, "busy_gap_max_ms": float(worst.max()) * 1e3}
+
+
 def realtime(tmp: Path, ticks: int) -> dict:
+    """A realtime run of the 2-link arm over udp_multicast, idle and with one core kept busy by a spinning
+    process: the plant's tick jitter, deadline misses, latency; and beside each, the machine's own floor
+    under the same load for the same time (:func:`machine_floor`)."""
+    dt = load_scenario(SCENARIO).timing.dt
     out = {}
     for label in ("idle", "one_core_loaded"):
         spinner = _spin() if label != "idle" else None
         try:
             s = run(make_plan(load_scenario(SCENARIO, ["bus.interface=udp_multicast", "timing.mode=realtime",
-                                                       f"timing.duration={ticks * 0.01}"])),
+                                                       f"timing.duration={ticks * dt}"])),
                     tmp / f"rt-{label}", plots=False).summary
+            floor = machine_floor(ticks, dt)
         finally:
             if spinner is not None:
                 spinner.kill()
@@ -132,7 +172,8 @@ def realtime(tmp: Path, ticks: int) -> dict:
                       "tick_jitter_max_ms": t["plant_tick_lateness_us"].get("max", math.nan) / 1e3,
                       "deadline_misses": s["deadline_misses"], "late_commands": s.get("late_commands", 0),
                       "latency_p50_ms": t["latency_us"].get("p50", math.nan) / 1e3,
-                      "latency_p99_ms": t["latency_us"].get("p99", math.nan) / 1e3, "degraded": s["degraded"]}
+                      "latency_p99_ms": t["latency_us"].get("p99", math.nan) / 1e3, "degraded": s["degraded"],
+                      "machine": floor}
     return out
 
 
