@@ -1,7 +1,10 @@
-"""``python -m bench [--quick] [--json FILE]``: mtjsim's figures, each ratio measured side by side in one run.
+"""``python -m bench [--quick] [--json FILE] [--compare OLD.json] [--only SECTION,…]``: mtjsim's figures, each
+ratio measured side by side in one run.
 
-Prints a table and writes the figures as JSON. Nothing here asserts a speed: ``--quick`` (CI) fails only
-if the program errors. Sections:
+Prints each section's figures as a JSON line, then one table of the headline figures beside issue 15's
+targets, met or missed (with ``--compare``, an earlier ``--json`` file's figures in a "before" column, –
+where it has none), and writes all figures as JSON (``--json``). Nothing here asserts a speed: ``--quick``
+(CI, under a minute) fails only if the program errors. Sections:
 
 - ``loop``: real-time factor of the in-process engine and of the lockstep co-simulation over
   udp_multicast (as ``mtjsim run`` does it: two processes, each recording its frames) and virtual, the
@@ -327,14 +330,91 @@ def controller_cost(tmp: Path, sizes: tuple[int, ...], calls: int) -> dict:
                      "fit_over": [n for n in sizes if n >= 8] if sum(n >= 8 for n in sizes) >= 2 else list(sizes)}}
 
 
+# The headline figures, with issue 15's targets: (label, where in the figures, (comparison, value) or None)
+HEADLINES = (
+    ("2-link in-process, × real time", ("loop", "realtime_factor_inproc_2link"), (">=", 200)),
+    ("2-link lockstep over udp_multicast, × real time", ("loop", "realtime_factor_bus_2link"), (">=", 60)),
+    ("2-link bus wall time / in-process", ("loop", "bus_over_inproc_2link"), ("<=", 2)),
+    ("14-DOF in-process, × real time", ("loop_14dof", "realtime_factor_inproc_14dof"), None),
+    ("14-DOF lockstep over udp_multicast, × real time", ("loop_14dof", "realtime_factor_bus_14dof"), (">=", 15)),
+    ("14-DOF bus wall time / in-process", ("loop_14dof", "bus_over_inproc_14dof"), None),
+    ("realtime idle: tick jitter p99, ms", ("realtime", "idle", "tick_jitter_p99_ms"), ("<=", 0.5)),
+    ("realtime idle: deadline misses", ("realtime", "idle", "deadline_misses"), ("==", 0)),
+    ("  machine idle: 10 ms sleep overshoot p99, ms", ("realtime", "idle", "machine", "sleep_overshoot_p99_ms"),
+     None),
+    ("  machine idle: sleep loop's deadline misses", ("realtime", "idle", "machine", "sleep_deadline_misses"), None),
+    ("  machine idle: busy-loop gap max, ms", ("realtime", "idle", "machine", "busy_gap_max_ms"), None),
+    ("realtime one core loaded: tick jitter p99, ms", ("realtime", "one_core_loaded", "tick_jitter_p99_ms"), None),
+    ("realtime one core loaded: deadline misses", ("realtime", "one_core_loaded", "deadline_misses"), None),
+    ("  machine loaded: 10 ms sleep overshoot p99, ms",
+     ("realtime", "one_core_loaded", "machine", "sleep_overshoot_p99_ms"), None),
+    ("around the loop, in-process (no plots), s", ("around_loop", "around_loop_s_inproc"), ("<=", 0.5)),
+    ("around the loop, over the bus (no plots), s", ("around_loop", "around_loop_s_bus"), ("<=", 1.0)),
+    ("around the loop, in-process with plots, s", ("around_loop", "around_loop_s_inproc_plots"), None),
+    ("around the loop, over the bus with plots, s", ("around_loop", "around_loop_s_bus_plots"), None),
+    ("TJ arithmetic growth exponent, N ≥ 8 (Table I: 2)",
+     ("controller_cost", "square_task", "exponents", "arithmetic_us_tj", "fit"), None),
+    ("MTJ arithmetic growth exponent, N ≥ 8 (Table I: 2)",
+     ("controller_cost", "square_task", "exponents", "arithmetic_us_mtj", "fit"), None),
+    ("CT arithmetic growth exponent, N ≥ 8 (Table I MB: 3)",
+     ("controller_cost", "square_task", "exponents", "arithmetic_us_ct", "fit"), None),
+)
+COMPARE = {">=": lambda a, b: a >= b, "<=": lambda a, b: a <= b, "==": lambda a, b: a == b}
+SIGN = {">=": "≥", "<=": "≤", "==": "="}
+
+
+def _at(figures: dict | None, path: tuple[str, ...]):
+    for key in path:
+        if not isinstance(figures, dict) or key not in figures:
+            return None
+        figures = figures[key]
+    return figures
+
+
+def _cell(v) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def table(figures: dict, before: dict | None = None) -> str:
+    """The headline figures beside their targets, met or missed (– where a figure is missing); with `before`
+    (an earlier ``--json``), its figures in a column of their own."""
+    head = ["figure", *(["before"] if before is not None else []), "now", "target", "met"]
+    rows = []
+    for label, path, target in HEADLINES:
+        now = _at(figures, path)
+        met = aim = ""
+        if target is not None:
+            op, value = target
+            met = "–" if now is None else "met" if COMPARE[op](now, value) else "missed"
+            aim = f"{SIGN[op]} {value:g}"
+        rows.append([label, *([_cell(_at(before, path))] if before is not None else []), _cell(now), aim, met])
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(cells):
+        return "  ".join(c.ljust(w) if i == 0 or i == len(cells) - 1 else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths, strict=True))).rstrip()
+
+    return "\n".join([line(head), line(["-" * w for w in widths]), *(line(r) for r in rows)])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="CI-sized: under a minute, fails only on an error")
     ap.add_argument("--json", metavar="FILE", help="write the figures here")
+    ap.add_argument("--compare", metavar="OLD.json", help="an earlier --json: the table's 'before' column")
     ap.add_argument("--only", metavar="SECTION[,SECTION]", help="run these sections only")
     args = ap.parse_args()
+    before = None
+    if args.compare:
+        try:
+            before = json.loads(Path(args.compare).read_text())
+        except (OSError, ValueError) as exc:
+            ap.error(f"--compare {args.compare}: {exc}")
     q = args.quick
     figures: dict = {"quick": q, "cpus": os.cpu_count(), "load_average": os.getloadavg()}
+    started = time.perf_counter()
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
         steps = [("loop", lambda: loop(tmp, "2link", 200 if q else 2000, 1 if q else 3)),
@@ -356,6 +436,17 @@ def main() -> None:
             figures[key]["bench_s"] = time.perf_counter() - t0
             print(f"{key} ({figures[key]['bench_s']:.1f} s): " + json.dumps(_rounded(figures[key]),
                                                                              ensure_ascii=False), flush=True)
+    figures["load_average_end"] = os.getloadavg()
+    figures["bench_s"] = time.perf_counter() - started
+    load = figures["load_average"][0], figures["load_average_end"][0]
+    title = (f"\npython -m bench{' --quick' if q else ''}: {figures['bench_s']:.0f} s on {figures['cpus']} CPUs, "
+             f"load average {load[0]:.2f} before, {load[1]:.2f} after")
+    if before is not None:
+        title += f"; before: {args.compare}{' (--quick)' if before.get('quick') else ''}"
+    print(title)
+    if q:
+        print("--quick: short runs, the figures are indicative; a missed target is never a failure")
+    print(table(figures, before))
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
 
