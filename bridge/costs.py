@@ -20,6 +20,11 @@ class Costs:
         self.seconds[part] += now - since
         return now
 
+    def reset(self) -> None:
+        """Forgets what was counted so far: a node calls it when its start-up handshake is over, so that the
+        wait for the peer to start is not put down to the ticks."""
+        self.seconds.clear()
+
     def per_tick_us(self, ticks: int) -> dict[str, float]:
         n = max(ticks, 1)
         return {part: self.seconds[part] / n * 1e6 for part in (*PARTS, *sorted(set(self.seconds) - set(PARTS)))

@@ -100,6 +100,7 @@ class NodeShell(ABC):
                                          "their frames; give each pair its own bus.channel (and bus.port)")
         finally:
             self.link.watch_twins = False
+        self.link.costs.reset()  # the ticks' costs from here: the wait for the peer to start is none of them
 
     def check_key(self) -> None:
         """Start-up: the peer's frames arrive but none verifies, while several fail authentication — the two
