@@ -35,7 +35,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -96,23 +95,36 @@ def loop(tmp: Path, label: str, ticks: int, repeat: int) -> dict:
             "rss_kb": rss}
 
 
+def _mtjsim(argv: list[str]) -> tuple[float, int]:
+    """Runs ``python -m mtjsim ARGV`` as a user types it (no PYTHONPATH); its wall seconds and the peak RSS (kB)
+    of its process tree (os.wait4's: the runner's or a node's, whichever was largest)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-m", "mtjsim", *argv], stdout=subprocess.DEVNULL, stderr=err,
+                                stdin=subprocess.DEVNULL, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        seconds = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            err.seek(0)
+            raise RuntimeError(f"mtjsim {' '.join(argv)} exited {proc.returncode}: {err.read().decode()[-2000:]}")
+    return seconds, usage.ru_maxrss
+
+
 def around_loop(tmp: Path, ticks: int) -> dict:
-    """A whole `mtjsim run` as a subprocess, minus the tick loop it reports."""
+    """A whole `mtjsim run` as a subprocess, minus the tick loop it reports; the peak RSS of its processes."""
     out = {}
     for label, sets in (("inproc", ["--set", "engine=inproc"]), ("bus", ["--set", "bus.interface=udp_multicast"])):
         for plots in (False, True):
             folder = tmp / f"around-{label}-{plots}"
-            argv = [sys.executable, "-m", "mtjsim", "run", SCENARIO, *sets, "--set", f"timing.duration={ticks * 0.01}",
-                    "--out", str(folder), *([] if plots else ["--no-plots"])]
-            env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-            t0 = time.perf_counter()
-            subprocess.run(argv, check=True, capture_output=True, env=env)
-            total = time.perf_counter() - t0
+            total, rss = _mtjsim(["run", SCENARIO, *sets, "--set", f"timing.duration={ticks * 0.01}",
+                                  "--out", str(folder), *([] if plots else ["--no-plots"])])
             s = json.loads((folder / "summary.json").read_text())
-            out[f"around_loop_s_{label}{'_plots' if plots else ''}"] = total - s["wall_s"]
-            out[f"total_s_{label}{'_plots' if plots else ''}"] = total
-    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    out["runner_peak_rss_kb_any_child"] = children
+            case = f"{label}{'_plots' if plots else ''}"
+            out[f"around_loop_s_{case}"] = total - s["wall_s"]
+            out[f"total_s_{case}"] = total
+            out[f"peak_rss_kb_{case}"] = rss
     return out
 
 
