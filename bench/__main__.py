@@ -13,7 +13,8 @@ where it has none), and writes all figures as JSON (``--json``). Nothing here as
   own counters (``per_tick``, summary.json's ``cost_us_per_tick``), and the nodes' peak RSS (``rss_kb``);
 - ``loop_14dof``: the same for the 14-DOF free-flyer of Example 2 (in-process and udp_multicast:
   ``realtime_factor_inproc_14dof``, ``realtime_factor_bus_14dof``, ``bus_over_inproc_14dof``);
-- ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop;
+- ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop, with and
+  without plots, and the peak RSS of its processes;
 - ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency; beside
   each, the machine's own floor for as long under the same load (``machine``: the sleep overshoot of a
   drift-free 10 ms WallClock loop doing nothing, the gaps a pure busy loop sees), to tell the program's
