@@ -29,6 +29,19 @@ HEARTBEAT_S = 0.1  # and every 100 ms while waiting for the peer
 END_REPEATS = 3  # the end of the run is said this often: a frame can be lost
 
 
+
+def peak_rss_kb() -> int:
+    """This process's peak resident memory in kB: Linux's VmHWM, the high-water mark of its own memory since it
+    started. (getrusage's ru_maxrss starts from the RSS of the process that spawned this one, as Linux carries
+    it over the exec: a node spawned by a large runner or bench would report the spawner's.)"""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
 class StartupTimeout(TimeoutError):
     """The peer did not show up in time, or another node of this role is on the bus."""
 
@@ -139,7 +152,7 @@ class NodeShell(ABC):
     def figures(self) -> dict:
         return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
                 "cost_us_per_tick": self.link.costs.per_tick_us(self.log.rows),
-                "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}
+                "max_rss_kb": peak_rss_kb()}
 
     def run(self) -> tuple[str, dict]:
         """Runs the node to its end (or until stopped) and writes its logs; returns (ending, figures)."""
