@@ -96,21 +96,32 @@ def loop(tmp: Path, label: str, ticks: int, repeat: int) -> dict:
             "rss_kb": rss}
 
 
+# Runs argv[2:] and writes "seconds peak_rss_kb" to argv[1]: the peak of the process tree from wait4, taken here in
+# a small process because a child's ru_maxrss starts at its spawner's RSS (Linux carries it over the exec), which
+# for a child of the bench would be the bench's own.
+_MEASURE = """import os, subprocess, sys, time
+t0 = time.perf_counter()
+p = subprocess.Popen(sys.argv[2:], stdin=subprocess.DEVNULL)
+_, status, usage = os.wait4(p.pid, 0)
+seconds = time.perf_counter() - t0
+open(sys.argv[1], "w").write(f"{seconds} {usage.ru_maxrss}")
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def _mtjsim(argv: list[str]) -> tuple[float, int]:
     """Runs ``python -m mtjsim ARGV`` as a user types it (no PYTHONPATH); its wall seconds and the peak RSS (kB)
-    of its process tree (os.wait4's: the runner's or a node's, whichever was largest)."""
+    of its process tree (the runner's or a node's, whichever was largest)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    with tempfile.TemporaryFile() as err:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen([sys.executable, "-m", "mtjsim", *argv], stdout=subprocess.DEVNULL, stderr=err,
-                                stdin=subprocess.DEVNULL, env=env)
-        _, status, usage = os.wait4(proc.pid, 0)
-        seconds = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        if proc.returncode != 0:
-            err.seek(0)
-            raise RuntimeError(f"mtjsim {' '.join(argv)} exited {proc.returncode}: {err.read().decode()[-2000:]}")
-    return seconds, usage.ru_maxrss
+    with tempfile.TemporaryDirectory() as work:
+        figures = Path(work) / "measured"
+        done = subprocess.run([sys.executable, "-c", _MEASURE, str(figures), sys.executable, "-m", "mtjsim", *argv],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, check=False)
+        if done.returncode != 0:
+            raise RuntimeError(f"mtjsim {' '.join(argv)} exited {done.returncode}: "
+                               f"{done.stderr.decode(errors='replace')[-2000:]}")
+        seconds, rss = figures.read_text().split()
+    return float(seconds), int(rss)
 
 
 def around_loop(tmp: Path, ticks: int) -> dict:
