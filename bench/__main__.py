@@ -296,6 +296,7 @@ def controller_cost(tmp: Path, sizes: tuple[int, ...], calls: int) -> dict:
     the whole law.compute, the law's own arithmetic (on replayed model evaluations) and the MuJoCo model
     evaluation the law asks for (kinematics: x, J, J̇q̇; dynamics: those and H, C); on the 2-D task (the end
     effector's x, y) TJ and MTJ whole. Exponents fitted over N ≥ 8."""
+    from controller.ct import CtOptions
     from controller.law import LawConfig
     from controller.laws import make_law
     from controller.robot_model import RobotModel
@@ -334,10 +335,11 @@ def controller_cost(tmp: Path, sizes: tuple[int, ...], calls: int) -> dict:
                     lambda q, qd, m, d=dynamics, model=model: model.evaluate(q, qd, dynamics=d), states, calls)
             conds = [np.linalg.cond(ev.J) for ev in replay.evals.values()]
             square["cond_J_max"][n] = float(max(conds))
-            square["ct_ill_conditioned_states"][n] = int(sum(not c <= 1e6 for c in conds))
+            square["ct_ill_conditioned_states"][n] = int(sum(not c <= CtOptions().ct_cond_max for c in conds))
     exponents = {f"{group}_{k}": _exponents(d) for group in ("law_us", "arithmetic_us", "model_us")
                  for k, d in square[group].items()}
-    return {"square_task": {**_str_keys(square), "exponents": exponents},
+    fit_over = [n for n in sizes if n >= 8] if sum(n >= 8 for n in sizes) >= 2 else list(sizes)
+    return {"square_task": {**_str_keys(square), "exponents": exponents, "fit_over": fit_over},
             "task_2d": {"law_us": _str_keys(task_2d), "exponents": {k: _exponents(d) for k, d in task_2d.items()}},
             "paper_table_I": PAPER_TABLE_I,
             "what": {"law_us": "the whole law.compute per tick: MuJoCo model evaluation + the law's arithmetic",
@@ -350,8 +352,7 @@ def controller_cost(tmp: Path, sizes: tuple[int, ...], calls: int) -> dict:
                      "task_2d": "2 rows: the end effector's x, y (J is 2 × N: the law's arithmetic is O(N))",
                      "exponents": "slope of log µs against log N, fitted over N ≥ 8 and between the two largest N: "
                                   "Table I's growth is 2 (TJ, MTJ) and 3 (MB/CT) in the arithmetic; the "
-                                  "overhead of each numpy call (µs) flattens it at these N",
-                     "fit_over": [n for n in sizes if n >= 8] if sum(n >= 8 for n in sizes) >= 2 else list(sizes)}}
+                                  "overhead of each numpy call (µs) flattens it at these N"}}
 
 
 # The headline figures, with issue 15's targets: (label, where in the figures, (comparison, value) or None)
