@@ -75,6 +75,9 @@ def fork_cli(args: Sequence[str], log_fd: int, setup: Callable[[], None]) -> For
         os.dup2(devnull, 0)
         os.dup2(log_fd, 1)
         os.dup2(log_fd, 2)
+        # the host's sys.stdout/stderr may not be fds 1 and 2 at all (pytest's capture, a notebook's stream)
+        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 (for the child's life)
+        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
         setup()
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
