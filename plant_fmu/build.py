@@ -28,7 +28,7 @@ from pathlib import Path
 
 import mujoco
 
-from plant_fmu import model_description
+from plant_fmu import model_description, unpacked
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 C_DIR = PACKAGE_DIR / "c"
@@ -223,4 +223,5 @@ def fmu_path(name: str) -> Path:
     target = folder / f"{name}.fmu"
     if not target.is_file():
         build_fmu(name, folder)
+    unpacked.unpack_beside(target)  # once: every instance then shares it (plant_fmu.unpacked)
     return target

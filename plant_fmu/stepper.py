@@ -21,6 +21,8 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
+from plant_fmu import unpacked
+
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 
@@ -94,7 +96,9 @@ class FmuStepper:
             start += g.size
         self._messages: list[str] = []
         self._logged = 0
-        self._unzipdir = extract(str(self.path), tempfile.mkdtemp(prefix="mtjsim-fmu-"))
+        shared = unpacked.shared(self.path)
+        self._own_unzipdir = shared is None  # a temporary folder of this instance's, deleted on close
+        self._unzipdir = str(shared) if shared else extract(str(self.path), tempfile.mkdtemp(prefix="mtjsim-fmu-"))
         self._logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = self._logger
@@ -230,7 +234,7 @@ class FmuStepper:
         self._call("fmi2FreeFMUstate", self._fmu.component, ctypes.byref(state))
 
     def close(self) -> None:
-        """Terminates and frees the instance, unloads the library, deletes the unpacked FMU."""
+        """Terminates and frees the instance, unloads the library, deletes its own unpacked FMU."""
         fmu, self._fmu = getattr(self, "_fmu", None), None
         if fmu is not None:
             if self._instantiated:
@@ -240,7 +244,8 @@ class FmuStepper:
                 self._instantiated = False
             fmu.freeLibrary()
         if getattr(self, "_unzipdir", None):
-            shutil.rmtree(self._unzipdir, ignore_errors=True)
+            if self._own_unzipdir:
+                shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None
 
     def __enter__(self) -> FmuStepper:
