@@ -16,6 +16,8 @@ from pathlib import Path
 
 import can
 
+from bridge.loopback import drop_own
+
 MULTICAST_PREFIX = "ff11::4d54:4a53"  # interface-local scope; "MTJS"
 # Where two nodes started by hand (mtjsim plant / mtjsim controller, no runner) meet by default.
 DEFAULT_GROUP, DEFAULT_PORT = f"{MULTICAST_PREFIX}:0:1", 43113
@@ -84,7 +86,9 @@ def open_bus(config: BusConfig, receive_ids: frozenset[int] | set[int] | None = 
     kind = config.interface
     try:
         if kind == "udp_multicast":
-            return can.Bus(interface=kind, channel=config.channel, port=config.port, fd=config.fd, hop_limit=1)
+            bus = can.Bus(interface=kind, channel=config.channel, port=config.port, fd=config.fd, hop_limit=1)
+            drop_own(bus)  # its own frames no longer come back to it (bridge.loopback)
+            return bus
         if kind == "virtual":
             return can.Bus(interface=kind, channel=config.channel, receive_own_messages=False)
         if kind == "socketcan":

@@ -30,6 +30,7 @@ import numpy as np
 from bridge.codec import Codec, Decoded
 from bridge.framelog import FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
+from bridge.poll import PollGovernor
 
 
 class NodeStop(Exception):
@@ -64,9 +65,9 @@ class LossyBus:
 class Link:
     def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
                  faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None,
-                 poll_s: float = 0.0):
+                 poll: PollGovernor | None = None):
         self.bus = bus
-        self.poll_s = poll_s  # s a receive polls before it blocks (see _next)
+        self.poll = poll or PollGovernor(0.0)  # how long a receive polls before it blocks (see _next)
         self.security = security  # bridge.secoc.Security, or None (no authentication)
         self.last_sent: list[can.Message] = []  # the last frames sent, secured, before the modelled bus
         self._ready: deque[Decoded] = deque()
@@ -164,13 +165,14 @@ class Link:
                 return self._ready.popleft()
 
     def _next(self, deadline: float) -> can.Message | None:
-        """The next message on the bus by `deadline` (perf_counter), or None: polled for up to `poll_s` (the
-        CPU yielded between polls: other work on this core goes first), then waited for. An answer that comes
-        within the poll costs no wake-up of a sleeping process, which on a VM costs more than the answer."""
+        """The next message on the bus by `deadline` (perf_counter), or None: polled for up to the governor's
+        time (bridge.poll: none while other tasks wait for a CPU; the CPU yielded between polls), then waited
+        for. An answer that comes within the poll costs no wake-up of a sleeping process, which on a VM costs
+        more than the answer."""
         bus = self.bus
         msg = bus.recv(timeout=0.0)
         now = time.perf_counter()
-        until = min(deadline, now + self.poll_s)
+        until = min(deadline, now + self.poll.poll_s())
         while msg is None and now < until:
             os.sched_yield()
             msg = bus.recv(timeout=0.0)
@@ -208,5 +210,5 @@ class Link:
         return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(), **auth,
                 "repeats_rx": self.repeats + (sec.verifier.held_repeats if sec is not None else 0),
                 "retransmitted_tx": self.retransmitted,
-                "transport_discarded": getattr(self.bus, "discarded", 0),
+                "transport_discarded": getattr(self.bus, "discarded", 0), "poll": self.poll.figures(),
                 "faults_injected": dict(self.faults.injected)}

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from bridge import bus as busmod
 from bridge.link import Link, LossyBus
+from bridge.poll import PollGovernor
 from controller.node import run_controller_node
 from cosim.errors import BadInput
 from cosim.plan import RunPlan, check_bus_here
@@ -30,8 +31,8 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
     loss = plan.scenario.bus.rx_loss
     if loss > 0:
         bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
-    poll_s = 0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6
-    return Link(bus, codec, receive, plan.frame_faults(role), security=security, poll_s=poll_s)
+    poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
+    return Link(bus, codec, receive, plan.frame_faults(role), security=security, poll=poll)
 
 
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,

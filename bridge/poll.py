@@ -1,0 +1,62 @@
+"""When a node may poll the bus instead of sleeping: only while no other task waits for a CPU.
+
+Polling for the peer's answer (``bus.poll_us``) saves each lockstep tick a wake-up of a sleeping
+process, which on a VM costs more than the answer: the co-simulation ran twice as fast with it on an
+idle machine. But a poller holds its core, so on a busy machine it takes the time of whatever else runs
+there. The governor reads Linux's CPU pressure (``/proc/pressure/cpu``, "some": the share of time at
+least one runnable task waited for a CPU) every ``CHECK_S`` and turns polling off for ``HOLD_S`` once it
+exceeds ``LIMIT``; where the kernel does not say (no PSI), it polls. Which way it went is counted
+(``polled_s``, ``held_s``), never the results: a poll changes when a frame is read, not which.
+"""
+
+from __future__ import annotations
+
+import time
+
+PRESSURE = "/proc/pressure/cpu"
+CHECK_S = 0.25
+LIMIT = 0.05  # of the time, some task waited for a CPU
+HOLD_S = 2.0
+
+
+def _some_total_us(path: str) -> int | None:
+    try:
+        with open(path) as f:
+            line = f.readline()  # some avg10=… avg60=… avg300=… total=<µs>
+        return int(line.rsplit("total=", 1)[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+class PollGovernor:
+    def __init__(self, budget_s: float, path: str = PRESSURE):
+        self.budget_s = budget_s
+        self.path = path
+        self._total = _some_total_us(path) if budget_s > 0 else None
+        self._checked = time.perf_counter()
+        self._off_until = 0.0
+        self.polled_s = 0.0  # wall time spent with polling allowed / held off, for the node's figures
+        self.held_s = 0.0
+        self._allowed = budget_s
+
+    def poll_s(self) -> float:
+        """How long to poll before sleeping, now."""
+        if self.budget_s <= 0:
+            return 0.0
+        now = time.perf_counter()
+        if now - self._checked >= CHECK_S:
+            span = now - self._checked
+            if self._allowed:
+                self.polled_s += span
+            else:
+                self.held_s += span
+            total = _some_total_us(self.path)
+            if total is not None and self._total is not None and (total - self._total) * 1e-6 > LIMIT * span:
+                self._off_until = now + HOLD_S
+            self._total, self._checked = total, now
+            self._allowed = 0.0 if now < self._off_until else self.budget_s
+        return self._allowed
+
+    def figures(self) -> dict:
+        return {"poll_us": self.budget_s * 1e6, "polled_s": round(self.polled_s, 3),
+                "poll_held_s": round(self.held_s, 3)}
