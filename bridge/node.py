@@ -30,7 +30,6 @@ HEARTBEAT_S = 0.1  # and every 100 ms while waiting for the peer
 END_REPEATS = 3  # the end of the run is said this often: a frame can be lost
 
 
-
 def peak_rss_kb() -> int:
     """This process's peak resident memory in kB: Linux's VmHWM, the high-water mark of its own memory since it
     started. (getrusage's ru_maxrss starts from the RSS of the process that spawned this one, as Linux carries
