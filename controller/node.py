@@ -161,7 +161,7 @@ class ControllerNode(NodeShell):
             return
         if self.fault == NodeFault.SENSOR_STUCK:
             self.fault = NodeFault.NONE  # the reading moves again: commands resume
-        if not np.all(np.isfinite(command)):
+        if not np.isfinite(command).all():
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
             self.answer = None
             self.say_no_command(n)

@@ -81,7 +81,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                     cmd, new_memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory.read())
                     memory.write(new_memory)
                     fresh = actuation.to_actuators(q_meas, cmd.tau)
-                    if not np.all(np.isfinite(fresh)):  # dropped, as the controller node drops it
+                    if not np.isfinite(fresh).all():  # dropped, as the controller node drops it
                         figures["nonfinite_commands"] += 1
                         fresh = None
                     elif codec is not None:

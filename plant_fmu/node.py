@@ -138,7 +138,7 @@ class PlantNode(NodeShell):
             self.link.monitor.reject("repeated")  # an older set completing late: never go back in time
             return
         tau = self.codec.command_values(list(frames.values()))
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             self.link.monitor.reject("invalid")
             return
         self.newest_cmd, self.newest_cmd_tick = tau, based_on
