@@ -5,7 +5,9 @@ process, which on a VM costs more than the answer: the co-simulation ran twice a
 idle machine. But a poller holds its core, so on a busy machine it takes the time of whatever else runs
 there. The governor reads Linux's CPU pressure (``/proc/pressure/cpu``, "some": the share of time at
 least one runnable task waited for a CPU) every ``CHECK_S`` and turns polling off for ``HOLD_S`` once it
-exceeds ``LIMIT``; where the kernel does not say (no PSI), it polls. Which way it went is counted
+exceeds ``LIMIT``. Where the kernel does not say (no PSI: Debian's kernels keep it off unless booted with
+``psi=1``), it never polls: a node must not take a busy machine's time on a guess (seen in the VM of the
+SocketCAN tests: two pollers starved the third process of a test). Which way it went is counted
 (``polled_s``, ``held_s``), never the results: a poll changes when a frame is read, not which.
 """
 
@@ -33,6 +35,8 @@ class PollGovernor:
         self.budget_s = budget_s
         self.path = path
         self._total = _some_total_us(path) if budget_s > 0 else None
+        if self._total is None:
+            budget_s = self.budget_s = 0.0  # no pressure information (or no budget): never poll
         self._checked = time.perf_counter()
         self._off_until = 0.0
         self.polled_s = 0.0  # wall time spent with polling allowed / held off, for the node's figures
@@ -51,8 +55,9 @@ class PollGovernor:
             else:
                 self.held_s += span
             total = _some_total_us(self.path)
-            if total is not None and self._total is not None and (total - self._total) * 1e-6 > LIMIT * span:
+            if total is None or (total - self._total) * 1e-6 > LIMIT * span:
                 self._off_until = now + HOLD_S
+                total = self._total if total is None else total
             self._total, self._checked = total, now
             self._allowed = 0.0 if now < self._off_until else self.budget_s
         return self._allowed

@@ -149,8 +149,8 @@ class Bus:
     poll_us: float = _key(1000.0, "float", low=0.0, unit="µs",
                           doc="how long a node polls the bus (yielding the CPU between polls) before it sleeps "
                               "waiting for a frame: an answer within it costs no wake-up; never while other tasks "
-                              "wait for a CPU (Linux CPU pressure). 0: always sleep; the virtual bus never polls, "
-                              "its nodes are threads of one process")
+                              "wait for a CPU (Linux CPU pressure; nor where the kernel does not report it). 0: "
+                              "always sleep; the virtual bus never polls, its nodes are threads of one process")
     rx_loss: float = _key(0.0, "float", low=0.0, high=0.9,
                           doc="testing: share of received datagrams each node's transport discards below the codec "
                               "(a lossy transport; lockstep recovers them)")

@@ -35,8 +35,14 @@ def test_polls_while_nobody_waits_and_holds_off_while_others_wait(tmp_path, monk
     assert fig["poll_us"] == 1000 and fig["polled_s"] > 0 and fig["poll_held_s"] > 0
 
 
-def test_without_pressure_information_it_polls_and_with_no_budget_never(tmp_path, monkeypatch):
+def test_without_pressure_information_or_budget_it_never_polls(tmp_path, monkeypatch):
     monkeypatch.setattr(poll, "CHECK_S", 0.0)
     g = PollGovernor(5e-4, str(tmp_path / "missing"))
-    assert g.poll_s() == 5e-4 and g.poll_s() == 5e-4
-    assert PollGovernor(0.0, str(tmp_path / "missing")).poll_s() == 0.0
+    assert g.poll_s() == 0.0 and g.poll_s() == 0.0 and g.figures()["poll_us"] == 0
+    f = tmp_path / "cpu"
+    _pressure(f, 10)
+    assert PollGovernor(0.0, str(f)).poll_s() == 0.0
+    g = PollGovernor(5e-4, str(f))
+    assert g.poll_s() == 5e-4
+    f.unlink()  # the information goes away: it stops polling
+    assert g.poll_s() == 0.0
