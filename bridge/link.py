@@ -131,8 +131,9 @@ class Link:
             if msg is None:
                 return None
             ident = msg.arbitration_id
-            if ident not in self.accept_ids or msg.is_error_frame or msg.is_remote_frame:
-                if self.watch_twins and ident in self.codec.kinds_of_ids() and \
+            # the DBC's IDs are standard ones: an extended frame with the same number is someone else's
+            if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                if self.watch_twins and not msg.is_extended_id and ident in self.codec.kinds_of_ids() and \
                         (ident, bytes(msg.data)) not in self._sent_recently:
                     self.twin_seen = True
                 continue

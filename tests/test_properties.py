@@ -135,6 +135,16 @@ def test_any_bytes_into_a_node_are_rejected_and_counted_never_raised(key, data, 
         assert counted + len(fresh) == ours
 
 
+def test_an_extended_frame_with_one_of_our_numbers_is_not_ours():
+    codec = CODECS[(2, 2, False, False)]
+    genuine = codec.commands(3, np.array([1.0, -1.0]))
+    extended = [can.Message(arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=True) for m in genuine]
+    link = Link(ListBus(extended), codec, codec.ctrl_ids)
+    assert link.receive(0.0) is None and link.figures()["frames_rx"] == 0
+    link = Link(ListBus(genuine), codec, codec.ctrl_ids)  # the same frames, standard: taken
+    assert link.receive(0.0) is not None and link.figures()["frames_rx"] >= 1
+
+
 # -- bits on the wire ------------------------------------------------------------------------------------
 
 # bytes that make long runs of equal bits (and so stuff bits, across byte boundaries too) as well as any byte
