@@ -5,9 +5,9 @@ process, which on a VM costs more than the answer: the co-simulation ran twice a
 idle machine. But a poller holds its core, so on a busy machine it takes the time of whatever else runs
 there. The governor reads Linux's CPU pressure (``/proc/pressure/cpu``, "some": the share of time at
 least one runnable task waited for a CPU) every ``CHECK_S`` and turns polling off for ``HOLD_S`` once it
-exceeds ``LIMIT``. Where the kernel does not say (no PSI: Debian's kernels keep it off unless booted with
-``psi=1``), it never polls: a node must not take a busy machine's time on a guess (seen in the VM of the
-SocketCAN tests: two pollers starved the third process of a test). Which way it went is counted
+exceeds ``LIMIT``. Where the kernel does not say (built without PSI, or booted with ``psi=0``), it never
+polls: a node must not take a busy machine's time on a guess (seen in the VM of the SocketCAN tests
+before there was a governor: two pollers starved the third process of a test). Which way it went is counted
 (``polled_s``, ``held_s``), never the results: a poll changes when a frame is read, not which.
 """
 
