@@ -4,11 +4,10 @@ The engine resolves the bus (``auto``: vcan0 if up, else a fresh interface-local
 writes the DBC and the resolved scenario the nodes run from (``nodes/scenario.json``), and starts the
 two nodes as child processes (``mtjsim plant|controller nodes/scenario.json``, forked from this process
 when it has one thread, see :mod:`cosim.fork`; with ``virtual``, python-can's in-process bus, as two
-threads of this process). The nodes' progress boards
-(:mod:`bridge.progress`, files beside their logs) show progress; the engine is not on the bus itself. It
-supervises: a node that dies ends the run (in lockstep at once; in realtime the plant is given its
-watchdog's time to apply the safe state), a plant whose loop stops running is a hang, Ctrl-C or
-SIGTERM stops both, and no child outlives the engine (PR_SET_PDEATHSIG).
+threads of this process). The nodes' progress boards (:mod:`bridge.progress`, files beside their logs)
+show progress; the engine is not on the bus itself. It supervises: a node that dies ends the run (in
+lockstep at once; in realtime the plant is given its watchdog's time to apply the safe state), a plant
+whose loop stops running is a hang, Ctrl-C or SIGTERM stops both, and no child outlives the engine (PR_SET_PDEATHSIG).
 
 The bus log is merged from what each node itself recorded sending and receiving
 (:mod:`bridge.framelog`): complete by construction, and checked (``log_complete``). The nodes' tick
@@ -49,7 +48,7 @@ POLL_S = 0.02
 NODE_NAMES = {"plant": "plant", "ctrl": "controller"}
 
 
-def _child_setup() -> None:  # runs in the child between fork and exec
+def _child_setup() -> None:  # runs in the child after the fork (before the exec, when it is spawned)
     os.setpgrp()  # Ctrl-C in the terminal reaches the runner only; it stops the nodes itself
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
