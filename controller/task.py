@@ -132,19 +132,16 @@ class TaskBlock(ABC):
         return ConfigError(TASK_KEY, f"{reason} (usage: {cls.usage})")
 
 
-def _site_id(m: mujoco.MjModel, name: str) -> int:
-    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
-    if i < 0:
-        sites = [m.site(k).name for k in range(m.nsite)]
-        raise ConfigError(TASK_KEY, f"no site {name!r} in the model (sites: {sites})")
-    return i
+_OBJECTS = {"site": (mujoco.mjtObj.mjOBJ_SITE, "sites", "nsite"), "body": (mujoco.mjtObj.mjOBJ_BODY, "bodies", "nbody")}
 
 
-def _body_id(m: mujoco.MjModel, name: str) -> int:
-    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+def _object_id(m: mujoco.MjModel, kind: str, name: str) -> int:
+    """The id of the model's `kind` ("site" or "body") named `name`; ConfigError naming the ones there are."""
+    obj, plural, count = _OBJECTS[kind]
+    i = mujoco.mj_name2id(m, obj, name)
     if i < 0:
-        bodies = [m.body(k).name for k in range(m.nbody)]
-        raise ConfigError(TASK_KEY, f"no body {name!r} in the model (bodies: {bodies})")
+        there = [getattr(m, kind)(k).name for k in range(getattr(m, count))]
+        raise ConfigError(TASK_KEY, f"no {kind} {name!r} in the model ({plural}: {there})")
     return i
 
 
@@ -170,7 +167,7 @@ class PositionBlock(TaskBlock):
         return len(axes)
 
     def bind(self, model):
-        self.site = _site_id(model, self.args[0])
+        self.site = _object_id(model, "site", self.args[0])
         self._jacp = np.zeros((3, model.nv))
         self._jdot = np.zeros((3, model.nv))
 
@@ -195,7 +192,7 @@ class AttitudeBlock(TaskBlock):
         return 3
 
     def bind(self, model):
-        self.site = _site_id(model, self.args[0])
+        self.site = _object_id(model, "site", self.args[0])
         self._jacr = np.zeros((3, model.nv))
         self._jdot = np.zeros((3, model.nv))
 
@@ -224,8 +221,8 @@ class AngleBlock(TaskBlock):
         return 1
 
     def bind(self, model):
-        self.site = _site_id(model, self.args[0])
-        self.body = _body_id(model, self.args[1])
+        self.site = _object_id(model, "site", self.args[0])
+        self.body = _object_id(model, "body", self.args[1])
         self.axis = np.eye(3)[AXES.index(self.args[2])]
         nv = model.nv
         self._jrs, self._jrb = np.zeros((3, nv)), np.zeros((3, nv))
