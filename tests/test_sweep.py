@@ -275,10 +275,16 @@ set = ["engine=can", "bus.interface=udp_multicast", "timing.duration=20", "noise
 def test_points_that_would_share_a_fixed_group_and_port_run_one_at_a_time(tmp_path):
     """A fixed udp_multicast group and port is one bus for both points: the cluster-wide lock of that bus
     serialises them, and each run sees only its own frames."""
-    f = write(tmp_path / "fixed.toml", """
+    _two_points_on_one_bus(tmp_path, '"bus.interface=udp_multicast", "bus.channel=ff11::4d54:4a53:0:77", '
+                                     '"bus.port=45177"', "udp_multicast:ff11::4d54:4a53:0:77:45177", "45177")
+
+
+def _two_points_on_one_bus(tmp_path, bus_sets: str, lock: str, interface_has: str) -> None:
+    """A sweep of two points on one fixed bus: they hold the same lock, run one after the other, and each
+    sees only its own frames."""
+    f = write(tmp_path / "one_bus.toml", f"""
 scenario = "example1"
-set = ["engine=can", "bus.interface=udp_multicast", "bus.channel=ff11::4d54:4a53:0:77", "bus.port=45177",
-       "timing.duration=4"]
+set = ["engine=can", {bus_sets}, "timing.duration=4"]
 [grid]
 "controller.kp" = [25, 35]
 """)
@@ -286,11 +292,11 @@ set = ["engine=can", "bus.interface=udp_multicast", "bus.channel=ff11::4d54:4a53
     r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
     assert r.returncode == 0, r.stderr
     a, b = point_record(out, 0), point_record(out, 1)
-    assert a["bus_lock"] == b["bus_lock"] == "udp_multicast:ff11::4d54:4a53:0:77:45177"
+    assert a["bus_lock"] == b["bus_lock"] == lock
     assert a["run_ended"] <= b["run_started"] or b["run_ended"] <= a["run_started"]  # one after the other
     for i in (0, 1):
         s = _summary(out / f"points/{i:04d}/summary.json")
-        assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and "45177" in s["interface"]
+        assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and interface_has in s["interface"]
 
 
 def test_failing_point_is_recorded_the_rest_complete_and_a_resume_skips_finished(tmp_path):
@@ -484,18 +490,4 @@ def test_points_on_vcan0_run_one_at_a_time(tmp_path):
         if os.environ.get("MTJSIM_REQUIRE_VCAN"):
             pytest.fail(reason)
         pytest.skip(reason)
-    f = write(tmp_path / "vcan.toml", """
-scenario = "example1"
-set = ["engine=can", "bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=4"]
-[grid]
-"controller.kp" = [25, 35]
-""")
-    out = tmp_path / "sweep"
-    r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
-    assert r.returncode == 0, r.stderr
-    a, b = point_record(out, 0), point_record(out, 1)
-    assert a["bus_lock"] == b["bus_lock"] == "socketcan:vcan0"
-    assert a["run_ended"] <= b["run_started"] or b["run_ended"] <= a["run_started"]  # one after the other
-    for i in (0, 1):
-        s = _summary(out / f"points/{i:04d}/summary.json")
-        assert s["frames_foreign"] == 0 and s["e2e_rejected"] == 0 and "vcan0" in s["interface"]
+    _two_points_on_one_bus(tmp_path, '"bus.interface=socketcan", "bus.channel=vcan0"', "socketcan:vcan0", "vcan0")
