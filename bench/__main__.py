@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.execute import run
-from cosim.plan import load_scenario, make_plan
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import load_scenario, make_plan
 
 SCENARIO = "example1"  # the 2-link arm: the around-the-loop, realtime and bus-load sections run it
 NODES = ("plant", "controller")

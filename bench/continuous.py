@@ -13,8 +13,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from studies import readings as rd
-from studies.paper_cases import CASES
+from mtjsim.studies import readings as rd
+from mtjsim.studies.paper_cases import CASES
 
 
 def main() -> None:

@@ -26,11 +26,11 @@ import numpy as np
 
 from bridge.dbc import NodeFault, NodeState
 from bridge.recorder import frame_bits
-from cosim.execute import run
-from cosim.plan import initial_q, load_scenario, make_plan, make_reference, plant_spec
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import initial_q, load_scenario, make_plan, make_reference, plant_spec
+from mtjsim.studies.paper_example2 import CASES
 from plant_fmu.build import fmu_path
 from plant_fmu.stepper import FmuStepper
-from studies.paper_example2 import CASES
 
 SCENARIO = "example2"
 

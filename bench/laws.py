@@ -21,8 +21,8 @@ from controller.law import LawConfig
 from controller.laws import LAWS, make_law
 from controller.robot_model import RobotModel
 from controller.trajectory import PaperEq31
-from cosim.execute import run
-from cosim.plan import load_scenario, make_plan
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import load_scenario, make_plan
 from plant_fmu.build import model_xml
 
 

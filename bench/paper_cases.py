@@ -12,9 +12,9 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from cosim.execute import run
-from cosim.plan import load_scenario, make_plan
-from studies.paper_cases import CASES
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import load_scenario, make_plan
+from mtjsim.studies.paper_cases import CASES
 
 
 def main() -> None:

@@ -5,7 +5,7 @@
 One short run (M ticks) gives the nodes' logs; they are repeated, times shifted, into the logs of an N-tick
 run (each copy's frame records after the last, its ticks numbered on), and the runner's steps are timed on
 them, best of R: reading both nodes' frame records, merging them into the bus log, writing bus.blf, the
-bits on the wire of every sent frame (the bus load), and the whole of ``cosim.engine_can.collect`` (those
+bits on the wire of every sent frame (the bus load), and the whole of ``mtjsim.engine.engine_can.collect`` (those
 and the tick logs' join); then the task columns of ticks.csv, ticks.csv itself and the summary. Each step
 in s for the N ticks, µs per record, frame or tick, and s per 300 s run (scaled from N).
 
@@ -28,10 +28,10 @@ from bridge import bus as busmod
 from bridge.framelog import FrameRecords, merge, read_records, write_log
 from bridge.nodelog import ColumnLog, read_columns
 from bridge.recorder import frame_bits, wire_bits
-from cosim.engine_can import collect
-from cosim.execute import run
-from cosim.plan import load_scenario, make_plan
-from cosim.results import column_units, fill_task_columns, summarize
+from mtjsim.engine.engine_can import collect
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import load_scenario, make_plan
+from mtjsim.engine.results import column_units, fill_task_columns, summarize
 
 SCENARIO = "example1"
 NODES = ("plant", "controller")

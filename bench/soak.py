@@ -25,9 +25,9 @@ import threading
 import time
 from pathlib import Path
 
-import scenarios
-from cosim.execute import run
-from cosim.plan import load_scenario, make_plan
+from mtjsim import scenarios
+from mtjsim.engine.execute import run
+from mtjsim.engine.plan import load_scenario, make_plan
 
 
 def rss_kib(pid: int) -> int | None:

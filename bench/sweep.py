@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from studies.sweep_run import cpu_count, run_sweep
-from studies.sweep_spec import load_sweep
+from mtjsim.studies.sweep_run import cpu_count, run_sweep
+from mtjsim.studies.sweep_spec import load_sweep
 
 
 def sweep_file(folder: Path, engine: str, points: int, duration: float) -> Path:

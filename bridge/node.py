@@ -34,7 +34,8 @@ def peak_rss_kb() -> int:
     """This process's peak resident memory in kB: Linux's VmHWM, the high-water mark of its own memory since it
     started. (getrusage's ru_maxrss starts from the RSS of the process that spawned this one, as Linux carries
     it over the exec: a node spawned by a large runner or bench would report the spawner's. A node forked from
-    the runner, cosim.fork, counts the runner's pages it shares, resident in both: its own imports it has not.)"""
+    the runner (mtjsim.engine.fork) counts the runner's pages it shares, resident in both: its own imports it
+    has not.)"""
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
             if line.startswith("VmHWM:"):

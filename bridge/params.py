@@ -2,7 +2,7 @@
 
 A component that is configured from a scenario (a control law, a trajectory, a frame protection)
 declares its keys as a frozen dataclass whose fields are made with :func:`param`. The scenario schema
-(``cosim.scenario``) is derived from these declarations, so a new component brings its keys with it:
+(``mtjsim.engine.scenario``) is derived from these declarations, so a new component brings its keys with it:
 the scenario loader validates them, ``mtjsim run --help`` and the keys table list them.
 
 The metadata is plain data (kind, choices, bounds, size rule, unit, doc), readable without importing

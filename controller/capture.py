@@ -3,7 +3,7 @@ reorients while an object drifts towards it; the arms hold their configuration u
 in their workspace, then reach for it and track it. All paths are quintic (zero velocity and
 acceleration at their ends), so the reference is twice continuously differentiable.
 
-The task vector is the 14-task of Example 2, in this order (``scenarios/example2.toml``'s
+The task vector is the 14-task of Example 2, in this order (``mtjsim/scenarios/example2.toml``'s
 ``controller.task``): base position (3, world, m), base attitude (3, rotation vector, world, rad),
 end effector 1's position (3), end effector 2's position (3), one orientation angle per arm (2, rad).
 Everything is planned from the task vector at the plant's initial state, x0 (``start``):

@@ -1,7 +1,7 @@
 """mtjsim: co-simulation and hardware-in-the-loop toolkit for Jacobian-transpose style robot control.
 
-The ``mtjsim`` command (:mod:`mtjsim.cli`) is a thin layer over the engine (:mod:`cosim`) and the
-studies built on it (:mod:`studies`); see docs/architecture.md.
+The ``mtjsim`` command (:mod:`mtjsim.cli`) is a thin layer over the engine (:mod:`mtjsim.engine`) and the
+studies built on it (:mod:`mtjsim.studies`); see docs/architecture.md.
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -19,9 +19,9 @@ from pathlib import Path
 # both nodes). A user's own setting wins.
 os.environ.setdefault("MUJOCO_GL", "disable")
 
-from cosim.errors import BadInput, RunFailed
-from cosim.scenario import ScenarioError
 from mtjsim import __version__
+from mtjsim.engine.errors import BadInput, RunFailed
+from mtjsim.engine.scenario import ScenarioError
 from plant_fmu.build import BuildError, UnknownModelError, available_models, build_fmu
 
 SET_HELP = ("override a scenario key (dotted name; the value is a TOML literal, a bare word is a string), e.g. "
@@ -37,14 +37,14 @@ def _default_out(scenario: str, suffix: str = "") -> Path:
 
 
 def cmd_fmu_build(args: argparse.Namespace) -> None:
-    from cosim.outdir import make_folder
+    from mtjsim.engine.outdir import make_folder
 
     print(build_fmu(args.name, make_folder(Path(args.out))))
 
 
 def _load(args: argparse.Namespace):
     """The scenario of the command line; its warnings said on stderr."""
-    from cosim.plan import load_scenario
+    from mtjsim.engine.plan import load_scenario
 
     scenario = load_scenario(args.scenario, args.set)
     for w in scenario.warnings:
@@ -53,13 +53,13 @@ def _load(args: argparse.Namespace):
 
 
 def _plan(args: argparse.Namespace):
-    from cosim.plan import make_plan
+    from mtjsim.engine.plan import make_plan
 
     return make_plan(_load(args))
 
 
 def cmd_run(args: argparse.Namespace) -> None:
-    from cosim.execute import run
+    from mtjsim.engine.execute import run
 
     plan = _plan(args)
     out = Path(args.out) if args.out else _default_out(args.scenario)
@@ -81,10 +81,10 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> None:
-    import scenarios
+    from mtjsim import scenarios
 
     if args.keys:
-        from cosim.scenario import keys_markdown
+        from mtjsim.engine.scenario import keys_markdown
 
         sys.stdout.write(keys_markdown())
         return
@@ -95,7 +95,7 @@ def cmd_scenarios(args: argparse.Namespace) -> None:
 def _node(args: argparse.Namespace, role: str) -> None:
     from bridge import bus as busmod
     from bridge.link import NodeStop
-    from cosim.nodes import run_node
+    from mtjsim.engine.nodes import run_node
 
     def stop(signum, frame):
         raise NodeStop()
@@ -129,8 +129,8 @@ def cmd_controller(args: argparse.Namespace) -> None:
 
 
 def cmd_dbc(args: argparse.Namespace) -> None:
-    import scenarios
-    from cosim.plan import codec, load_scenario, plant_spec
+    from mtjsim import scenarios
+    from mtjsim.engine.plan import codec, load_scenario, plant_spec
 
     if args.name.endswith((".toml", ".json")) or args.name in scenarios.shipped():
         scenario = load_scenario(args.name, args.set)
@@ -142,7 +142,7 @@ def cmd_dbc(args: argparse.Namespace) -> None:
         scenario = load_scenario(scenarios.path("example1"), [f"plant.fmu={args.name}", *_neutral_sets(), *args.set])
     text = codec(scenario, plant_spec(scenario, build=False)).text
     if args.out:
-        from cosim.outdir import make_folder
+        from mtjsim.engine.outdir import make_folder
 
         out = Path(args.out)
         if out.is_dir():
@@ -161,8 +161,8 @@ def _neutral_sets() -> list[str]:
 
 
 def cmd_analyze(args: argparse.Namespace) -> None:
-    from cosim.outdir import staged
-    from studies.analyze import analyse
+    from mtjsim.engine.outdir import staged
+    from mtjsim.studies.analyze import analyse
 
     scenario = _load(args)
     out = Path(args.out) if args.out else _default_out(args.scenario, "-analysis")
@@ -179,9 +179,9 @@ def cmd_analyze(args: argparse.Namespace) -> None:
 def cmd_paper(args: argparse.Namespace) -> None:
     if args.example == "example2":
         return cmd_paper_example2(args)
-    from cosim.outdir import staged
-    from studies.paper_example1 import Options, claims_table, reproduce
-    from studies.readings import QUICK_FINEST, STEPS, workers_default
+    from mtjsim.engine.outdir import staged
+    from mtjsim.studies.paper_example1 import Options, claims_table, reproduce
+    from mtjsim.studies.readings import QUICK_FINEST, STEPS, workers_default
 
     if args.duration is None:
         args.duration = 20.0
@@ -210,8 +210,8 @@ def cmd_paper(args: argparse.Namespace) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> None:
-    from studies.sweep_run import run_sweep
-    from studies.sweep_spec import load_sweep
+    from mtjsim.studies.sweep_run import run_sweep
+    from mtjsim.studies.sweep_spec import load_sweep
 
     sweep = load_sweep(args.sweep, args.set)
     out = Path(args.out) if args.out else _default_out(args.sweep)
@@ -230,8 +230,8 @@ def cmd_sweep(args: argparse.Namespace) -> None:
 
 
 def cmd_paper_example2(args: argparse.Namespace) -> None:
-    from cosim.outdir import staged
-    from studies.paper_example2 import Options, claims_table, reproduce
+    from mtjsim.engine.outdir import staged
+    from mtjsim.studies.paper_example2 import Options, claims_table, reproduce
 
     out = Path(args.out)
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick)
@@ -256,13 +256,13 @@ def cmd_paper_example2(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from studies.demo import run_demo
+    from mtjsim.studies.demo import run_demo
 
     run_demo(Path(args.out), duration=args.duration)
 
 
 def cmd_faults(args: argparse.Namespace) -> None:
-    from studies.faults import study
+    from mtjsim.studies.faults import study
 
     out = Path(args.out) if args.out else _default_out(args.scenario, "-faults")
     laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
@@ -292,7 +292,7 @@ def cmd_key(args: argparse.Namespace) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from cosim.scenario import keys_text
+    from mtjsim.engine.scenario import keys_text
 
     ap = argparse.ArgumentParser(
         prog="mtjsim",
@@ -362,7 +362,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="a sweep or Monte Carlo of scenario runs on dask (a local cluster, or "
                                          "an existing one by --scheduler)")
     sweep.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML), or the name of a shipped one "
-                                                      "(scenarios/sweeps/: mtj_stability, mc_laws)")
+                                                      "(mtjsim/scenarios/sweeps/: mtj_stability, mc_laws)")
     sweep.add_argument("--out", metavar="DIR", help="output directory (default: out/<sweep name>); a re-run into "
                                                     "the same directory skips the finished points")
     sweep.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster, e.g. tcp://host:8786 (its "

@@ -18,10 +18,10 @@ TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
     sys.path.insert(0, str(TESTS))
 if os.environ.get("MTJSIM_TEST_INSTALLED") == "1":
-    import cosim
+    import mtjsim
 
-    assert not Path(cosim.__file__).resolve().is_relative_to(ROOT), (
-        f"the installed package was to be tested, but cosim comes from the checkout: {cosim.__file__}")
+    assert not Path(mtjsim.engine.__file__).resolve().is_relative_to(ROOT), (
+        f"the installed package was to be tested, but mtjsim comes from the checkout: {mtjsim.__file__}")
 
 
 @pytest.fixture(scope="session")

@@ -7,12 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-import scenarios
-from cosim.errors import RunFailed
-from cosim.execute import run as execute
-from cosim.plan import load_scenario, make_plan
-from cosim.results import read_ticks
-from cosim.scenario import Scenario
+from mtjsim import scenarios
+from mtjsim.engine.errors import RunFailed
+from mtjsim.engine.execute import run as execute
+from mtjsim.engine.plan import load_scenario, make_plan
+from mtjsim.engine.results import read_ticks
+from mtjsim.engine.scenario import Scenario
 
 EXAMPLE1 = scenarios.path("example1")
 MTJSIM = [sys.executable, "-m", "mtjsim"]
@@ -58,7 +58,7 @@ def resent(frames: list[tuple[int, bytes]]) -> list[bool]:
 
 def assert_tables_consistent(md: str) -> None:
     """Every row of every Markdown table has its header's number of cells (a | inside a cell escaped)."""
-    from cosim.report import split_row
+    from mtjsim.engine.report import split_row
 
     header = None
     for line in md.splitlines():

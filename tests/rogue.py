@@ -24,8 +24,8 @@ import numpy as np
 
 from bridge import secoc
 from bridge.dbc import ID_SYNC
-from cosim import plan as assembly
-from cosim.plan import load_scenario
+from mtjsim.engine import plan as assembly
+from mtjsim.engine.plan import load_scenario
 
 FORGED_PER_TICK = 20
 REPLAYS_PER_TICK = 20

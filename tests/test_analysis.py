@@ -12,8 +12,8 @@ from inproc_helpers import EXAMPLE1
 from controller import analysis as an
 from controller.law import LinearForm
 from controller.laws import LAWS
-from cosim.plan import load_scenario, plant_spec
-from studies.analyze import analyse, linearise, operating_point
+from mtjsim.engine.plan import load_scenario, plant_spec
+from mtjsim.studies.analyze import analyse, linearise, operating_point
 
 DT = 0.01
 

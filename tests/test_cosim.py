@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
 
-from cosim.errors import RunFailed
-from cosim.plan import load_scenario
+from mtjsim.engine.errors import RunFailed
+from mtjsim.engine.plan import load_scenario
 
 SHORT = ("timing.duration=2",)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
 
-from cosim.plan import load_scenario
+from mtjsim.engine.plan import load_scenario
 
 SHORT = ("timing.duration=3",)
 WATCHDOG = 5  # timing.watchdog_ticks' default

@@ -14,7 +14,7 @@ import pytest
 from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
 
 from bridge.bus import interface_up
-from cosim.scenario import keys_markdown, schema
+from mtjsim.engine.scenario import keys_markdown, schema
 
 FAST = ["--set", "engine=inproc", "--set", "timing.duration=0.5"]
 
@@ -104,7 +104,7 @@ def test_version_help_and_the_keys():
     assert "Fig. 4" in mtjsim("--help").stdout  # demo says what it is
     readme = (Path(__file__).resolve().parents[1] / "scenarios" / "README.md").read_text()
     generated = readme.split("<!-- keys:begin -->\n", 1)[1].split("<!-- keys:end -->", 1)[0]
-    assert generated == keys_markdown(), "scenarios/README.md's keys: regenerate with mtjsim scenarios --keys"
+    assert generated == keys_markdown(), "mtjsim/scenarios/README.md's keys: regenerate with mtjsim scenarios --keys"
 
 
 def test_a_tick_that_does_not_divide_the_duration_is_warned_about(tmp_path):

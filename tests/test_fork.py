@@ -11,9 +11,9 @@ import threading
 import pytest
 from inproc_helpers import EXAMPLE1
 
-import cosim.engine_can as engine_can
-from cosim.fork import can_fork, fork_cli
-from cosim.plan import load_scenario, make_plan
+import mtjsim.engine.engine_can as engine_can
+from mtjsim.engine.fork import can_fork, fork_cli
+from mtjsim.engine.plan import load_scenario, make_plan
 
 SETS = ["bus.interface=udp_multicast", "timing.duration=1", "noise.q_std=1e-5", "noise.seed=3"]
 

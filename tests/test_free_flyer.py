@@ -16,13 +16,13 @@ from fmpy.validation import validate_fmu
 from free_flyer_reference import Tree
 from inproc_helpers import mtjsim, run
 
-import scenarios
 from bridge.actuation import Actuation, quat_to_mat
 from bridge.impairments import SensorNoise
 from controller.capture import ANGLES, BASE_ATT, BASE_POS, EE1, EE2
 from controller.robot_model import RobotModel
 from controller.task import rotvec_from_quat
-from cosim.plan import initial_q, load_scenario, make_plan, make_reference, plant_spec
+from mtjsim import scenarios
+from mtjsim.engine.plan import initial_q, load_scenario, make_plan, make_reference, plant_spec
 from plant_fmu.build import build_fmu, model_xml
 from plant_fmu.stepper import FmuStepper
 

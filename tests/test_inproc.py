@@ -11,8 +11,8 @@ from inproc_helpers import EXAMPLE1, run, run_case
 
 from controller.robot_model import RobotModel
 from controller.trajectory import PaperEq31
-from cosim.errors import RunFailed
-from cosim.plan import load_scenario
+from mtjsim.engine.errors import RunFailed
+from mtjsim.engine.plan import load_scenario
 from plant_fmu.build import model_xml
 
 SUMMARY_KEYS = {"law", "ticks", "sim_s", "wall_s", "rms_error_m", "max_error_m", "final_error_m",

@@ -8,7 +8,7 @@ import json
 import pytest
 from inproc_helpers import assert_tables_consistent
 
-from studies.paper_example1 import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
+from mtjsim.studies.paper_example1 import PAPER_ENERGY_J, Options, claims, high_frequency_rms, reproduce
 
 LAWS = {"fig2": ("tj", "mtj"), "fig3": ("tj", "mtj"), "fig4": ("tj", "mtj", "mb1", "mb2")}
 
@@ -88,14 +88,14 @@ def test_a_case_that_did_not_complete_is_said_and_used_nowhere():
         assert c["measured"] is None and c["holds"] is None
         assert "did not complete (controller node killed by SIGKILL, at t = 2.47 s)" in c["incomplete"]
     assert by_id["fig3"]["holds"] and by_id["fig4_mb2"]["measured"] is not None  # the others stand
-    from studies.paper_example1 import claims_table
+    from mtjsim.studies.paper_example1 import claims_table
 
     row = next(line for line in claims_table(list(by_id.values())) if "five times" in line)
     assert "did not complete" in row and "not measured" in row
 
 
 def test_reproduction_with_a_case_forced_to_fail(tmp_path, monkeypatch):
-    import studies.paper_example1 as paper
+    import mtjsim.studies.paper_example1 as paper
 
     cases = {fig: dict(laws) for fig, laws in paper.CASES.items()}
     cases["fig4"]["tj"] = (*cases["fig4"]["tj"], "controller.kp=[1e12, 1e12]", "bus.ideal=true")  # diverges

@@ -7,7 +7,7 @@ import json
 
 from inproc_helpers import assert_tables_consistent, mtjsim
 
-from studies.paper_example2 import claims
+from mtjsim.studies.paper_example2 import claims
 
 
 def figures(rms: float, accel: float = 2.0, later: float = 1.0, before: float = 1.0, after: float = 5.0,

@@ -8,8 +8,8 @@ from inproc_helpers import EXAMPLE1
 
 from bridge.dbc import NodeFault, NodeState
 from bridge.progress import BoardReader, ProgressBoard
-from cosim.engine_can import Boards, run_can
-from cosim.plan import load_scenario, make_plan
+from mtjsim.engine.engine_can import Boards, run_can
+from mtjsim.engine.plan import load_scenario, make_plan
 
 
 def test_a_board_says_tick_state_fault_and_how_long_ago(tmp_path):

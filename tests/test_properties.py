@@ -22,8 +22,8 @@ from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Q_SCALE, QD_SCALE, Layout, dbc_text
 from bridge.link import Link
 from bridge.recorder import frame_bits, wire_bits
-from cosim import scenario as scn
-from cosim.plan import load_scenario
+from mtjsim.engine import scenario as scn
+from mtjsim.engine.plan import load_scenario
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 

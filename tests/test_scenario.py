@@ -7,9 +7,9 @@ import math
 import pytest
 from inproc_helpers import EXAMPLE1
 
-from cosim.plan import load_scenario
-from cosim.scenario import parse_override
 from mtjsim.cli import main
+from mtjsim.engine.plan import load_scenario
+from mtjsim.engine.scenario import parse_override
 
 
 def test_example1_is_the_fig4_case():

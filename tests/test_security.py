@@ -21,8 +21,8 @@ from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_CTRL_STATUS, NodeFault, NodeState, dbc_text
 from bridge.dbc import Layout as DbcLayout
 from bridge.link import Link
-from cosim.errors import RunFailed
-from cosim.plan import load_scenario
+from mtjsim.engine.errors import RunFailed
+from mtjsim.engine.plan import load_scenario
 
 TESTS = Path(__file__).resolve().parent
 

@@ -26,7 +26,7 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
 
 
 def _staged(out, *parts) -> list:
-    """Where a run writes while it runs: its staging folder beside `out` (cosim.outdir)."""
+    """Where a run writes while it runs: its staging folder beside `out` (mtjsim.engine.outdir)."""
     return [p.joinpath(*parts) for p in out.parent.glob(f".mtjsim-staging-{out.name}-*")]
 
 

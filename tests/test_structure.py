@@ -14,9 +14,9 @@ from bridge.e2e import COUNTER_MODULUS, counter_for, counter_recent, tick_of
 from bridge.hold import CommandHold
 from controller.law import LAWS, register
 from controller.tj import TransposeJacobian
-from cosim.plan import load_scenario
-from cosim.results import read_ticks
-from cosim.scenario import ScenarioError, schema
+from mtjsim.engine.plan import load_scenario
+from mtjsim.engine.results import read_ticks
+from mtjsim.engine.scenario import ScenarioError, schema
 
 NAN_TICKS = range(50, 60)  # ten ticks without a valid command: longer than the watchdog's five
 

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
 
-import scenarios
-from cosim.plan import load_scenario, make_plan
-from cosim.scenario import parse_override
-from studies.sweep_point import point_metrics, shared_bus
-from studies.sweep_report import read_table, verdict
-from studies.sweep_spec import SweepError, load_sweep, toml_literal
+from mtjsim import scenarios
+from mtjsim.engine.plan import load_scenario, make_plan
+from mtjsim.engine.scenario import parse_override
+from mtjsim.studies.sweep_point import point_metrics, shared_bus
+from mtjsim.studies.sweep_report import read_table, verdict
+from mtjsim.studies.sweep_spec import SweepError, load_sweep, toml_literal
 
 BASE = "example1"
 INPROC_SUMMARY_WALL = {"wall_s", "real_time_factor", "setup_s"}

@@ -11,7 +11,7 @@ import sys
 import pytest
 from inproc_helpers import EXAMPLE1, run, run_case
 
-from cosim.plan import load_scenario
+from mtjsim.engine.plan import load_scenario
 
 SHORT = ("timing.duration=2",)
 NOISE = ("noise.q_std=1e-4", "noise.qd_std=1e-3", "noise.seed=7")

@@ -25,7 +25,7 @@ from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
 from bridge.e2e import protect
-from cosim.plan import load_scenario
+from mtjsim.engine.plan import load_scenario
 
 pytestmark = pytest.mark.vcan
 SHORT = ("timing.duration=2",)
@@ -134,7 +134,7 @@ def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, v
     if shutil.which("cansend") is None:
         pytest.fail("cansend (can-utils) is not installed")
     s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=4"])
-    from cosim import plan as assembly
+    from mtjsim.engine import plan as assembly
 
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
     genuine = codec.commands(3, np.array([1.0, 2.0]))[0]

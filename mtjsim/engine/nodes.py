@@ -1,0 +1,51 @@
+"""One node of the CAN engine, from a plan: open its end of the bus and run it.
+
+The CAN engine runs both nodes this way (as child processes given the resolved ``scenario.json``, or
+as threads over the ``virtual`` bus); ``mtjsim plant`` / ``mtjsim controller`` run one of them alone,
+for a split HIL set-up.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bridge import bus as busmod
+from bridge.link import Link, LossyBus
+from bridge.poll import PollGovernor
+from controller.node import run_controller_node
+from mtjsim.engine.errors import BadInput
+from mtjsim.engine.plan import RunPlan, check_bus_here
+from plant_fmu.node import run_plant_node
+
+ROLES = ("plant", "controller")
+
+
+def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) -> Link:
+    """This node's end of the (resolved) bus: it receives the other side's IDs. BusError if it cannot."""
+    codec = plan.codec()
+    if config is None:
+        config = busmod.resolve(plan.bus_config(), fresh=False)
+    receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
+    security = plan.security(codec, role)  # before the bus opens: a missing key is bad input (exit 2)
+    bus = busmod.open_bus(config, receive)
+    loss = plan.scenario.bus.rx_loss
+    if loss > 0:
+        bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
+    poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
+    return Link(bus, codec, receive, plan.frame_faults(role), security=security, poll=poll)
+
+
+def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,
+             ) -> tuple[str, dict]:
+    """Runs the `role` node of the plan to its end; returns (ending, figures). The bus is closed after."""
+    if role not in ROLES:
+        raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
+    check_bus_here(plan.scenario)
+    link = open_link(plan, role, config)
+    try:
+        if role == "plant":
+            return run_plant_node(plan.plant_node_config(out), link.codec, link)
+        law, trajectory = plan.controller()
+        return run_controller_node(plan.controller_node_config(out), link.codec, link, law, trajectory)
+    finally:
+        link.bus.shutdown()
