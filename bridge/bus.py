@@ -16,6 +16,7 @@ from pathlib import Path
 
 import can
 
+from bridge.errors import RunFailed
 from bridge.loopback import drop_own
 
 MULTICAST_PREFIX = "ff11::4d54:4a53"  # interface-local scope; "MTJS"
@@ -25,7 +26,7 @@ IFF_UP = 0x1
 ARPHRD_CAN = 280
 
 
-class BusError(RuntimeError):
+class BusError(RunFailed):
     """No bus could be opened; the message says what was tried and what to do."""
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
+from bridge.errors import RunFailed
 from bridge.framelog import FrameRecords
 from bridge.link import Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
@@ -45,7 +46,7 @@ def peak_rss_kb() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
-class StartupTimeout(TimeoutError):
+class StartupTimeout(RunFailed, TimeoutError):
     """The peer did not show up in time, or another node of this role is on the bus."""
 
 

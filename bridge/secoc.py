@@ -64,6 +64,8 @@ from pathlib import Path
 
 import can
 
+from bridge.errors import BadInput, RunFailed
+
 FV_BITS = 16
 MAC_BITS = 40
 TRAILER_BYTES = (FV_BITS + MAC_BITS) // 8  # CAN FD: FV + MAC at the end of each protected frame
@@ -85,11 +87,11 @@ AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STAT
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
 
 
-class KeyFileError(ValueError):
+class KeyFileError(BadInput, ValueError):
     """A key file that cannot be used; the message says why (never what the key is)."""
 
 
-class KeyMismatch(RuntimeError):
+class KeyMismatch(RunFailed):
     """The peer's frames fail authentication at start-up: the two nodes do not share a key."""
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from bridge.errors import BadInput
 
-class ConfigError(ValueError):
+
+class ConfigError(BadInput, ValueError):
     """A controller-side setting is wrong. `key` is its scenario name (``controller.site``, …)."""
 
     def __init__(self, key: str, reason: str):

@@ -20,9 +20,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 from mtjsim import __version__
-from mtjsim.engine.errors import BadInput, RunFailed
-from mtjsim.engine.scenario import ScenarioError
-from plant_fmu.build import BuildError, UnknownModelError, available_models, build_fmu
+from mtjsim.engine.errors import BadInput, MtjsimError, RunFailed, exit_status
+from plant_fmu.build import available_models, build_fmu
 
 SET_HELP = ("override a scenario key (dotted name; the value is a TOML literal, a bare word is a string), e.g. "
             "--set controller.law=tj --set 'controller.kp=[30,30]'; repeatable; mtjsim run --help lists the keys")
@@ -420,12 +419,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _sigterm)
     try:
         func(args)
-    except (BadInput, UnknownModelError, ScenarioError) as exc:
-        print(f"mtjsim: error: {exc}", file=sys.stderr)
-        return 2
-    except (RunFailed, BuildError) as exc:
-        print(f"mtjsim: failed: {exc}", file=sys.stderr)
-        return 1
+    except MtjsimError as exc:  # one root: its kind says the exit status (bridge.errors)
+        status = exit_status(exc)
+        print(f"mtjsim: {'error' if status == 2 else 'failed'}: {exc}", file=sys.stderr)
+        return status
     except KeyboardInterrupt as exc:
         detail = f": {exc}" if str(exc) else ""
         print(f"mtjsim: interrupted{detail}", file=sys.stderr)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import mujoco
 
+from bridge.errors import BadInput, RunFailed
 from plant_fmu import model_description, unpacked
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -37,12 +38,14 @@ C_SOURCES = ("mujoco_fmu.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2Type
 PLATFORM = "linux64"
 
 
-class BuildError(RuntimeError):
+class BuildError(RunFailed):
     """The FMU could not be built (no compiler, compile error, broken mujoco package)."""
 
 
-class UnknownModelError(BuildError):
+class UnknownModelError(BuildError, BadInput):
     """The name given is not one of the models in plant_fmu/models (bad input)."""
+
+    exit_status = 2
 
 
 def available_models() -> list[str]:

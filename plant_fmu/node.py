@@ -46,6 +46,7 @@ from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
 from bridge.e2e import counter_for, counter_recent, tick_of
+from bridge.errors import RunFailed
 from bridge.hold import CommandHold
 from bridge.impairments import Saturation, SensorNoise
 from bridge.link import Link
@@ -80,7 +81,7 @@ class PlantNodeConfig:
     actuation: Actuation = IDENTITY  # the command signals → the FMU's generalised forces (bridge.actuation)
 
 
-class LivenessError(RuntimeError):
+class LivenessError(RunFailed):
     """Lockstep cannot go on: the controller does not answer (or has ended)."""
 
 

@@ -21,13 +21,14 @@ import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
+from bridge.errors import RunFailed
 from plant_fmu import unpacked
 
 _STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 
 
-class PlantError(RuntimeError):
+class PlantError(RunFailed):
     """An FMI call failed: `function` and `status` say which and how, `messages` what the FMU logged."""
 
     def __init__(self, function: str, status: int | None, messages: Sequence[str] = (), detail: str = ""):

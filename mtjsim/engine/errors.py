@@ -1,9 +1,6 @@
-"""The two ways a command fails, as the CLI maps them to exit statuses."""
+"""The two ways a command fails (:mod:`bridge.errors`: one root, :class:`MtjsimError`), here for the engine
+and the studies."""
 
+from bridge.errors import BadInput, MtjsimError, RunFailed, exit_status
 
-class BadInput(Exception):
-    """Bad input from the user (exit status 2); the message names what is wrong."""
-
-
-class RunFailed(Exception):
-    """The run itself failed (exit status 1); the message says why and what was written."""
+__all__ = ["BadInput", "MtjsimError", "RunFailed", "exit_status"]

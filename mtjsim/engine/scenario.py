@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bridge.actuation import BASE_FRAMES
+from bridge.errors import BadInput
 from bridge.params import param, params_of
 from bridge.protection import DEFAULT as DEFAULT_PROTECTION
 from bridge.protection import PROTECTIONS
@@ -37,7 +38,7 @@ ENGINES = ("can", "inproc")
 CONTROL_READINGS = ("sampled", "continuous")  # timing.control: how often the law is evaluated
 
 
-class ScenarioError(ValueError):
+class ScenarioError(BadInput, ValueError):
     """A scenario value is wrong: the message names the source (file or --set), the key and why."""
 
     def __init__(self, source: str, key: str, reason: str):

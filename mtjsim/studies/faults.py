@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.execute import run
 from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.report import markdown_to_html, mm, save_figure
@@ -141,7 +142,7 @@ def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: 
         if base.interrupted:
             raise KeyboardInterrupt(f"interrupted during the fault-free {law} run")
         if not base.ok:
-            raise RuntimeError(f"the fault-free {law} run failed: {base.failure}")
+            raise RunFailed(f"the fault-free {law} run failed: {base.failure}")
         ref = base.summary["rms_error_steady_m"]
         rows.append(_row("none", "fault-free", [], base, ref, 0, 0, "–"))
         for i, case in enumerate(cases(fpc, quick)):
