@@ -55,6 +55,16 @@ def test_on_a_terminal_the_bar_is_redrawn_in_place_and_its_line_ended_at_the_end
     assert out.getvalue().count("\n") == 1
 
 
+def test_the_estimate_can_leave_out_a_start_up_but_the_elapsed_time_does_not():
+    out, clock = io.StringIO(), Clock()
+    p = Progress(3, "sweep s", out, unit="points", clock=clock, eta=True)
+    clock.t += 30  # a cluster starting
+    p.rate_from_now()
+    clock.t += 5
+    p.step("point 0 ok")
+    assert out.getvalue() == "sweep s: 1/3 points done, 35.0 s, about 10.0 s left: point 0 ok\n"
+
+
 def test_a_job_stopped_early_ends_the_terminal_line_on_close():
     out = io.StringIO()
     with Progress(5, "x", out, unit="steps", tty=True, clock=Clock()) as p:

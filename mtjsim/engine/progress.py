@@ -47,7 +47,8 @@ class Progress:
         self.tty = self._isatty(self.stream) if tty is None else tty
         self.enabled = self.tty  # the tick bar (``__call__``) draws only on a terminal
         self.clock, self.eta = clock, eta
-        self.t0 = clock()
+        self.t0 = self._rate_t0 = clock()
+        self._rate_done = 0
         self.done = self.failed = 0
         self.current = ""
         self._last = float("-inf")
@@ -64,9 +65,10 @@ class Progress:
     def elapsed(self) -> float:
         return self.clock() - self.t0
 
-    def restart_clock(self) -> None:
-        """Counts the elapsed time (and the estimate) from now: e.g. after a cluster has started."""
-        self.t0 = self.clock()
+    def rate_from_now(self) -> None:
+        """Estimates the time left from the steps after now only: e.g. once a cluster has started (the
+        elapsed time still counts from the start)."""
+        self._rate_t0, self._rate_done = self.clock(), self.done
 
     # -- a run's ticks -----------------------------------------------------------------------------
 
@@ -123,9 +125,11 @@ class Progress:
         return f"{self.done}/{self.total} {self.unit} done{failed}"
 
     def _eta(self) -> str:
-        if not self.eta or not 0 < self.done < self.total:
+        done = self.done - self._rate_done
+        if not self.eta or done <= 0 or self.done >= self.total:
             return ""
-        return f", about {fmt_elapsed(self.elapsed / self.done * (self.total - self.done))} left"
+        per_step = (self.clock() - self._rate_t0) / done
+        return f", about {fmt_elapsed(per_step * (self.total - self.done))} left"
 
     def _bar(self, text: str) -> str:
         frac = min(self.done / self.total, 1.0)
