@@ -19,7 +19,6 @@ import logging
 import os
 import shutil
 import signal
-import sys
 import threading
 import time
 import uuid
@@ -27,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mtjsim.engine.errors import BadInput, RunFailed
+from mtjsim.engine.progress import Progress
 from mtjsim.studies.sweep_point import run_point, unzip_into
 from mtjsim.studies.sweep_spec import Point, Sweep
 
@@ -55,36 +55,21 @@ def cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-class PointsBar:
-    """Progress in points on stderr: a bar on a terminal, a line per tenth elsewhere."""
+def point_label(p: Point) -> str:
+    """Which point, for a reader: its block (but the default one), its case and its swept values."""
+    from mtjsim.engine.report import fmt_value
 
-    def __init__(self, total: int, skipped: int, label: str, stream=None):
-        self.total, self.skipped, self.label = max(total, 1), skipped, label
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
-        self.done = self.failed = 0
-        self.t0 = time.monotonic()
-        self._last_tenth = -1
+    parts = [f"block {p.block}"] if p.block != "main" else []
+    if p.case:
+        parts.append(f"case {p.case}")
+    parts += [f"{k}={fmt_value(v)}" for k, v in p.values.items()]
+    return ", ".join(parts) or "the base scenario"
 
-    def __call__(self, ok: bool) -> None:
-        self.done += 1
-        self.failed += not ok
-        self.draw()
 
-    def draw(self) -> None:
-        frac = self.done / self.total
-        elapsed = time.monotonic() - self.t0
-        rate = self.done / elapsed * 60 if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / (rate / 60) if rate > 0 else 0.0
-        text = (f"{self.label} [{'#' * int(30 * frac):<30}] {self.done}/{self.total} points"
-                f"{f', {self.failed} failed' if self.failed else ''}"
-                f"{f', {self.skipped} done before' if self.skipped else ''}, {rate:.1f}/min, ETA {eta:.0f} s")
-        if self.tty:
-            self.stream.write("\r" + text + ("\n" if self.done >= self.total else ""))
-        elif int(10 * frac) > self._last_tenth:
-            self._last_tenth = int(10 * frac)
-            self.stream.write(text + "\n")
-        self.stream.flush()
+def point_done(p: Point, result: dict) -> str:
+    status = result["status"]
+    error = f": {str(result.get('error') or '')[:120]}" if status != "ok" else ""
+    return f"point {p.index} ({point_label(p)}) {status}{error}"
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -189,29 +174,35 @@ def run_sweep(sweep: Sweep, out: Path, *, scheduler: str | None = None, workers:
     started = time.time()
     meta = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started))}
     _write_json(out / "sweep.json", sweep_json(sweep, records, {**meta, "state": "running"}))
-    bar = PointsBar(len(todo), skipped, sweep.name) if progress else None
+    bar = Progress(len(todo), f"sweep {sweep.name}", unit="points", eta=True) if progress else None
+    if bar and skipped:
+        bar.start(f"{skipped} of {len(sweep.points)} points finished before (skipped), {len(todo)} to run")
     interrupted = False
     executor = "serial (this process)"
     t0 = time.perf_counter()
     try:
         if todo and scheduler is None:
+            if bar:
+                bar.start("building the plants' FMUs (once, before the workers start)")
             _prebuild(todo)
         if not todo:
             executor = "nothing to run (every point done before)"
         elif serial:
             for p in todo:
+                if bar:
+                    bar.start(f"point {p.index} ({point_label(p)})")
                 result = run_point(task_of(sweep, p, plots=plots, cluster=False))
                 records[p.index] = store(out, p, result, "serial")
                 if result["status"] == "interrupted":
                     raise KeyboardInterrupt
                 if bar:
-                    bar(result["status"] == "ok")
+                    bar.step(point_done(p, result), ok=result["status"] == "ok")
         else:
             executor = _run_dask(sweep, out, todo, records, scheduler, workers, plots, bar)
     except KeyboardInterrupt:
         interrupted = True
-        if bar and bar.tty:
-            bar.stream.write("\n")
+        if bar:
+            bar.close()
     wall = time.perf_counter() - t0
     counts = {"points": len(sweep.points), "ok": sum(1 for r in records if r and r["status"] == "ok"),
               "failed": sum(1 for r in records if r and r["status"] != "ok"),
@@ -222,12 +213,16 @@ def run_sweep(sweep: Sweep, out: Path, *, scheduler: str | None = None, workers:
         if report:
             from mtjsim.studies.sweep_report import write_outputs
 
+            if bar:
+                bar.start("writing the results table and the report")
             write_outputs(sweep, out, records, meta)
+        if bar:
+            bar.close()
     return SweepOutcome(records, executor, wall, interrupted, skipped, counts)
 
 
 def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, scheduler: str | None,
-              workers: int | None, plots: bool, bar: PointsBar | None) -> str:
+              workers: int | None, plots: bool, bar: Progress | None) -> str:
     from distributed import Client, LocalCluster, as_completed
 
     cluster = client = None
@@ -235,6 +230,8 @@ def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, schedul
     try:
         if scheduler is None:
             n = workers or cpu_count()
+            if bar:
+                bar.start(f"starting a local dask cluster of {n} worker process{'es' if n != 1 else ''}")
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                                    host="127.0.0.1", silence_logs=logging.ERROR,
                                    preload=["mtjsim.studies.sweep_worker"])
@@ -254,7 +251,8 @@ def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, schedul
             nthreads = sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())
             executor = f"dask cluster at {scheduler} ({len(info.get('workers', {}))} workers, {nthreads} threads)"
         if bar:
-            bar.t0 = time.monotonic()  # points per minute from here: the cluster's start-up excluded
+            bar.rate_from_now()  # the time per point from here: the cluster's start-up excluded
+            bar.start(f"{len(todo)} points submitted to {executor}")
         tag = uuid.uuid4().hex[:8]
         by_key = {}
         for p in todo:
@@ -273,7 +271,7 @@ def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, schedul
             fut.release()
             records[p.index] = store(out, p, result, worker)
             if bar:
-                bar(result["status"] == "ok")
+                bar.step(point_done(p, result), ok=result["status"] == "ok")
         return executor
     finally:
         with _no_sigint():
