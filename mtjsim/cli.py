@@ -166,7 +166,7 @@ def cmd_analyze(args: argparse.Namespace) -> None:
     scenario = _load(args)
     out = Path(args.out) if args.out else _default_out(args.scenario, "-analysis")
     with staged(out) as tmp:
-        r = analyse(scenario, tmp, delay=True if args.delay else None, check=not args.no_check)
+        r = analyse(scenario, tmp, delay=True if args.delay else None, check=not args.no_check, progress=True)
     verdict = "stable" if r["stable"] else "UNSTABLE"
     extra = f", k_boundary {r['k_boundary']:.6f}" if "k_boundary" in r else ""
     print(f"{out}: {r['law']} at dt = {r['dt'] * 1e3:g} ms: spectral radius {r['spectral_radius']:.6f} "

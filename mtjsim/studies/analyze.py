@@ -21,6 +21,7 @@ import numpy as np
 from controller import analysis as an
 from controller.law import LinearForm
 from mtjsim.engine import plan as assembly
+from mtjsim.engine.progress import Progress
 from mtjsim.engine.report import fmt_value, markdown_to_html, save_figure
 from mtjsim.engine.scenario import Scenario
 from plant_fmu.model_description import read_interface
@@ -52,11 +53,19 @@ def linearise(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray):
     return minv, m_hat, t.J, t.x
 
 
-def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = True) -> dict:
+def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = True, progress: bool = False) -> dict:
+    """The analysis into `out`; `progress`: each step said on stderr (a bar on a terminal, a line otherwise)."""
+    bar = None
+    if progress:
+        steps = 2 + _has_memory(s) + 2 * check
+        bar = Progress(steps, f"analyze {Path(s.source).stem}", unit="steps")
+    _start(bar, "the plant model and the linearised, sampled loop")
     spec = assembly.plant_spec(s)
     q0 = operating_point(s, spec)
     minv, m_hat, jac, x0 = linearise(s, spec, q0)
     law = linear_law(s, m_hat)
+    if bar and (law.k is not None) != _has_memory(s):
+        bar.total += 1 if law.k is not None else -1
     dt = s.timing.dt
     if delay is None:
         delay = s.timing.mode == "realtime" and s.timing.rt_wait == 0
@@ -89,14 +98,41 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
                                      "sampled_loop_stable": bool(rho < 1.0)}
         result["classical_equivalent"] = an.equivalent_continuous_gains(np.array(s.controller.kp),
                                                                         np.array(s.controller.kd), dt)
+    _step(bar, f"linearised loop: spectral radius {rho:.6f}")
     out.mkdir(parents=True, exist_ok=True)
-    plots = _plots(model, minv, law, dt, delay, out, s)
+    _start(bar, "plots: poles, Bode, step response")
+    plots = _plots(model, law, dt, out)
+    _step(bar, "plots")
+    if law.k is not None:
+        _start(bar, "MTJ stability maps (ρ over k × Δt·Kp/Kd and Kp × Kd)")
+        plots.append(_mtj_maps(minv, law, dt, delay, out, s))
+        _step(bar, "MTJ stability maps")
     if check:
-        result["checks"] = _checks(s, spec, q0, result, out)
+        result["checks"] = _checks(s, spec, q0, result, out, bar)
         result["checks_failed"] = check_failures(result["checks"])
     (out / "analysis.json").write_text(json.dumps(result, indent=2, default=_json) + "\n")
     _report(result, plots, out, s)
+    if bar:
+        bar.close()
     return result
+
+
+def _has_memory(s: Scenario) -> bool:
+    """Whether the law's linear form has MTJ's memory factor k (then the stability maps are drawn)."""
+    try:
+        return linear_law(s, None).k is not None
+    except Exception:  # a law that needs the model's inertia for its linear form: known after the linearisation
+        return False
+
+
+def _start(bar: Progress | None, text: str) -> None:
+    if bar:
+        bar.start(text)
+
+
+def _step(bar: Progress | None, text: str) -> None:
+    if bar:
+        bar.step(text)
 
 
 def _json(v):
@@ -110,7 +146,7 @@ def _json(v):
 # -- checks against the nonlinear co-simulation ------------------------------------------------------
 
 
-def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
+def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path, bar: Progress | None = None) -> dict:
     from mtjsim.engine.execute import run
 
     def simulate(name: str, *sets: str):
@@ -135,6 +171,7 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
                 else min(20.0, max(0.2, 12.0 / sigma_pred)))
     pert = ", ".join(repr(float(v) + size) for v in q0)
     rest = ", ".join("0.0" for _ in range(spec.nv))
+    _start(bar, f"check 1: small perturbation, {duration:.1f} s co-simulation")
     log, _ = simulate("perturbation", *hold, f"plant.q0=[{pert}]", f"plant.qd0=[{rest}]", f"timing.duration={duration}")
     t = log.data["t"][: log.rows]
     e = np.linalg.norm(log.data["e"][: log.rows], axis=1)
@@ -145,10 +182,12 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
                               "within_10_percent": bool(rel is not None and rel <= 0.10), "duration_s": duration,
                               "perturbation": size}
     _plot_check(t, e, sigma_pred, out / "check_perturbation.png")
+    _step(bar, f"check 1: decay rate {sigma_meas:.4g} 1/s against the dominant pole's {sigma_pred:.4g} 1/s")
     # 2. noisy run at rest: torque RMS against the predicted noise gain
     noise = result["noise_gains"]
     if noise.get("stable"):
         sq, sqd = noise["sigma_q"], noise["sigma_qd"]
+        _start(bar, "check 2: sensor noise at rest, 30 s co-simulation")
         log, _ = simulate("noise", *hold, f"noise.q_std={sq}", f"noise.qd_std={sqd}", "noise.seed=11",
                           "timing.duration=30")
         tau = log.data["tau"][: log.rows][log.data["t"][: log.rows] >= 2.0]
@@ -158,8 +197,11 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
         checks["noise"] = {"predicted_torque_rms": predicted.tolist(), "measured_torque_rms": measured.tolist(),
                            "relative_difference": rel_tau.tolist(), "within_15_percent": bool(np.all(rel_tau <= 0.15)),
                            "duration_s": 30.0}
+        _step(bar, "check 2: torque RMS " + ", ".join(f"{m:.4g}" for m in measured) + " against predicted "
+              + ", ".join(f"{v:.4g}" for v in predicted))
     else:
         checks["noise"] = {"skipped": "the sampled loop is not stable: it has no stationary noise gain"}
+        _step(bar, "check 2 skipped: the sampled loop is not stable (no stationary noise gain)")
     return checks
 
 
@@ -194,7 +236,7 @@ def _decay_rate(t: np.ndarray, e: np.ndarray, oscillating: bool) -> float:
 # -- plots -----------------------------------------------------------------------------------------
 
 
-def _plots(model: an.LoopModel, minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scenario) -> list:
+def _plots(model: an.LoopModel, law: LinearForm, dt: float, out: Path) -> list:
     names = []
     poles = np.linalg.eigvals(model.closed.A)
     fig, ax = plt.subplots(figsize=(5, 5))
@@ -250,9 +292,6 @@ def _plots(model: an.LoopModel, minv, law: LinearForm, dt: float, delay: bool, o
     ax.legend(fontsize=8)
     ax.set_title("step response of the sampled loop")
     names.append(save_figure(fig, out / "step.png"))
-
-    if law.k is not None:
-        names.append(_mtj_maps(minv, law, dt, delay, out, s))
     return names
 
 
@@ -264,7 +303,7 @@ def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scena
     for i, k in enumerate(ks):
         for j, r in enumerate(ratios):
             trial = law.replace(kp=r * kd / dt, kd=kd, k=k)
-            rho[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
+            rho[i, j] = an.loop_spectral_radius(minv, trial, dt, delay)
     kps = np.logspace(0, 3.5, 36)
     kds = np.logspace(0, 3.5, 36)
     rho2 = np.zeros((len(kps), len(kds)))
@@ -273,7 +312,7 @@ def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scena
     for i, kp in enumerate(kps):
         for j, kdv in enumerate(kds):
             trial = law.replace(kp=np.full(len(kd), kp), kd=np.full(len(kd), kdv), k=k_map)
-            rho2[i, j] = an.spectral_radius(an.closed_loop(minv, trial, dt, delay))
+            rho2[i, j] = an.loop_spectral_radius(minv, trial, dt, delay)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     m = a1.pcolormesh(ratios, ks, np.log10(np.maximum(rho, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
                       vmax=0.02)
