@@ -94,9 +94,14 @@ def test_noise_gain_of_tj_against_a_simulation_of_the_linear_loop():
     assert np.std(forces[1000:]) == pytest.approx(gains["force_rms"][0], rel=0.02)
 
 
-def test_analyze_writes_the_report_and_its_checks_hold(tmp_path):
+def test_analyze_writes_the_report_and_its_checks_hold(tmp_path, capsys):
     s = load_scenario(EXAMPLE1, ["controller.law=tj", "controller.kp=60", "controller.kd=120"])
-    r = analyse(s, tmp_path)
+    r = analyse(s, tmp_path, progress=True)
+    # off a terminal, a line per step: what runs, then the count done and the elapsed time
+    lines = capsys.readouterr().err.splitlines()
+    done = [line for line in lines if " steps done, " in line and "..." not in line]
+    assert [line.split(": ")[1].split(" steps")[0] for line in done] == ["1/4", "2/4", "3/4", "4/4"], lines
+    assert "check 1: small perturbation" in lines[4] and "check 2: torque RMS" in done[-1], lines
     data = json.loads((tmp_path / "analysis.json").read_text())
     for key in ("law", "dt", "poles", "spectral_radius", "stable", "margins", "noise_gains"):
         assert key in data
@@ -106,9 +111,10 @@ def test_analyze_writes_the_report_and_its_checks_hold(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
 
 
-def test_analyze_mtj_finds_the_papers_case_unstable_with_the_condition_holding(tmp_path):
+def test_analyze_mtj_finds_the_papers_case_unstable_with_the_condition_holding(tmp_path, capsys):
     s = load_scenario(EXAMPLE1)
-    r = analyse(s, tmp_path)
+    r = analyse(s, tmp_path, progress=True)
+    assert "5/5 steps done" in capsys.readouterr().err  # the stability maps are a step of their own
     assert not r["stable"] and r["paper_condition"]["holds"]
     assert 0.99 < r["k_boundary"] < 1.0
     assert r["checks"]["perturbation"]["within_10_percent"]  # the nonlinear run grows at the predicted rate

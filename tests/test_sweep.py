@@ -220,6 +220,9 @@ def test_small_sweep_on_a_2_worker_local_cluster_equals_serial_mtjsim_run(tmp_pa
     r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
     assert r.returncode == 0, r.stderr
     assert "6 of 6 points ok" in r.stdout and "LocalCluster (2 worker processes" in r.stdout
+    done = [line for line in r.stderr.splitlines() if line.startswith("sweep small: ") and " points done, " in line
+            and "..." not in line]  # off a terminal: a line per finished point
+    assert [line.split(": ")[1].split(" points")[0] for line in done] == [f"{i}/6" for i in range(1, 7)], r.stderr
     sj = sweep_json(out)
     assert sj["scenario"] == str(scenarios.path("example1"))
     assert len(sj["points"]) == 6 and all(p["status"] == "ok" for p in sj["points"])
@@ -311,6 +314,7 @@ set = ["engine=inproc", "bus.ideal=true", "controller.law=tj", "timing.duration=
     r = mtjsim("sweep", str(f), "--out", str(out), "--workers", "2", timeout=600)
     assert r.returncode == 1, r.stderr
     assert "1 of 3 points failed" in r.stderr and "point 1" in r.stderr and "Traceback" not in r.stderr
+    assert "1 failed" in next(line for line in r.stderr.splitlines() if "3/3 points done" in line), r.stderr
     sj = sweep_json(out)
     assert [p["status"] for p in sj["points"]] == ["ok", "failed", "ok"]
     assert "diverged" in sj["points"][1]["error"] or "unstable" in sj["points"][1]["error"]
