@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import mimetypes
 from pathlib import Path
 
 import matplotlib
@@ -49,8 +50,9 @@ def fmt_value(v, digits: int = 4) -> str:
 
 
 def md_row(cells) -> str:
-    """A Markdown table row; a | inside a cell is escaped, so every row has its header's cells."""
-    return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+    """A Markdown table row; a | inside a cell is escaped and a line break is a space, so every row has its
+    header's cells."""
+    return "| " + " | ".join(" ".join(str(c).splitlines()).replace("|", "\\|") for c in cells) + " |"
 
 
 def split_row(line: str) -> list[str]:
@@ -148,33 +150,104 @@ def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: 
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
+STYLE = """
+body { font: 16px/1.5 system-ui, -apple-system, "Segoe UI", "DejaVu Sans", sans-serif; color: #1f2328;
+       max-width: 72rem; margin: 2rem auto; padding: 0 1.5rem; }
+h1, h2, h3 { line-height: 1.25; margin: 1.6em 0 0.6em; }
+h1 { font-size: 1.8rem; border-bottom: 2px solid #d0d7de; padding-bottom: 0.3em; }
+h2 { font-size: 1.35rem; border-bottom: 1px solid #d0d7de; padding-bottom: 0.2em; }
+table { border-collapse: collapse; margin: 1em 0; display: block; overflow-x: auto; max-width: 100%;
+        font-variant-numeric: tabular-nums; font-size: 0.92rem; }
+th, td { border: 1px solid #d0d7de; padding: 0.3em 0.7em; vertical-align: top; }
+th { background: #f0f3f6; text-align: left; font-weight: 600; }
+tbody tr:nth-child(even) { background: #f8f9fb; }
+code { font: 0.88em ui-monospace, "DejaVu Sans Mono", monospace; background: #eff1f3; padding: 0.1em 0.3em;
+       border-radius: 4px; }
+pre { background: #f6f8fa; padding: 0.8em 1em; overflow-x: auto; border-radius: 6px; }
+pre code { background: none; padding: 0; }
+ul, ol { padding-left: 1.6em; }
+li { margin: 0.2em 0; }
+figure { margin: 1.5em 0; }
+figure img { max-width: 100%; height: auto; display: block; }
+figcaption { color: #57606a; font-size: 0.92rem; margin-top: 0.4em; }
+figcaption .missing { color: #cf222e; }
+"""
+
+
+def _markdown():
+    """CommonMark with GitHub's tables; raw HTML in the Markdown is shown as text, never passed through."""
+    from markdown_it import MarkdownIt
+
+    return MarkdownIt("commonmark", {"html": False, "typographer": False}).enable("table")
+
+
+def _image_src(src: str, out: Path) -> tuple[str, bool]:
+    """A figure's file in `out` as a data URI (the page stays self-contained); (src, False) if there is no
+    such file there (a URL, or a missing figure, which the caption then says)."""
+    if ":" in src.split("/", 1)[0]:  # a URL (http:, data:, …): not ours to inline
+        return src, False
+    root = out.resolve()
+    path = (root / src).resolve()
+    if not path.is_relative_to(root) or not path.is_file():
+        return src, False
+    mime = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+    return f"data:{mime};base64,{base64.b64encode(path.read_bytes()).decode()}", True
+
+
+def _figures(md, children: list, out: Path, options, env) -> str | None:
+    """A paragraph that starts with an image as figures: each image with the text after it (up to the next
+    image) as its caption, or its alt text when that says more than the file name. None: not such a
+    paragraph."""
+    def blank(t) -> bool:
+        return t.type in ("softbreak", "hardbreak") or (t.type == "text" and not t.content.strip())
+
+    first = next((t for t in children if not blank(t)), None)
+    if first is None or first.type != "image":
+        return None
+    groups: list[tuple] = []
+    for t in children:
+        if t.type == "image":
+            groups.append((t, []))
+        elif groups:
+            groups[-1][1].append(t)
+    parts = []
+    for img, caption in groups:
+        while caption and blank(caption[0]):
+            caption.pop(0)
+        while caption and blank(caption[-1]):
+            caption.pop()
+        src = img.attrGet("src") or ""
+        alt = md.renderer.renderInlineAsText(img.children or [], options, env)
+        data, found = _image_src(src, out)
+        text = md.renderer.renderInline(caption, options, env) if caption else (
+            html.escape(alt) if alt and alt != Path(src).name else "")
+        if not found and not src.startswith(("http:", "https:", "data:")):
+            text += f' <span class="missing">(figure file missing: {html.escape(src)})</span>'
+        img_html = f'<img src="{html.escape(data, quote=True)}" alt="{html.escape(alt, quote=True)}">'
+        parts.append(f"<figure>{img_html}" + (f"<figcaption>{text.strip()}</figcaption>" if text.strip() else "")
+                     + "</figure>")
+    return "\n".join(parts) + "\n"
+
+
 def markdown_to_html(md: str, out: Path, title: str) -> str:
-    """A self-contained page from the Markdown these reports write (headings, tables, paragraphs,
-    images): the figures in `out` inlined as data URIs."""
-    body, table = [], False
-    for line in md.splitlines():
-        if line.startswith("|"):
-            if line.startswith("|---"):
-                continue
-            if not table:
-                body.append("<table border=1 cellpadding=4>")
-                table = True
-            cells = [html.escape(x).replace("**", "") for x in split_row(line)]
-            body.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
-            continue
-        if table:
-            body.append("</table>")
-            table = False
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
-        elif line.startswith("!["):
-            name = line[line.index("(") + 1:-1]
-            data = base64.b64encode((out / name).read_bytes()).decode()
-            body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{data}"></p>')
-        elif line:
-            body.append(f"<p>{html.escape(line).replace('**', '')}</p>")
-    if table:
-        body.append("</table>")
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title></head><body>"
-            + "\n".join(body) + "</body></html>\n")
+    """A self-contained page from a report's Markdown, rendered by markdown-it-py (CommonMark and GitHub
+    tables): header cells, lists, emphasis, code; an image at the start of a paragraph becomes a figure
+    with the text after it as its caption; the figures in `out` are inlined as data URIs, so the page
+    needs nothing beside it and fetches nothing."""
+    from markdown_it.token import Token
+
+    parser = _markdown()
+    env: dict = {}
+    tokens = parser.parse(md, env)
+    for i in range(len(tokens) - 2, 0, -1):  # from the end: replacing shortens the list behind i only
+        if (tokens[i].type == "inline" and tokens[i - 1].type == "paragraph_open"
+                and tokens[i + 1].type == "paragraph_close"):
+            figure = _figures(parser, tokens[i].children or [], out, parser.options, env)
+            if figure is not None:
+                block = Token("html_block", "", 0, content=figure, block=True)  # already rendered
+                tokens[i - 1:i + 2] = [block]
+    body = parser.renderer.render(tokens, parser.options, env)
+    return ("<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+            f"<title>{html.escape(title)}</title><style>{STYLE}</style></head>\n<body>\n"
+            + body + "</body></html>\n")
