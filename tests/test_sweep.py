@@ -19,9 +19,11 @@ from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
 from mtjsim import scenarios
 from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.scenario import parse_override
+from mtjsim.studies.sweep_analysis import Linearisation, verdict
+from mtjsim.studies.sweep_figures import overlay_kp_kd
 from mtjsim.studies.sweep_point import point_metrics, shared_bus
-from mtjsim.studies.sweep_report import read_table, verdict
 from mtjsim.studies.sweep_spec import SweepError, load_sweep, toml_literal
+from mtjsim.studies.sweep_table import read_table
 
 BASE = "example1"
 INPROC_SUMMARY_WALL = {"wall_s", "real_time_factor", "setup_s"}
@@ -156,6 +158,54 @@ class FakeLog:
     def __init__(self, err: np.ndarray, dt: float = 0.01):
         self.rows, self.dt = len(err), dt
         self.data = {"e": np.stack([err, np.zeros_like(err)], axis=1)}
+
+
+def test_the_kp_kd_boundary_is_drawn_on_linear_axes_that_reach_below_zero(tmp_path):
+    """Two gains per axis make linear heatmap axes whose cell edges reach below zero: the ρ = 1 contour is
+    computed over the positive gains there (no NaN gains from a geometric range through zero)."""
+    import matplotlib.pyplot as plt
+
+    f = write(tmp_path / "kpkd.toml", """
+scenario = "example1"
+set = ["engine=inproc", "controller.law=mtj", "controller.k_mode=const", "controller.k_const=0.99"]
+[[block]]
+name = "b"
+compare_analysis = true
+heatmap = { x = "set.controller.kd", y = "set.controller.kp", values = ["growth_rate_per_s"], overlay = "kp_kd" }
+[block.grid]
+"controller.kp" = [3, 300]
+"controller.kd" = [3, 300]
+""")
+    fig, ax = plt.subplots()
+    drawn = overlay_kp_kd(ax, load_sweep(f), "b", Linearisation(), (-145.5, 448.5), (-145.5, 448.5))
+    plt.close(fig)
+    assert min(drawn["kd"]) > 0 and min(drawn["kp"]) > 0 and max(drawn["kd"]) == pytest.approx(448.5)
+    assert 0 < drawn["stable_cells"] < 45 * 45  # the contour crosses the map
+
+
+def test_the_report_escapes_a_pipe_in_a_cell_and_formats_numbers_once(tmp_path):
+    """A failed point's error with a | and a line break stays in its cell (escaped, as md_row does), in
+    Markdown and in the HTML's table; numbers as fmt_value writes them."""
+    from mtjsim.studies.sweep_report import write_outputs
+
+    f = write(tmp_path / "s.toml", """
+scenario = "example1"
+set = ["engine=inproc", "controller.law=tj"]
+[grid]
+"controller.kd" = [60.123456, 120]
+""")
+    sweep = load_sweep(f)
+    out = tmp_path / "sweep"
+    out.mkdir()
+    records = [{"status": "failed", "error": "bad | worse\nand more", "metrics": {}}, None]
+    write_outputs(sweep, out, records, {"counts": {"points": 2, "failed": 1, "pending": 1}, "state": "done"})
+    md = (out / "report.md").read_text()
+    assert_tables_consistent(md)
+    assert "| 0 | main |  | failed | bad \\| worse and more |" in md
+    assert "controller.kd ∈ {60.12, 120}" in md
+    html = (out / "report.html").read_text()
+    assert "<td>bad | worse and more</td>" in html and "<th>error</th>" in html
+    assert [row["status"] for row in read_table(out / "results.parquet")] == ["failed", "pending"]
 
 
 def test_point_metrics_growth_against_known_envelopes():

@@ -36,7 +36,7 @@ boundary drawn over it, for x = Δt·Kp/Kd and y = a constant k, or x = Kd and y
 COL, y = COL, color = COL, logx = bool, logy = bool, overlay = … }`` (a numeric colour gets a colour
 bar, another one a colour per value), ``distributions = { values = [COL, ...], group = COL }`` and
 ``compare_analysis = true`` (each point's stability from simulation against the linear analysis,
-disagreements listed). COL is a column of the results table (see :mod:`mtjsim.studies.sweep_report`).
+disagreements listed). COL is a column of the results table (see :mod:`mtjsim.studies.sweep_table`).
 """
 
 from __future__ import annotations
