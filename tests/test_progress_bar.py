@@ -65,6 +65,17 @@ def test_the_estimate_can_leave_out_a_start_up_but_the_elapsed_time_does_not():
     assert out.getvalue() == "sweep s: 1/3 points done, 35.0 s, about 10.0 s left: point 0 ok\n"
 
 
+def test_on_a_terminal_a_failed_step_keeps_its_own_line():
+    out, clock = io.StringIO(), Clock()
+    p = Progress(3, "sweep s", out, unit="points", tty=True, clock=clock)
+    p.step("point 0 ok")
+    p.step("point 1 failed: diverged", ok=False)
+    p.step("point 2 ok")
+    lines = out.getvalue().split("\n")
+    assert lines[0].split("\r")[-1] == "sweep s: failed: point 1 failed: diverged\x1b[K"
+    assert "3/3 points done, 1 failed" in lines[1] and lines[2] == ""
+
+
 def test_a_job_stopped_early_ends_the_terminal_line_on_close():
     out = io.StringIO()
     with Progress(5, "x", out, unit="steps", tty=True, clock=Clock()) as p:

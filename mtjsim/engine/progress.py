@@ -95,11 +95,14 @@ class Progress:
             self._line(f"{self.label}: {text} ... ({self._count()}, {fmt_elapsed(self.elapsed)})")
 
     def step(self, text: str = "", ok: bool = True) -> None:
-        """One step finished (`ok` False: it failed, and is counted as failed); `text` says which."""
+        """One step finished (`ok` False: it failed, and is counted as failed); `text` says which. On a
+        terminal a failed step keeps a line of its own above the bar (the bar's text is overwritten)."""
         self.done += 1
         self.failed += not ok
         self.current = ""
         if self.tty:
+            if not ok:
+                self._draw(f"{self.label}: failed: {text}", end=True)
             self._draw(self._bar(text), end=self.done >= self.total)
         else:
             self._line(f"{self.label}: {self._count()}, {fmt_elapsed(self.elapsed)}{self._eta()}"
