@@ -57,7 +57,7 @@ def laws(steps: int, repeat: int) -> None:
     for law, sets in CASES.items():
         s = load_scenario(SCENARIO, ["engine=inproc", *sets])
         plan = make_plan(s, build=False)
-        controller, _ = plan.controller()
+        controller = plan.law
         spec = plant_spec(s, build=False)
         ref = make_reference(s, spec)
         rng = np.random.default_rng(0)
@@ -105,7 +105,7 @@ def bus_load(measured: dict) -> None:
     print("4. bus load at 1 Mbit/s nominal, per 10 ms tick (frames of one tick, heartbeats every 10 ticks):")
     for fd in (False, True):
         s = load_scenario(SCENARIO, [f"bus.fd={str(fd).lower()}"])
-        codec = make_plan(s, build=False).codec()
+        codec = make_plan(s, build=False).codec
         spec = plant_spec(s, build=False)
         q, qd = initial_q(s, spec), np.zeros(spec.nv)
         frames = [codec.sync(7), *codec.sensors(7, q, qd), *codec.commands(7, np.zeros(spec.nv))]

@@ -118,7 +118,7 @@ def main() -> None:
         t_blf, _ = best(lambda: write_log(tmp / "bus.blf", frames), r)
         t_bits, bits = best(lambda: sum(wire_bits(f.arbitration_id, f.data, fd=f.is_fd) for f in sent), r)
         t_collect, (log, figures) = best(lambda: collect(plan, nodes, tmp / "bus.blf", config, 1.0), r)
-        truth, reference = plan.truth_model(), plan.reference()
+        truth, reference = plan.truth, plan.reference
         t_fill, _ = best(lambda: fill_task_columns(log, truth, reference), r)
         spec = plan.spec
         units = column_units(log, spec.units_q, spec.units_qd, spec.units_tau)

@@ -10,6 +10,7 @@ in-process loop sees exactly what crosses the bus.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -97,6 +98,12 @@ class Codec:
         for c, signals in zip(command_c, self._command_signals, strict=True):
             for name, i in signals:
                 self._tau_quant[i] = c.quantiser(name)
+
+    def for_node(self) -> Codec:
+        """This codec for one node: the same compiled frames, its own cost counters (a node shares its link's)."""
+        node = copy.copy(self)
+        node.costs = Costs()
+        return node
 
     # -- sending ----------------------------------------------------------------------------------
 

@@ -33,8 +33,9 @@ from bridge.impairments import FrameFaultRates, FrameFaults
 from bridge.poll import PollGovernor
 
 
-class NodeStop(Exception):
-    """Raised (from a signal handler) to stop a node cleanly: its log is flushed, marked partial."""
+class NodeStop(KeyboardInterrupt):
+    """Raised (from a signal handler: SIGTERM) to stop a node cleanly: its log is flushed, marked partial. An
+    interrupt, like Ctrl-C: no ``except Exception`` on the node's way swallows it."""
 
 
 class LossyBus:

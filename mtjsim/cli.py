@@ -11,7 +11,6 @@ import argparse
 import os
 import signal
 import sys
-import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -20,7 +19,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 from mtjsim import __version__
-from mtjsim.engine.errors import BadInput, MtjsimError, RunFailed, exit_status
+from mtjsim.engine.errors import BadInput, RunFailed, report
 from plant_fmu.build import available_models, build_fmu
 
 SET_HELP = ("override a scenario key (dotted name; the value is a TOML literal, a bare word is a string), e.g. "
@@ -91,40 +90,18 @@ def cmd_scenarios(args: argparse.Namespace) -> None:
         print(f"{name:12} {scenarios.description(path)}")
 
 
-def _node(args: argparse.Namespace, role: str) -> None:
-    from bridge import bus as busmod
-    from bridge.link import NodeStop
-    from mtjsim.engine.nodes import run_node
+def _node(args: argparse.Namespace, role: str) -> int:
+    from mtjsim.engine.node import node_main
 
-    def stop(signum, frame):
-        raise NodeStop()
-
-    signal.signal(signal.SIGTERM, stop)
-    plan = _plan(args)
-    if plan.engine == "inproc" or plan.scenario.bus.interface == "virtual":
-        raise BadInput(f"{args.scenario}: a node alone needs a bus other processes share "
-                       f"(engine = can, bus.interface not virtual): use mtjsim run for this one")
-    config = busmod.resolve(plan.bus_config(), fresh=False)
-    if not args.quiet:
-        print(f"mtjsim {role}: on {busmod.describe(config)}, waiting for the "
-              f"{'controller' if role == 'plant' else 'plant'} ...", file=sys.stderr, flush=True)
-    try:
-        ending, figures = run_node(plan, role, Path(args.node_out) if args.node_out else None, config)
-    except busmod.BusError as exc:
-        raise RunFailed(str(exc)) from None
-    if ending != "done":
-        raise RunFailed(f"{role} node: {ending}")
-    if not args.quiet:
-        print(f"mtjsim {role}: done, {figures.get('rows', 0)} ticks, {figures.get('frames_tx', 0)} frames sent",
-              file=sys.stderr)
+    return node_main(role, _load(args), Path(args.node_out) if args.node_out else None, quiet=args.quiet)
 
 
-def cmd_plant(args: argparse.Namespace) -> None:
-    _node(args, "plant")
+def cmd_plant(args: argparse.Namespace) -> int:
+    return _node(args, "plant")
 
 
-def cmd_controller(args: argparse.Namespace) -> None:
-    _node(args, "controller")
+def cmd_controller(args: argparse.Namespace) -> int:
+    return _node(args, "controller")
 
 
 def cmd_dbc(args: argparse.Namespace) -> None:
@@ -414,26 +391,13 @@ def _sigterm(signum, frame) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
-    func: Callable[[argparse.Namespace], None] = args.func
-    if func not in (cmd_plant, cmd_controller):
+    func: Callable[[argparse.Namespace], int | None] = args.func
+    if func not in (cmd_plant, cmd_controller):  # a node handles SIGTERM itself (mtjsim.engine.node)
         signal.signal(signal.SIGTERM, _sigterm)
     try:
-        func(args)
-    except MtjsimError as exc:  # one root: its kind says the exit status (bridge.errors)
-        status = exit_status(exc)
-        print(f"mtjsim: {'error' if status == 2 else 'failed'}: {exc}", file=sys.stderr)
-        return status
-    except KeyboardInterrupt as exc:
-        detail = f": {exc}" if str(exc) else ""
-        print(f"mtjsim: interrupted{detail}", file=sys.stderr)
-        return 130
-    except Exception as exc:  # a bug, not the user's input: say what happened, keep the traceback on request
-        if os.environ.get("MTJSIM_DEBUG"):
-            traceback.print_exc()
-        print(f"mtjsim: failed: internal error: {type(exc).__name__}: {exc} (MTJSIM_DEBUG=1 for the traceback)",
-              file=sys.stderr)
-        return 1
-    return 0
+        return func(args) or 0
+    except BaseException as exc:  # one mapping for every command and the nodes alike (mtjsim.engine.errors)
+        return report(exc)
 
 
 if __name__ == "__main__":

@@ -102,7 +102,7 @@ def test_version_help_and_the_keys():
         text = mtjsim(command, "--help").stdout
         assert re.search(r"--set KEY=VALUE\s+override a scenario key", text), command
     assert "Fig. 4" in mtjsim("--help").stdout  # demo says what it is
-    readme = (Path(__file__).resolve().parents[1] / "scenarios" / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "mtjsim" / "scenarios" / "README.md").read_text()
     generated = readme.split("<!-- keys:begin -->\n", 1)[1].split("<!-- keys:end -->", 1)[0]
     assert generated == keys_markdown(), "mtjsim/scenarios/README.md's keys: regenerate with mtjsim scenarios --keys"
 

@@ -1,5 +1,5 @@
 """The CAN engine forks its nodes when it can (no imports to pay for) and spawns them otherwise; either way
-the nodes are the same command line and the run is the same."""
+the nodes run the same entry point (mtjsim.engine.node) and the run is the same."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import pytest
 from inproc_helpers import EXAMPLE1
 
 import mtjsim.engine.engine_can as engine_can
-from mtjsim.engine.fork import can_fork, fork_cli
+from mtjsim.engine.fork import can_fork, fork_call
+from mtjsim.engine.node import node_main
 from mtjsim.engine.plan import load_scenario, make_plan
 
 SETS = ["bus.interface=udp_multicast", "timing.duration=1", "noise.q_std=1e-5", "noise.seed=3"]
@@ -20,18 +21,18 @@ SETS = ["bus.interface=udp_multicast", "timing.duration=1", "noise.q_std=1e-5", 
 
 def _run(tmp_path, name, monkeypatch) -> tuple[bytes, list[str]]:
     how: list[str] = []
-    real_fork, real_popen = engine_can.fork_cli, engine_can.subprocess.Popen
+    real_fork, real_popen = engine_can.fork_call, engine_can.subprocess.Popen
 
     def fork(*a, **k):
         how.append("fork")
         return real_fork(*a, **k)
 
     def popen(argv, *a, **k):
-        if "mtjsim" in argv:  # a node (the engine runs other commands too, e.g. to look for vcan0)
+        if engine_can.NODE_MODULE in argv:  # a node (the engine runs other commands too, e.g. to look for vcan0)
             how.append("spawn")
         return real_popen(argv, *a, **k)
 
-    monkeypatch.setattr(engine_can, "fork_cli", fork)
+    monkeypatch.setattr(engine_can, "fork_call", fork)
     monkeypatch.setattr(engine_can.subprocess, "Popen", popen)
     log, figures = engine_can.run_can(make_plan(load_scenario(EXAMPLE1, SETS)), tmp_path / name)
     assert "failure" not in figures and log.rows == 100
@@ -62,15 +63,15 @@ def test_nodes_forked_alone_spawned_beside_a_thread_and_the_runs_agree(tmp_path,
 def test_a_forked_child_ends_in_the_child_and_reports_in_its_log(tmp_path):
     log = (tmp_path / "node.stderr").open("w")
     marks = tmp_path / "marks"
-    child = fork_cli(["plant", str(tmp_path / "missing.json")], log.fileno(), lambda: None)
-    with marks.open("a") as f:  # only the parent gets here: the child never returns from fork_cli
+    child = fork_call(lambda: node_main("plant", tmp_path / "missing.json"), log.fileno(), lambda: None)
+    with marks.open("a") as f:  # only the parent gets here: the child never returns from fork_call
         f.write(f"{os.getpid()}\n")
     assert child.wait(30) == 2  # bad input, as `mtjsim plant missing.json` exits
     log.close()
     assert marks.read_text() == f"{os.getpid()}\n"
     assert "missing.json" in (tmp_path / "node.stderr").read_text()
-    busy = fork_cli(["run", str(EXAMPLE1), "--set", "engine=inproc", "--set", "timing.duration=3000", "--no-plots",
-                     "--out", str(tmp_path / "long")], os.open(os.devnull, os.O_WRONLY), lambda: None)
+    release = threading.Event()  # never set: the child waits until it is killed
+    busy = fork_call(lambda: release.wait() and 0, os.open(os.devnull, os.O_WRONLY), lambda: None)
     assert busy.poll() is None
     with pytest.raises(subprocess.TimeoutExpired):
         busy.wait(0.2)

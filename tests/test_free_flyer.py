@@ -386,7 +386,7 @@ def test_example2_on_can_fd(tmp_path):
     s = load_scenario(EXAMPLE2, ["bus.interface=udp_multicast", "bus.fd=true", "timing.duration=0.5"])
     summary = run(s, tmp_path, plots=False)
     plan = make_plan(s)
-    assert len(plan.codec().sensor_msgs) == 2 and len(plan.codec().command_msgs) == 1
+    assert len(plan.codec.sensor_msgs) == 2 and len(plan.codec.command_msgs) == 1
     ids = Counter(f.arbitration_id for f in can.LogReader(str(tmp_path / "bus.blf")))
     assert ids[0x080] == ids[0x101] == ids[0x102] == ids[0x201] == 50  # SYNC, 2 sensor, 1 command frame a tick
     assert set(ids) == {0x080, 0x101, 0x102, 0x201, 0x700, 0x701} and summary["frames_logged"] == sum(ids.values())

@@ -2,12 +2,13 @@
 
 The engine resolves the bus (``auto``: vcan0 if up, else a fresh interface-local udp_multicast group),
 writes the DBC and the resolved scenario the nodes run from (``nodes/scenario.json``), and starts the
-two nodes as child processes (``mtjsim plant|controller nodes/scenario.json``, forked from this process
-when it has one thread, see :mod:`mtjsim.engine.fork`; with ``virtual``, python-can's in-process bus, as two
-threads of this process). The nodes' progress boards (:mod:`bridge.progress`, files beside their logs)
-show progress; the engine is not on the bus itself. It supervises: a node that dies ends the run (in
-lockstep at once; in realtime the plant is given its watchdog's time to apply the safe state), a plant
-whose loop stops running is a hang, Ctrl-C or SIGTERM stops both, and no child outlives the engine (PR_SET_PDEATHSIG).
+two nodes as child processes through the node's own entry point (:func:`mtjsim.engine.node.node_main` on
+that file), forked from this process when it has one thread (:mod:`mtjsim.engine.fork`), else spawned;
+with ``virtual``, python-can's in-process bus, as two threads of this process. The nodes' progress boards
+(:mod:`bridge.progress`, files beside their logs) show progress; the engine is not on the bus itself. It
+supervises: a node that dies ends the run (in lockstep at once; in realtime the plant is given its
+watchdog's time to apply the safe state), a plant whose loop stops running is a hang, Ctrl-C or SIGTERM
+stops both, and no child outlives the engine (PR_SET_PDEATHSIG).
 
 The bus log is merged from what each node itself recorded sending and receiving
 (:mod:`bridge.framelog`): complete by construction, and checked (``log_complete``). The nodes' tick
@@ -38,7 +39,8 @@ from bridge.framelog import merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.progress import BoardReader
 from bridge.recorder import wire_bits
-from mtjsim.engine.fork import Forked, can_fork, fork_cli
+from mtjsim.engine.fork import Forked, can_fork, fork_call
+from mtjsim.engine.node import node_main
 from mtjsim.engine.nodes import run_node
 from mtjsim.engine.plan import RunPlan, key_source, load_scenario, make_plan
 from mtjsim.engine.results import TickLog
@@ -46,6 +48,7 @@ from mtjsim.engine.results import TickLog
 PR_SET_PDEATHSIG = 1
 POLL_S = 0.02
 NODE_NAMES = {"plant": "plant", "ctrl": "controller"}
+NODE_MODULE = "mtjsim.engine.node"  # a spawned node's entry point (python -m)
 
 
 def _child_setup() -> None:  # runs in the child after the fork (before the exec, when it is spawned)
@@ -97,14 +100,17 @@ class Node:
         self.error: BaseException | None = None
         self._stderr = None
 
-    def start_process(self, args: list[str]) -> None:
-        """Runs ``mtjsim ARGS`` as a child process: forked from this one if it can be (no imports to pay for,
-        :mod:`mtjsim.engine.fork`), else spawned as ``python -m mtjsim ARGS``."""
+    def start_process(self, scenario_json: Path) -> None:
+        """Runs this node of the resolved scenario as a child process, through the node's entry point
+        (:mod:`mtjsim.engine.node`): forked from this one if it can be (no imports to pay for,
+        :mod:`mtjsim.engine.fork`), else spawned as ``python -m mtjsim.engine.node ROLE SCENARIO --out DIR``."""
         self._stderr = (self.log_dir / f"{self.name}.stderr").open("w")
         if can_fork():
-            self.proc = fork_cli(args, self._stderr.fileno(), _child_setup)
+            self.proc = fork_call(lambda: node_main(self.name, scenario_json, self.log_dir), self._stderr.fileno(),
+                                  _child_setup)
         else:
-            self.proc = subprocess.Popen([sys.executable, "-m", "mtjsim", *args], stdout=self._stderr,
+            self.proc = subprocess.Popen([sys.executable, "-m", NODE_MODULE, self.name, str(scenario_json),
+                                          "--out", str(self.log_dir)], stdout=self._stderr,
                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_child_setup)
 
     def start_thread(self, target) -> None:
@@ -178,8 +184,8 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
     """Runs the plan over the bus; returns the joined log and the run's figures (with ``failure`` when it
     did not complete)."""
     s = plan.scenario
-    codec = plan.codec()
-    config = busmod.resolve(plan.bus_config())
+    codec = plan.codec
+    config = busmod.resolve(plan.bus)
     (out / "bus.dbc").write_text(codec.text)
     nodes_dir = out / "nodes"
     nodes_dir.mkdir(parents=True, exist_ok=True)
@@ -200,7 +206,7 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             plant.start_thread(lambda: run_node(child, "plant", nodes_dir, config))
         else:
             for node in (ctrl, plant):
-                node.start_process([node.name, str(scenario_json), "--node-out", str(nodes_dir), "--quiet"])
+                node.start_process(scenario_json)
         failure = _supervise(plan, plant, ctrl, watch, progress, pause)
     except KeyboardInterrupt:
         interrupted = True

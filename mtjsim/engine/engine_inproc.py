@@ -29,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 
 from bridge.hold import CommandHold
-from bridge.impairments import Saturation
+from bridge.impairments import Saturation, SensorNoise
 from controller.delay_line import MemoryDelayLine
 from mtjsim.engine.plan import RunPlan
 from mtjsim.engine.results import TickLog
@@ -46,10 +46,11 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     partial results. The task columns (x, x_des, e) are filled by the caller.
     """
     s, spec = plan.scenario, plan.spec
-    law, trajectory = plan.controller()
-    codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec()
-    noise = plan.sensor_noise()
-    actuation = plan.actuation()
+    law, trajectory = plan.law, plan.reference
+    codec = None if (s.bus.ideal if ideal is None else ideal) else plan.codec
+    rig = plan.plant_node  # what the plant node would do, modelled here: its noise, its actuation
+    noise = SensorNoise(rig.q_std, rig.qd_std, rig.seed, rig.quaternions)
+    actuation = rig.actuation
     saturate = Saturation(np.array(s.actuators.tau_max))
     dt = s.timing.dt
     timing = plan.law_timing
@@ -63,7 +64,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     memory = MemoryDelayLine(law.initial_memory(), timing.memory_steps)
     fine = _FineFigures(spec.nv, s.ticks, step) if per_tick > 1 else None
     setup = time.perf_counter()
-    with FmuStepper(spec.fmu, step, start_values=plan.start_values()) as plant:
+    with FmuStepper(spec.fmu, step, start_values=rig.start_values) as plant:
         out = plant.outputs()
         wall = time.perf_counter()
         figures["setup_s"] = wall - setup

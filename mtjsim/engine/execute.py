@@ -70,7 +70,7 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
         from mtjsim.engine.engine_can import run_can
 
         log, figures = run_can(plan, out, bar)
-    fill_task_columns(log, plan.truth_model(), plan.reference())
+    fill_task_columns(log, plan.truth, plan.reference)
     failure = figures.pop("failure", None)
     interrupted = bool(figures.pop("interrupted", False))
     wall = figures.pop("wall_s")

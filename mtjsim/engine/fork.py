@@ -1,15 +1,15 @@
 """Starting a node as a child process without paying for its imports: a fork of the runner.
 
-A node started as ``python -m mtjsim plant nodes/scenario.json …`` spends about half a second importing
-NumPy, MuJoCo, FMPy, cantools and python-can before it does anything; the runner has all of them loaded
-already. :func:`fork_cli` forks the runner and runs the same command line in the child through
-:func:`mtjsim.cli.main` (the same parsing, the same code, from the same resolved scenario file), its
-output going to the node's log, and never returns into the runner's code: the child ends with
-``os._exit``. :class:`Forked` is the parent's handle on it, shaped like ``subprocess.Popen`` for what the
-engine uses.
+A node spawned as ``python -m mtjsim.engine.node plant nodes/scenario.json …`` spends about half a second
+importing NumPy, MuJoCo, FMPy, cantools and python-can before it does anything; the runner has all of them
+loaded already. :func:`fork_call` forks the runner and runs a function in the child (the engine gives it the
+node's entry point, :func:`mtjsim.engine.node.node_main`, on the same resolved scenario file the spawned node
+would read), its output going to the node's log, and never returns into the runner's code: the child ends
+with ``os._exit`` and the function's exit status. :class:`Forked` is the parent's handle on it, shaped like
+``subprocess.Popen`` for what the engine uses.
 
 Forking is safe only from a process with one thread (another thread may hold a lock the child would
-wait for forever): :func:`can_fork` says so, and the engine spawns the command instead otherwise (a run
+wait for forever): :func:`can_fork` says so, and the engine spawns the node instead otherwise (a run
 inside a Dask worker, a test's thread).
 """
 
@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 
 def can_fork() -> bool:
@@ -60,9 +60,9 @@ class Forked:
         self.send_signal(signal.SIGKILL)
 
 
-def fork_cli(args: Sequence[str], log_fd: int, setup: Callable[[], None]) -> Forked:
-    """Forks; the child runs ``mtjsim ARGS`` with stdout and stderr on `log_fd` and stdin on /dev/null,
-    after `setup()` (process group, parent-death signal)."""
+def fork_call(main: Callable[[], int], log_fd: int, setup: Callable[[], None]) -> Forked:
+    """Forks; the child runs ``main()`` with stdout and stderr on `log_fd` and stdin on /dev/null, after
+    `setup()` (process group, parent-death signal), and exits with the status it returns."""
     sys.stdout.flush()
     sys.stderr.flush()
     pid = os.fork()
@@ -80,10 +80,8 @@ def fork_cli(args: Sequence[str], log_fd: int, setup: Callable[[], None]) -> For
         setup()
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        from mtjsim.cli import main
-
-        code = main(list(args))
-    except SystemExit as exc:  # argparse's way
+        code = main()
+    except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 2
     except BaseException:  # reported in the node's log, then the child ends
         traceback.print_exc()

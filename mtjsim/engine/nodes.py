@@ -7,14 +7,17 @@ for a split HIL set-up.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from bridge import bus as busmod
+from bridge.impairments import FrameFaults
 from bridge.link import Link, LossyBus
 from bridge.poll import PollGovernor
 from controller.node import run_controller_node
 from mtjsim.engine.errors import BadInput
 from mtjsim.engine.plan import RunPlan, check_bus_here
+from mtjsim.engine.plan import security as node_security
 from plant_fmu.node import run_plant_node
 
 ROLES = ("plant", "controller")
@@ -22,17 +25,18 @@ ROLES = ("plant", "controller")
 
 def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) -> Link:
     """This node's end of the (resolved) bus: it receives the other side's IDs. BusError if it cannot."""
-    codec = plan.codec()
+    codec = plan.codec.for_node()
     if config is None:
-        config = busmod.resolve(plan.bus_config(), fresh=False)
+        config = busmod.resolve(plan.bus, fresh=False)
     receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
-    security = plan.security(codec, role)  # before the bus opens: a missing key is bad input (exit 2)
+    security = node_security(plan.scenario, codec, role)  # before the bus opens: a missing key is bad input (exit 2)
     bus = busmod.open_bus(config, receive)
     loss = plan.scenario.bus.rx_loss
     if loss > 0:
         bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
     poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
-    return Link(bus, codec, receive, plan.frame_faults(role), security=security, poll=poll)
+    rates, seed = plan.fault_rates[role]
+    return Link(bus, codec, receive, FrameFaults(rates, seed), security=security, poll=poll)
 
 
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,
@@ -44,8 +48,8 @@ def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfi
     link = open_link(plan, role, config)
     try:
         if role == "plant":
-            return run_plant_node(plan.plant_node_config(out), link.codec, link)
-        law, trajectory = plan.controller()
-        return run_controller_node(plan.controller_node_config(out), link.codec, link, law, trajectory)
+            return run_plant_node(replace(plan.plant_node, out=out), link.codec, link)
+        return run_controller_node(replace(plan.controller_node, out=out), link.codec, link, plan.law,
+                                   plan.reference)
     finally:
         link.bus.shutdown()

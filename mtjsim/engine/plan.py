@@ -22,7 +22,7 @@ from bridge.actuation import IDENTITY, Actuation
 from bridge.bus import BusConfig
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
-from bridge.impairments import FrameFaultRates, FrameFaults, SensorNoise
+from bridge.impairments import FrameFaultRates
 from bridge.protection import make_protection
 from controller.errors import ConfigError
 from controller.law import ControlLaw, LawConfig
@@ -199,10 +199,6 @@ def make_reference(s: scn.Scenario, spec: PlantSpec | None = None) -> Trajectory
         raise _config_error(s, exc) from None
 
 
-def make_controller(s: scn.Scenario, spec: PlantSpec) -> tuple[ControlLaw, Trajectory]:
-    return make_law(s, spec), make_reference(s, spec)
-
-
 def truth_model(s: scn.Scenario, spec: PlantSpec) -> RobotModel:
     """The plant's own kinematics, exact: where the task point really is (for x and e in ticks.csv)."""
     c = s.controller
@@ -308,8 +304,9 @@ def security(s: scn.Scenario, codec: Codec, role: str) -> secoc.Security | None:
     return secoc.make_security(key, origin, codec.auth, codec.protection, peer)
 
 
-def frame_faults(s: scn.Scenario, role: str) -> FrameFaults:
-    """The fault injector of one node's sending side: the plant's sensor frames or the controller's commands."""
+def frame_faults(s: scn.Scenario, role: str) -> tuple[FrameFaultRates, int]:
+    """The fault plan of one node's sending side (the plant's sensor frames or the controller's commands):
+    its rates and its injector's seed (:class:`FrameFaults` is made from them where the node runs)."""
     f = s.faults
     prefix = "sensor" if role == "plant" else "command"
     node = "plant" if role == "plant" else "controller"
@@ -318,12 +315,12 @@ def frame_faults(s: scn.Scenario, role: str) -> FrameFaults:
                             burst=getattr(f, f"{prefix}_burst"), burst_ticks=f.burst_ticks,
                             delay=getattr(f, f"{prefix}_delay"), delay_ticks=f.delay_ticks,
                             reorder=getattr(f, f"{prefix}_reorder"), bus_off=bus_off)
-    return FrameFaults(rates, f.seed * 2 + (role != "plant"))
+    return rates, f.seed * 2 + (role != "plant")
 
 
 def faults_active(s: scn.Scenario) -> bool:
     f = s.faults
-    return (frame_faults(s, "plant").rates.any or frame_faults(s, "controller").rates.any
+    return (frame_faults(s, "plant")[0].any or frame_faults(s, "controller")[0].any
             or f.kill_controller_at >= 0 or f.kill_plant_at >= 0 or (f.stuck_sensor > 0 and f.stuck_at >= 0)
             or f.pause_controller_at >= 0)
 
@@ -440,10 +437,26 @@ def check_timing(s: scn.Scenario) -> LawTiming:
 
 @dataclass(frozen=True)
 class RunPlan:
-    """Everything a run needs, checked: the scenario (resolved), the plant, the engine."""
+    """Everything a run needs, checked and built once by :func:`make_plan`: the engines and the nodes only
+    read it. The resolved scenario and the plant; the law's timing; the frames (``codec``: a node takes its
+    own copy for its costs, :meth:`Codec.for_node`); the controller (``law`` with its robot model,
+    ``reference``); the plant's exact kinematics (``truth``: x and e in ticks.csv); the bus; each node's
+    configuration (``plant_node``, ``controller_node``, without an output folder: ``dataclasses.replace``
+    gives one) and each node's frame-fault rates. What holds per-run state (seeded noise and fault draws, a
+    node's authentication with its freshness) is made from these by whoever runs the node."""
 
     scenario: scn.Scenario
     spec: PlantSpec
+    law_timing: LawTiming
+    ntask: int
+    codec: Codec
+    law: ControlLaw
+    reference: Trajectory
+    truth: RobotModel
+    bus: BusConfig
+    plant_node: PlantNodeConfig
+    controller_node: ControllerNodeConfig
+    fault_rates: dict[str, tuple[FrameFaultRates, int]]  # role → (rates, seed) of its sending side
 
     @property
     def engine(self) -> str:
@@ -458,79 +471,40 @@ class RunPlan:
         return self.scenario.timing.dt
 
     @property
-    def law_timing(self) -> LawTiming:
-        return law_timing(self.scenario)
-
-    @property
-    def ntask(self) -> int:
-        return task_dim(self.scenario)
-
-    @property
     def law_name(self) -> str:
         return self.scenario.controller.law
 
     @property
     def has_regulating_factor(self) -> bool:
-        return law_class(self.law_name).has_regulating_factor
+        return type(self.law).has_regulating_factor
 
     @property
     def title(self) -> str:
         return f"{Path(self.scenario.source).stem}: {self.law_name.upper()}"
 
-    # each engine (and each node) builds its own parts: a law and a robot model hold state
-    def controller(self) -> tuple[ControlLaw, Trajectory]:
-        return make_controller(self.scenario, self.spec)
 
-    def reference(self) -> Trajectory:
-        return make_reference(self.scenario, self.spec)
+def plant_node_config(s: scn.Scenario, spec: PlantSpec, act: Actuation) -> PlantNodeConfig:
+    t = s.timing
+    return PlantNodeConfig(fmu=spec.fmu, dt=t.dt, ticks=s.ticks, start_values=start_values(s),
+                           q_std=np.array(s.noise.q_std), qd_std=np.array(s.noise.qd_std), seed=s.noise.seed,
+                           tau_max=np.array(s.actuators.tau_max), mode=t.mode, rt_wait=t.rt_wait,
+                           watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
+                           resend_after=t.resend_after, startup_timeout=t.startup_timeout,
+                           kill_at=s.faults.kill_plant_at, out=None, quaternions=spec.quaternions,
+                           actuation=act, **plant_fault_config(s))
 
-    def codec(self) -> Codec:
-        return codec(self.scenario, self.spec)
 
-    def truth_model(self) -> RobotModel:
-        return truth_model(self.scenario, self.spec)
-
-    def sensor_noise(self) -> SensorNoise:
-        n = self.scenario.noise
-        return SensorNoise(np.array(n.q_std), np.array(n.qd_std), n.seed, self.spec.quaternions)
-
-    def start_values(self) -> dict[str, object]:
-        return start_values(self.scenario)
-
-    def actuation(self) -> Actuation:
-        return actuation(self.scenario, self.spec)
-
-    def bus_config(self) -> BusConfig:
-        return bus_config(self.scenario)
-
-    def frame_faults(self, role: str) -> FrameFaults:
-        return frame_faults(self.scenario, role)
-
-    def security(self, codec: Codec, role: str) -> secoc.Security | None:
-        return security(self.scenario, codec, role)
-
-    def plant_node_config(self, out: Path | None) -> PlantNodeConfig:
-        s = self.scenario
-        t = s.timing
-        return PlantNodeConfig(fmu=self.spec.fmu, dt=t.dt, ticks=s.ticks, start_values=self.start_values(),
-                               q_std=np.array(s.noise.q_std), qd_std=np.array(s.noise.qd_std), seed=s.noise.seed,
-                               tau_max=np.array(s.actuators.tau_max), mode=t.mode, rt_wait=t.rt_wait,
-                               watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
-                               resend_after=t.resend_after, startup_timeout=t.startup_timeout,
-                               kill_at=s.faults.kill_plant_at, out=out, quaternions=self.spec.quaternions,
-                               actuation=self.actuation(), **plant_fault_config(s))
-
-    def controller_node_config(self, out: Path | None) -> ControllerNodeConfig:
-        s = self.scenario
-        t = s.timing
-        return ControllerNodeConfig(dt=t.dt, ticks=s.ticks, mode=t.mode, rt_phase=t.rt_phase,
-                                    stale_timeout=t.stale_timeout, cmd_timeout=t.cmd_timeout,
-                                    startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=out,
-                                    actuation=self.actuation(), bus_off=controller_bus_off(s))
+def controller_node_config(s: scn.Scenario, act: Actuation) -> ControllerNodeConfig:
+    t = s.timing
+    return ControllerNodeConfig(dt=t.dt, ticks=s.ticks, mode=t.mode, rt_phase=t.rt_phase,
+                                stale_timeout=t.stale_timeout, cmd_timeout=t.cmd_timeout,
+                                startup_timeout=t.startup_timeout, kill_at=s.faults.kill_controller_at, out=None,
+                                actuation=act, bus_off=controller_bus_off(s))
 
 
 def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
-    """Checks everything the run needs (bad input shows here, before anything is written)."""
+    """Checks everything the run needs and builds its parts once (bad input shows here, before anything is
+    written)."""
     inproc = s.engine == "inproc"
     if inproc and s.timing.mode != "lockstep":
         raise scenario_error(s, "timing.mode", "the in-process engine is lockstep only (realtime is for engine = can)")
@@ -559,13 +533,14 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
         raise scenario_error(s, "bus.ideal", "an ideal channel exists only in the in-process engine")
     if not inproc:
         check_bus(s)
-    check_timing(s)
+    timing = check_timing(s)
     spec = plant_spec(s, build=build)
     if s.faults.stuck_sensor > spec.nq:
         raise scenario_error(s, "faults.stuck_sensor", f"coordinate {s.faults.stuck_sensor} does not exist: the "
                                                        f"plant has {spec.nq} (1-based; 0: none)")
-    make_controller(s, spec)
-    truth_model(s, spec)
-    actuation(s, spec)
-    codec(s, spec)
-    return RunPlan(s, spec)
+    act = actuation(s, spec)
+    return RunPlan(scenario=s, spec=spec, law_timing=timing, ntask=task_dim(s), codec=codec(s, spec),
+                   law=make_law(s, spec), reference=make_reference(s, spec), truth=truth_model(s, spec),
+                   bus=bus_config(s), plant_node=plant_node_config(s, spec, act),
+                   controller_node=controller_node_config(s, act),
+                   fault_rates={role: frame_faults(s, role) for role in ("plant", "controller")})

@@ -120,7 +120,7 @@ def outcome(result) -> str:
 
 
 def frames_per_command_set(plan) -> int:
-    codec = plan.codec()
+    codec = plan.codec
     auth = codec.auth is not None and not codec.layout.fd
     return len(codec.command_msgs) + (1 if auth else 0)
 

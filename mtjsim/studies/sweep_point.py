@@ -44,7 +44,7 @@ def shared_bus(plan) -> str | None:
     s = plan.scenario
     if s.engine == "inproc":
         return None
-    config = plan.bus_config()
+    config = plan.bus
     kind = config.interface
     if kind == "auto":
         if not busmod.interface_up("vcan0"):
