@@ -314,6 +314,42 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ScenarioError(source, key, f"{raw!r} is not a TOML value (quote strings with spaces)") from None
 
 
+def toml_literal(value: Any, key: str = "") -> str:
+    """`value` written as the TOML literal :func:`parse_override` reads back as the same value (for a
+    ``--set`` given as a Python value: the API's ``set={key: value}``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # a TOML basic string: the same escapes
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_literal(v, key) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_literal(v, key)}" for k, v in value.items()) + "}"
+    if hasattr(value, "tolist"):  # a NumPy array or scalar
+        return toml_literal(value.tolist(), key)
+    raise ScenarioError(f"set={{{key!r}: ...}}", key, f"{value!r} ({type(value).__name__}) is not a scenario value "
+                                                      "(a number, string, bool, list or table)")
+
+
+def overrides_of(values: dict[str, Any] | Sequence[str] | None) -> list[str]:
+    """``--set`` texts from a mapping of dotted keys to values (or texts as they are)."""
+    if values is None:
+        return []
+    if isinstance(values, dict):
+        return [f"{key}={toml_literal(value, key)}" for key, value in values.items()]
+    if isinstance(values, str):
+        return [values]
+    return list(values)
+
+
 def load(path: str | Path, overrides: Sequence[str] = (), dims: Callable[[Scenario], dict[str, int]] | None = None,
          ) -> Scenario:
     """Reads and validates a scenario file, then applies ``--set`` overrides (validated the same way).
@@ -338,6 +374,13 @@ def load(path: str | Path, overrides: Sequence[str] = (), dims: Callable[[Scenar
         raise ScenarioError(source, "", f"not valid JSON (a resolved scenario.json): {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(source, "", f"cannot read: {exc}") from None
+    return from_raw(raw, source, path.parent, overrides, dims)
+
+
+def from_raw(raw: Any, source: str, base: Path, overrides: Sequence[str] = (),
+             dims: Callable[[Scenario], dict[str, int]] | None = None) -> Scenario:
+    """A scenario from its sections as read (a TOML file's tables, a resolved scenario's dict), validated as
+    :func:`load` does; `source` names it in errors, relative paths in it are relative to `base`."""
     if not isinstance(raw, dict):
         raise ScenarioError(source, "", "expected a table of sections")
     scenario = Scenario(source=source, overrides=list(overrides))
@@ -355,7 +398,7 @@ def load(path: str | Path, overrides: Sequence[str] = (), dims: Callable[[Scenar
     for text in overrides:
         key, value = parse_override(text)
         _assign(scenario, f"--set {text}", key, value)
-    _resolve_paths(scenario, path.parent)
+    _resolve_paths(scenario, base)
     if dims is not None:
         check_sizes(scenario, dims(scenario))
     return scenario
