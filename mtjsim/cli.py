@@ -69,7 +69,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     summary = r.summary
     steady = summary["rms_error_steady_m"]
     where = "in process" if summary["engine"] == "inproc" else f"over {summary.get('interface', 'the bus')}"
-    print(f"{out}: {summary['law']} {summary['ticks']} ticks, {summary['engine']} engine {where}, rms error {summary['rms_error_m']:.3e} m "
+    print(f"{out}: {summary['law']} {summary['ticks']} ticks, {summary['engine']} engine {where}, "
+          f"rms error {summary['rms_error_m']:.3e} m "
           f"(steady {'-' if steady is None else f'{steady:.3e}'} m), max {summary['max_error_m']:.3e} m, "
           f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
     if summary["degraded"]:

@@ -33,7 +33,7 @@ def test_run_returns_the_summary_and_the_ticks_and_the_bus_run_equals_it(tmp_pat
 
 
 def test_bad_input_raises_the_cli_s_scenario_error_before_anything_runs(tmp_path):
-    with pytest.raises(ScenarioError, match="controller.law: 'pid' is not one of") as err:
+    with pytest.raises(ScenarioError, match=r"controller\.law: 'pid' is not one of") as err:
         mtjsim.run("example1", set={"controller.law": "pid"}, out=tmp_path / "x")
     assert isinstance(err.value, mtjsim.BadInput) and isinstance(err.value, mtjsim.MtjsimError)
     assert err.value.key == "controller.law" and not (tmp_path / "x").exists()
