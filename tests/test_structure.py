@@ -150,3 +150,49 @@ def test_inproc_is_an_engine_not_a_bus():
     assert load_scenario(EXAMPLE1, ["engine=inproc"]).engine == "inproc"
     with pytest.raises(ScenarioError, match="engine: 'bus' is not one of can, inproc"):
         load_scenario(EXAMPLE1, ["engine=bus"])
+
+
+def test_a_law_registered_after_import_brings_its_own_keys(tmp_path):
+    """The schema sees every registration whenever it happens: a law with an option of its own, registered
+    long after the scenario module was imported, is set with --set and reaches the law."""
+    import dataclasses
+
+    from bridge.params import param
+    from mtjsim.cli import main
+    from mtjsim.engine import scenario as scn
+    from mtjsim.engine.plan import make_plan
+
+    @dataclasses.dataclass(frozen=True)
+    class Options(TransposeJacobian.Options):
+        late_gain: float = param(1.0, "float", low=0.0, doc="a test law's own key (scales TJ's command)")
+
+    class LateLaw(TransposeJacobian):
+        name = "test_late"
+        description = "TJ times controller.late_gain (a test law registered after import)"
+
+        def compute(self, t, q, qd, ref, memory):
+            out, memory = super().compute(t, q, qd, ref, memory)
+            return dataclasses.replace(out, tau=self.config.options.late_gain * out.tau), memory
+
+    LateLaw.Options = Options
+    assert "late_gain" not in {r["key"].split(".")[-1] for r in schema()}
+    register(LateLaw)
+    try:
+        assert any(r["key"] == "controller.late_gain" for r in schema())
+        s = load_scenario(EXAMPLE1, ["controller.law=test_late", "controller.late_gain=0.5", "engine=inproc"])
+        assert s.controller.late_gain == 0.5 and s.to_dict()["controller"]["late_gain"] == 0.5
+        assert make_plan(s).law.config.options.late_gain == 0.5
+        with pytest.raises(ScenarioError, match=r"controller\.late_gain: must be ≥ 0"):
+            load_scenario(EXAMPLE1, ["controller.late_gain=-1"])
+        assert "controller.late_gain" in scn.keys_text()  # mtjsim run --help lists it
+        out = tmp_path / "run"
+        assert main(["run", str(EXAMPLE1), "--set", "controller.law=test_late", "--set", "controller.late_gain=0",
+                     "--set", "engine=inproc", "--set", "timing.duration=0.2", "--no-plots", "--out", str(out)]) == 0
+        assert json.loads((out / "scenario.json").read_text())["controller"]["late_gain"] == 0.0
+        ticks = read_ticks(out / "ticks.csv")
+        assert not np.any(ticks["tau_cmd[1]"]) and not np.any(ticks["tau_cmd[2]"])  # the option reached the law
+    finally:
+        LAWS.pop(LateLaw.name)
+    assert not any(r["key"] == "controller.late_gain" for r in schema())  # and leaves with it
+    with pytest.raises(ScenarioError, match="unknown key 'late_gain'"):
+        load_scenario(EXAMPLE1, ["controller.late_gain=1"])

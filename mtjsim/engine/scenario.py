@@ -17,10 +17,10 @@ import json
 import math
 import re
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from bridge.actuation import BASE_FRAMES
 from bridge.errors import BadInput
@@ -59,10 +59,36 @@ class Plant:
     h: float = _key(DEFAULT_H, "float", low=0.0, low_open=True, unit="s", doc="the FMU's internal RK4 step")
 
 
-def _section(name: str, common: list[tuple[str, type, Any]], components: list[type]) -> type:
-    """A section dataclass: its common keys, then every component's own (declared once, or alike)."""
-    fields_: list[tuple[str, type, Any]] = list(common)
-    seen: dict[str, dataclasses.Field] = {}
+@dataclass
+class Controller:
+    """``[controller]``: the keys every law shares, declared here (a type checker sees them); each registered
+    law's own keys (its ``Options``) are added to the section as registered (:data:`SECTIONS`), read by
+    :meth:`Scenario.law_options`."""
+
+    law: str = _key("mtj", "str", choices=LAWS, doc="the control law")
+    kp: list = _key([30.0], "floats", size="ntask", low=0.0, doc="diag(Kp), task stiffness")
+    kd: list = _key([60.0], "floats", size="ntask", low=0.0, doc="diag(Kd), task damping")
+    model_error: float = _key(0.0, "float", low=-1.0, low_open=True,
+                              doc="the controller's model: every body's mass and inertia × (1 + model_error)")
+    model: str = _key("", "str", doc="MJCF the controller knows (default: the plant's)")
+    site: str = _key("end_effector", "str", doc="MuJoCo site of the task point")
+    task_axes: list = _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")
+    task: str = _key("", "str", doc="the task vector as blocks, e.g. 'position base; attitude base; angle ee1 "
+                                    "arm1_link1 y' (kinds: " + ", ".join(TASK_BLOCKS) + "; see controller/task.py); "
+                                    "empty: controller.site along controller.task_axes")
+
+
+@dataclass
+class Trajectory:
+    """``[trajectory]``: ``kind``, declared here; each registered kind's own keys are added as registered."""
+
+    kind: str = _key("eq31", "str", choices=TRAJECTORIES, doc="the reference trajectory")
+
+
+def _section(name: str, base: type, components: list[type]) -> type:
+    """A section dataclass: `base`'s keys, then every component's own (declared once, or alike)."""
+    fields_: list[tuple[str, type, Any]] = []
+    seen: dict[str, dataclasses.Field] = {f.name: f for f in dataclasses.fields(base)}
     for options in components:
         for f in params_of(options):
             if f.name in seen:
@@ -72,26 +98,32 @@ def _section(name: str, common: list[tuple[str, type, Any]], components: list[ty
             seen[f.name] = f
             fields_.append((f.name, f.type, dataclasses.field(default=f.default, default_factory=f.default_factory,
                                                               metadata=f.metadata)))
-    return dataclasses.make_dataclass(name, fields_)
+    cls = dataclasses.make_dataclass(name, fields_, bases=(base,))
+    cls.__module__ = __name__  # found again by name (pickle): the module's __getattr__ builds it
+    return cls
 
 
-Controller = _section("Controller", [
-    ("law", str, _key("mtj", "str", choices=LAWS, doc="the control law")),
-    ("kp", list, _key([30.0], "floats", size="ntask", low=0.0, doc="diag(Kp), task stiffness")),
-    ("kd", list, _key([60.0], "floats", size="ntask", low=0.0, doc="diag(Kd), task damping")),
-    ("model_error", float, _key(0.0, "float", low=-1.0, low_open=True,
-                                doc="the controller's model: every body's mass and inertia × (1 + model_error)")),
-    ("model", str, _key("", "str", doc="MJCF the controller knows (default: the plant's)")),
-    ("site", str, _key("end_effector", "str", doc="MuJoCo site of the task point")),
-    ("task_axes", list, _key([0, 1], "ints", doc="world axes of the task vector (0 = x, 1 = y, 2 = z)")),
-    ("task", str, _key("", "str", doc="the task vector as blocks, e.g. 'position base; attitude base; angle ee1 "
-                                      "arm1_link1 y' (kinds: " + ", ".join(TASK_BLOCKS) + "; see controller/task.py); "
-                                      "empty: controller.site along controller.task_axes")),
-], [law.Options for law in LAWS.values()])
+# the sections whose keys follow a registry: (the dataclass's name, its base, the registry)
+_REGISTERED = {"controller": ("ControllerSection", Controller, LAWS),
+               "trajectory": ("TrajectorySection", Trajectory, TRAJECTORIES)}
+_built: dict[tuple, type] = {}
 
-Trajectory = _section("Trajectory", [
-    ("kind", str, _key("eq31", "str", choices=TRAJECTORIES, doc="the reference trajectory")),
-], [kind.Options for kind in TRAJECTORIES.values()])
+
+def registered_section(section: str) -> type:
+    """The dataclass of a registry's section as the registry is now: a law or trajectory kind registered at
+    any time brings its keys (built once per state of the registry)."""
+    name, base, registry = _REGISTERED[section]
+    key = (section, tuple((k, id(v.Options)) for k, v in registry.items()))
+    if key not in _built:
+        _built[key] = _section(name, base, [v.Options for v in registry.values()])
+    return _built[key]
+
+
+def __getattr__(name: str) -> type:
+    for section, (cls_name, _, _) in _REGISTERED.items():
+        if name == cls_name:
+            return registered_section(section)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass
@@ -239,13 +271,26 @@ class Metrics:
     t_settle: float = _key(2.0, "float", low=0.0, doc="steady-state metrics over t ≥ t_settle, s")
 
 
-SECTIONS: dict[str, type] = {
-    "plant": Plant, "controller": Controller, "trajectory": Trajectory, "timing": Timing, "bus": Bus,
-    "noise": Noise, "actuators": Actuators, "faults": Faults, "metrics": Metrics,
-}
+class _Sections(Mapping[str, type]):
+    """Section name → its dataclass, in the scenario's order; the registries' sections as registered now."""
+
+    FIXED: ClassVar[dict[str, type | None]] = {
+        "plant": Plant, "controller": None, "trajectory": None, "timing": Timing, "bus": Bus, "noise": Noise,
+        "actuators": Actuators, "faults": Faults, "metrics": Metrics, "security": Security,
+    }
+
+    def __getitem__(self, name: str) -> type:
+        cls = self.FIXED[name]
+        return registered_section(name) if cls is None else cls
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.FIXED)
+
+    def __len__(self) -> int:
+        return len(self.FIXED)
 
 
-SECTIONS["security"] = Security
+SECTIONS: Mapping[str, type] = _Sections()
 
 
 @dataclass
@@ -254,8 +299,8 @@ class Scenario:
     engine: str = "can"
     description: str = ""
     plant: Plant = field(default_factory=Plant)
-    controller: Controller = field(default_factory=Controller)
-    trajectory: Trajectory = field(default_factory=Trajectory)
+    controller: Controller = field(default_factory=lambda: registered_section("controller")())
+    trajectory: Trajectory = field(default_factory=lambda: registered_section("trajectory")())
     timing: Timing = field(default_factory=Timing)
     bus: Bus = field(default_factory=Bus)
     noise: Noise = field(default_factory=Noise)
