@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from bridge import dbc
+from bridge import dbc, secoc
 from bridge.costs import Costs
 from bridge.packing import CompiledMessage
 from bridge.protection import FrameProtection, make_protection
@@ -51,6 +51,7 @@ class Codec:
     def __init__(self, layout: dbc.Layout, text: str, protection: FrameProtection | None = None, auth=None):
         self.layout = layout
         self.protection = protection or make_protection()
+        secoc.check_protection(auth, self.protection)  # the authenticator can carry its counter
         self.costs = Costs()  # a node shares its link's (bridge.costs)
         self.auth = auth  # bridge.secoc.Streams: what is authenticated (None: nothing)
         self.text = text
@@ -120,7 +121,7 @@ class Codec:
                 for message, signals in zip(self.sensor_msgs, self._sensor_signals, strict=True)]
 
     def commands(self, tick: int, tau: np.ndarray, e2e: bool = True) -> list[can.Message]:
-        """Command frames answering sensor set n (counter n mod 16); tau within :attr:`tau_limit`."""
+        """Command frames answering sensor set n (the counter of tick n); tau within :attr:`tau_limit`."""
         values = tau.tolist()
         return [self._frame(message, {name: values[i] for name, i in signals}, tick, e2e)
                 for message, signals in zip(self.command_msgs, self._command_signals, strict=True)]

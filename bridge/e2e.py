@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+from bridge.counter import RollingCounter
 from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, data_id
 
 MAX_DELTA = 3
@@ -32,24 +33,8 @@ MAX_DELTA = 3
 # counter may jump further: up to 6 lost in a row (an 8-old replay, faults.*_replay, is still refused).
 STATUS_MAX_DELTA = 7
 REASONS = ("crc", "repeated", "wrong_sequence", "timeout", "invalid")
-COUNTER_MODULUS = 16  # profile 2's 4-bit counter
+COUNTER_BITS = 4  # profile 2's counter: the low nibble of byte 1 (its arithmetic: bridge.counter)
 STATUS_IDS = frozenset((ID_PLANT_STATUS, ID_CTRL_STATUS))
-RECENT = COUNTER_MODULUS // 2  # a counter this close behind another belongs to a recent tick
-
-
-def counter_for(tick: int) -> int:
-    """The counter of the frames of tick n: n mod 16."""
-    return tick % COUNTER_MODULUS
-
-
-def tick_of(counter: int, newest_tick: int) -> int:
-    """The most recent tick at or before `newest_tick` whose frames carry `counter`."""
-    return newest_tick - ((newest_tick - counter) % COUNTER_MODULUS)
-
-
-def counter_recent(counter: int, reference: int) -> bool:
-    """`counter` is at most RECENT − 1 ticks behind `reference` (both mod 16)."""
-    return (reference - counter) % COUNTER_MODULUS < RECENT
 
 
 def _table(poly: int) -> bytes:
@@ -79,22 +64,27 @@ def profile2_crc(frame_id: int, payload: bytes | bytearray) -> int:
     return crc8_autosar(bytes(payload[1:]) + bytes([data_id(frame_id)]))
 
 
-def protect(frame_id: int, payload: bytes, counter: int) -> bytearray:
-    """Puts `counter` (mod 16) in byte 1's low nibble and the profile 2 CRC in byte 0."""
+def protect(frame_id: int, payload: bytes, counter: int, bits: int = COUNTER_BITS) -> bytearray:
+    """Puts `counter` (mod 2**bits) in byte 1's low `bits` and the profile 2 CRC in byte 0."""
+    mask = (1 << bits) - 1
     data = bytearray(payload)
-    data[1] = (data[1] & 0xF0) | counter_for(counter)
+    data[1] = (data[1] & ~mask & 0xFF) | (counter & mask)
     data[0] = profile2_crc(frame_id, data)
     return data
 
 
-def counter_of(payload: bytes) -> int:
-    return payload[1] & 0x0F
+def counter_of(payload: bytes, bits: int = COUNTER_BITS) -> int:
+    return payload[1] & ((1 << bits) - 1)
 
 
 class E2EMonitor:
-    """Receiver-side supervision of every protected frame, per frame ID; counts rejections by reason."""
+    """Receiver-side supervision of every protected frame, per frame ID; counts rejections by reason.
+    `protection` is the protection whose counters it judges (its counter arithmetic, bridge.counter)."""
 
-    def __init__(self) -> None:
+    def __init__(self, protection: E2EProfile2 | None = None) -> None:
+        self.protection = protection = protection or E2EProfile2()
+        self._delta = protection.counter_delta
+        self._counter = protection.counter
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
         self.lost = 0
         self.accepted = 0
@@ -113,17 +103,17 @@ class E2EMonitor:
         if len(payload) < 2 or payload[0] != profile2_crc(frame_id, payload):
             self.rejected["crc"] += 1
             return False
-        c = counter_of(payload)
+        c = self._counter(payload)
         last = self._last.get(frame_id)
         if last is not None:
-            delta = (c - last) % COUNTER_MODULUS
+            delta = self._delta(c, last)
             if delta == 0:
                 self.rejected["repeated"] += 1
                 return False
             if delta > (STATUS_MAX_DELTA if frame_id in STATUS_IDS else MAX_DELTA):
                 candidate = self._candidate.get(frame_id)
                 self._candidate[frame_id] = (c, bytes(payload))
-                continues = candidate is not None and (c - candidate[0]) % COUNTER_MODULUS == 1
+                continues = candidate is not None and self._delta(c, candidate[0]) == 1
                 if not continues and candidate != (c, bytes(payload)):
                     self.rejected["wrong_sequence"] += 1
                     return False
@@ -137,7 +127,7 @@ class E2EMonitor:
     def advance(self, frame_ids, counter: int) -> None:
         """The slot of `counter` has passed on these IDs without a frame: the next continues from it."""
         for frame_id in frame_ids:
-            self._last[frame_id] = counter % COUNTER_MODULUS
+            self._last[frame_id] = self.protection.counter_for(counter)
             self._candidate.pop(frame_id, None)
 
     def reject(self, reason: str, n: int = 1) -> None:
@@ -152,21 +142,23 @@ class E2EMonitor:
                 "rejected_total": self.total_rejected}
 
 
-class E2EProfile2:
+class E2EProfile2(RollingCounter):
     """The frame protection ``e2e``: AUTOSAR E2E profile 2 (CRC-8 in byte 0, counter in byte 1's low
     nibble), with the supervision above. Detects corruption, repetition and loss; it is not
-    authentication (anyone on the bus can compute the CRC)."""
+    authentication (anyone on the bus can compute the CRC). The counter's arithmetic (modulus, recent
+    window, tick ↔ counter) is :class:`bridge.counter.RollingCounter`'s, from ``counter_bits``."""
 
     name = "e2e"
+    counter_bits = COUNTER_BITS
     header_bits = 16  # CRC (8) + counter (4) + 4 spare
-    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))
+    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, COUNTER_BITS))
     description = "AUTOSAR E2E profile 2: CRC-8 and a 4-bit counter (integrity, freshness; not authenticity)"
 
     def protect(self, frame_id: int, payload: bytes, counter: int) -> bytearray:
-        return protect(frame_id, payload, counter)
+        return protect(frame_id, payload, counter, self.counter_bits)
 
     def counter(self, payload: bytes) -> int:
-        return counter_of(payload)
+        return payload[1] & (self.counter_modulus - 1)
 
     def supervisor(self) -> E2EMonitor:
-        return E2EMonitor()
+        return E2EMonitor(self)

@@ -14,8 +14,9 @@ Layout, by frame format:
 
 - **Classical CAN** (8 bytes, full already): one *authenticator frame* per set a node sends at once
   (a tick's SYNC + sensor frames, a tick's command frames, one heartbeat), on an ID of its own
-  (:data:`AUTH_IDS`): byte 0 = the set's E2E counter (low nibble) and its number of frames (high
-  nibble), bytes 1–2 = FV low 16 bits (little endian), bytes 3–7 = the 40-bit MAC over
+  (:data:`AUTH_IDS`): byte 0 = the set's counter (the protection's, which must fit the low nibble,
+  ``Auth_Counter``) and its number of frames (high nibble, ``Auth_Frames``), bytes 1–2 = FV low 16
+  bits (little endian), bytes 3–7 = the 40-bit MAC over
   (authenticator ID, full FV, byte 0, then each frame's ID, length and payload, in set order). The
   receiver holds a protected frame until an authenticator covers it.
 - **CAN FD**: the authenticator rides in the frame, a 7-byte trailer (FV low 16 bits, 40-bit MAC) at
@@ -23,14 +24,14 @@ Layout, by frame format:
   payload with a zero trailer and its E2E CRC), and the E2E CRC is then computed over the whole frame.
 
 The receiver, in this order (:class:`bridge.link.Link`): a frame byte-identical to the last one it
-accepted on its ID, or an authenticator byte-identical to one of the last :data:`RECENT` that verified
-on its stream, is a *repeat* (a lockstep retransmission, which must stay recognisable: the plant
-resends tick n's frames unchanged and the controller answers a repeated SYNC(n) again with its same
-frames, authenticator included) and is passed on flagged, never as new data (if the frames it covers
-are held again because E2E refused their first copies after a gap, they go to E2E once more — only
-then: a copy of a recent authenticator whose frames were accepted re-offers nothing); then
-E2E's stateless CRC check (``crc``); then authentication, whose rejections are counted by reason
-(:data:`REASONS`):
+accepted on its ID, or an authenticator byte-identical to one of the last that verified on its stream
+(the protection's recent window, ``counter_window``: 8 with E2E's 4-bit counter), is a *repeat* (a
+lockstep retransmission, which must stay recognisable: the plant resends tick n's frames unchanged and
+the controller answers a repeated SYNC(n) again with its same frames, authenticator included) and is
+passed on flagged, never as new data (if the frames it covers are held again because E2E refused their
+first copies after a gap, they go to E2E once more — only then: a copy of a recent authenticator whose
+frames were accepted re-offers nothing); then E2E's stateless CRC check (``crc``); then authentication,
+whose rejections are counted by reason (:data:`REASONS`):
 
 - ``replay``          — an FV accepted already: a copy of an earlier authentic frame (CAN FD: its MAC
                         verifies; classical: an authenticator is judged by its FV first, as the frames
@@ -72,7 +73,6 @@ TRAILER_BYTES = (FV_BITS + MAC_BITS) // 8  # CAN FD: FV + MAC at the end of each
 WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
 HOLD_MAX = 32  # protected frames held per (ID, counter) waiting for an authenticator
 TRIES_MAX = 64  # combinations of held frames one authenticator is checked against
-RECENT = 8  # a held frame whose counter is this many ticks behind a verified set's is given up
 REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
 MACS = {"aes-cmac": 16, "hmac-sha256": 32}  # algorithm -> key bytes
@@ -85,6 +85,10 @@ ID_AUTH_PLANT_STATUS = 0x702
 ID_AUTH_CTRL_STATUS = 0x703
 AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS)
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
+# byte 0 of an authenticator: the set's counter (the protection's, which must fit these bits) | its frames
+AUTH_COUNTER_BITS = AUTH_SIGNALS[0][2]
+AUTH_COUNTER_MASK = (1 << AUTH_COUNTER_BITS) - 1
+AUTH_FRAMES_MASK = (1 << AUTH_SIGNALS[1][2]) - 1
 
 
 class KeyFileError(BadInput, ValueError):
@@ -93,6 +97,20 @@ class KeyFileError(BadInput, ValueError):
 
 class KeyMismatch(RunFailed):
     """The peer's frames fail authentication at start-up: the two nodes do not share a key."""
+
+
+class CounterTooWide(BadInput, ValueError):
+    """A protection whose counter does not fit an authenticator frame's counter field (classical CAN)."""
+
+
+def check_protection(streams: Streams | None, protection) -> None:
+    """Classical CAN: an authenticator frame names its set by the set's counter, in its Auth_Counter field;
+    a protection whose counter is wider cannot be authenticated that way (CAN FD's trailer can)."""
+    if streams is not None and not streams.fd and protection.counter_modulus > 1 << AUTH_COUNTER_BITS:
+        raise CounterTooWide(
+            f"bus.protection = {protection.name}: its {protection.counter_bits}-bit counter does not fit the "
+            f"{AUTH_COUNTER_BITS}-bit counter of an authenticator frame (security.auth = secoc on classical CAN); "
+            "use bus.fd = true (the authenticator rides in each frame) or security.auth = none")
 
 
 # -- keys -------------------------------------------------------------------------------------------
@@ -292,7 +310,8 @@ class Signer:
     def _authenticator(self, auth: int, group: list[can.Message]) -> can.Message:
         fv = self._next(auth)
         counter = self.protection.counter(group[0].data)
-        head = bytes([(counter & 0x0F) | ((len(group) & 0x0F) << 4)])  # the set's size mod 16 (the MAC covers it all)
+        # the set's size, truncated to its field (the MAC covers it all)
+        head = bytes([(counter & AUTH_COUNTER_MASK) | ((len(group) & AUTH_FRAMES_MASK) << AUTH_COUNTER_BITS)])
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
         data = head + (fv & 0xFFFF).to_bytes(2, "little") + mac
@@ -331,7 +350,8 @@ class Verifier:
         self._windows: dict[int, FreshnessWindow] = {}
         self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
         self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
-        self.recent: dict[int, dict[bytes, int]] = {}  # auth ID -> its last RECENT verified authenticators: FV
+        self.recent: dict[int, dict[bytes, int]] = {}  # auth ID -> its last verified authenticators (the
+        # protection's counter_window of them): FV
         self.refused: set[tuple[int, bytes]] = set()  # verified authenticators whose frames E2E refused
         self.released_by: tuple[int, bytes] | None = None  # the authenticator of the last set released
         self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
@@ -391,7 +411,7 @@ class Verifier:
         for auth, ids in self.peer_sets.items():
             if frame_id in ids and self._auth_held.get(auth):
                 for a in list(self._auth_held[auth]):
-                    if a[0] & 0x0F == key[1]:
+                    if a[0] & AUTH_COUNTER_MASK == key[1]:
                         released = self._try(auth, a)
                         if released:
                             self.early += 1  # its authenticator came first: the set arrived out of order
@@ -399,7 +419,7 @@ class Verifier:
         return []
 
     def is_recent(self, auth: int, data: bytes) -> bool:
-        """`data` is one of the stream's last RECENT verified authenticators, byte for byte."""
+        """`data` is one of the stream's last verified authenticators (counter_window), byte for byte."""
         return data in self.recent.get(auth, ())
 
     def again(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
@@ -410,7 +430,7 @@ class Verifier:
         the same frame sent again after a gap); otherwise it is a plain repeat (empty)."""
         if (auth, data) not in self.refused:  # its frames were accepted: a plain repeat
             return []
-        counter = data[0] & 0x0F
+        counter = data[0] & AUTH_COUNTER_MASK
         ids = self.peer_sets[auth]
         candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]
         if not all(candidates):
@@ -448,7 +468,7 @@ class Verifier:
         if reason is not None:
             self.rejected[reason] += 1
             return []
-        if data[0] >> 4 != len(self.peer_sets[auth]) & 0x0F:
+        if data[0] >> AUTH_COUNTER_BITS != len(self.peer_sets[auth]) & AUTH_FRAMES_MASK:
             self.rejected["bad_mac"] += 1
             return []
         released = self._try(auth, data)
@@ -474,7 +494,7 @@ class Verifier:
 
     def _try(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
         ids = self.peer_sets[auth]
-        counter = data[0] & 0x0F
+        counter = data[0] & AUTH_COUNTER_MASK
         candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]  # newest first
         if not all(candidates):
             return []
@@ -489,7 +509,7 @@ class Verifier:
                 self._failed.discard(data)
                 recent = self.recent.setdefault(auth, {})
                 recent[data] = fv
-                if len(recent) > RECENT:
+                if len(recent) > self.protection.counter_window:
                     self.refused.discard((auth, next(iter(recent))))
                     del recent[next(iter(recent))]
                 self.released_by = (auth, data)
@@ -509,10 +529,11 @@ class Verifier:
     def _expire(self, auth: int, counter: int) -> None:
         """A set with `counter` verified: what is held of that stream for old ticks is given up."""
         ids = self.peer_sets[auth]
-        for key in [k for k in self._held if k[0] in ids and (counter - k[1]) % 16 >= RECENT]:
+        recent = self.protection.counter_recent
+        for key in [k for k in self._held if k[0] in ids and not recent(k[1], counter)]:
             self.rejected["unauthenticated"] += len(self._held.pop(key))
         pending = self._auth_held.get(auth, [])
-        old = [a for a in pending if (counter - (a[0] & 0x0F)) % 16 >= RECENT or a[0] & 0x0F == counter]
+        old = [a for a in pending if not recent(c := a[0] & AUTH_COUNTER_MASK, counter) or c == counter]
         for a in old:
             pending.remove(a)
             self._give_up(a)
@@ -550,5 +571,6 @@ class Security:
 
 
 def make_security(key: Key, key_origin: str, streams: Streams, protection, peer_ids) -> Security:
+    check_protection(streams, protection)
     mac = Mac(key)
     return Security(Signer(mac, streams, protection), Verifier(mac, streams, protection, peer_ids), key, key_origin)

@@ -1,7 +1,7 @@
 """The controller node: the separate process that runs the law at a fixed 10 ms tick.
 
 ``lockstep``: tick n starts when SYNC(n) and the complete, valid set of sensor frames of tick n have
-arrived (matched by their E2E counter, n mod 16, so reordering does no harm); the law runs with
+arrived (matched by their protection's counter, tick n's, so reordering does no harm); the law runs with
 t = n·dt and the command frames go back tagged with n. When there is no command for tick n (the law
 gave a non-finite one, dropped here as on any real-time path, or the modelled bus lost one of its
 frames, ``faults.command_*``), the node says so in a heartbeat (fault NO_COMMAND, tick n) so that the

@@ -3,7 +3,7 @@
 Each tick n, with the true state at t_n = n·dt:
 
 1. sensor readings = state + seeded noise, clamped to what the frames carry; SYNC(n) and the sensor
-   frames of tick n go out (their E2E counter is n mod 16);
+   frames of tick n go out (their protection's counter: n mod its counter's range);
 2. the command for tick n:
 
    - ``lockstep`` (strict): the plant steps tick n only with tick n's complete, valid command set, or
@@ -45,7 +45,6 @@ from bridge.actuation import IDENTITY, Actuation
 from bridge.clock import WallClock
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
-from bridge.e2e import counter_for, counter_recent, tick_of
 from bridge.errors import RunFailed
 from bridge.hold import CommandHold
 from bridge.impairments import Saturation, SensorNoise
@@ -94,6 +93,7 @@ class PlantNode(NodeShell):
                                     "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
         super().__init__(codec, link, log, cfg.out, "plant")
         self.cfg = cfg
+        self.counter = codec.protection  # the counter arithmetic of the protection in use
         self.final_qd: np.ndarray | None = None
         self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
         self.hold = CommandHold(nv, cfg.watchdog_ticks)
@@ -134,7 +134,7 @@ class PlantNode(NodeShell):
     def complete_command(self, counter: int, frames: dict[int, Decoded]) -> None:
         """A full command set arrived; it answers the most recent sensor tick with this counter."""
         del self.pending[counter]
-        based_on = tick_of(counter, self.tick)
+        based_on = self.counter.tick_of(counter, self.tick)
         if based_on <= self.newest_cmd_tick:
             self.link.monitor.reject("repeated")  # an older set completing late: never go back in time
             return
@@ -146,7 +146,8 @@ class PlantNode(NodeShell):
         sent = self._sync_sent.pop(based_on, None)
         if sent is not None:
             self.latency.append(time.perf_counter() - sent)
-        self.pending = {c: g for c, g in self.pending.items() if counter_recent(c, counter)}  # drop stale halves
+        recent = self.counter.counter_recent
+        self.pending = {c: g for c, g in self.pending.items() if recent(c, counter)}  # drop stale halves
 
     # -- the run ----------------------------------------------------------------------------------
 
@@ -184,8 +185,9 @@ class PlantNode(NodeShell):
         """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
         tau = self._answer_lockstep(n, frames, damaged)
         if tau is None:  # tick n's command slot has passed: the next set continues from it
-            self.pending.pop(counter_for(n), None)
-            self.link.monitor.advance([m.frame_id for m in self.codec.command_msgs], counter_for(n))
+            counter = self.counter.counter_for(n)
+            self.pending.pop(counter, None)
+            self.link.monitor.advance([m.frame_id for m in self.codec.command_msgs], counter)
         return tau
 
     def _answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:

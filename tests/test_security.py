@@ -76,7 +76,7 @@ def test_authentic_frames_pass_and_arrive_unchanged(fd):
         for n in range(40):
             ctrl.send(codec.commands(n, np.array([n * 0.5, -1.0])))
             got = receive_all(plant)
-            assert [f.kind for f in got] == ["command"] and got[0].counter == n % 16
+            assert [f.kind for f in got] == ["command"] and got[0].counter == codec.protection.counter_for(n)
             assert codec.command_values(got) == pytest.approx([n * 0.5, -1.0], abs=1e-3)
         fig = plant.figures()["auth"]
         assert fig["rejected_total"] == 0 and fig["verified"] == 40
@@ -121,9 +121,9 @@ def test_a_replay_fails_freshness_while_a_retransmission_is_a_repeat(fd):
         again = receive_all(plant)
         assert again and all(f.repeat for f in again)
         assert plant.figures()["auth"]["rejected_total"] == 0
-        # a replay of older authentic frames (with their authenticators, older than the last RECENT, which
+        # a replay of older authentic frames (with their authenticators, older than the recent window, which
         # would count as retransmissions): rejected by freshness
-        for frames in (recorded[29 - secoc.RECENT - 1], recorded[10]):
+        for frames in (recorded[29 - codec.protection.counter_window - 1], recorded[10]):
             for m in frames:  # sent on the bus directly, as a third party's would be
                 ctrl.bus.send(m)
         assert receive_all(plant) == []

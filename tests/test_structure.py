@@ -1,5 +1,6 @@
-"""The extension points and the shared policies: a new law is one module plus its registration, the
-one hold/watchdog policy on both engines, the command-set completion arithmetic, the resolved scenario."""
+"""The extension points and the shared policies: a new law is one module plus its registration, a new
+frame protection is its class plus registration and brings its own counter, the one hold/watchdog policy on
+both engines, the command-set completion arithmetic, the resolved scenario."""
 
 from __future__ import annotations
 
@@ -10,11 +11,15 @@ import numpy as np
 import pytest
 from inproc_helpers import EXAMPLE1, run
 
-from bridge.e2e import COUNTER_MODULUS, counter_for, counter_recent, tick_of
+from bridge.dbc import ID_COMMAND
+from bridge.e2e import E2EProfile2
+from bridge.errors import BadInput
 from bridge.hold import CommandHold
+from bridge.protection import PROTECTIONS, make_protection
+from bridge.protection import register as register_protection
 from controller.law import LAWS, register
 from controller.tj import TransposeJacobian
-from mtjsim.engine.plan import load_scenario
+from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.results import read_ticks
 from mtjsim.engine.scenario import ScenarioError, schema
 
@@ -83,15 +88,103 @@ def test_one_watchdog_policy_on_both_engines(tmp_path, nan_law):
     assert can["no_command_ticks"] == 10  # the controller said so for each: the plant did not wait
 
 
-def test_command_set_completion_arithmetic():
+class Counter3(E2EProfile2):
+    """Profile 2's CRC with a 3-bit counter (a test protection: a narrower counter than E2E's)."""
+
+    name = "test_counter3"
+    counter_bits = 3
+    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 3))
+    description = "CRC-8 and a 3-bit counter (a test protection)"
+
+
+class Counter8(E2EProfile2):
+    """Profile 2's CRC with an 8-bit counter, all of byte 1 (a test protection, profile 5-like)."""
+
+    name = "test_counter8"
+    counter_bits = 8
+    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 8))
+    description = "CRC-8 and an 8-bit counter (a test protection)"
+
+
+@pytest.fixture(scope="module")
+def counters():
+    for cls in (Counter3, Counter8):
+        register_protection(cls)
+    yield
+    for cls in (Counter3, Counter8):
+        PROTECTIONS.pop(cls.name)
+
+
+@pytest.mark.parametrize("name, modulus", [("e2e", 16), ("test_counter3", 8), ("test_counter8", 256)])
+def test_command_set_completion_arithmetic_is_the_protections(counters, name, modulus):
+    p = make_protection(name)
+    assert (p.counter_modulus, p.counter_window) == (modulus, modulus // 2)
     # a set's counter names the newest tick with that counter at or before the plant's tick
-    for tick in (0, 5, 15, 16, 17, 1000, 2**31):
-        for back in range(COUNTER_MODULUS):
-            if back <= tick:
-                assert tick_of(counter_for(tick - back), tick) == tick - back
-    assert counter_recent(counter_for(98), counter_for(100)) and counter_recent(counter_for(100), counter_for(100))
-    assert not counter_recent(counter_for(90), counter_for(100))  # 10 behind: a stale half, dropped
-    assert not counter_recent(counter_for(101), counter_for(100))  # ahead: not recent but new
+    for tick in (0, 5, modulus - 1, modulus, modulus + 1, 1000, 2**31):
+        assert p.counter_for(tick) == tick % modulus
+        for back in range(min(modulus, tick + 1)):
+            assert p.tick_of(p.counter_for(tick - back), tick) == tick - back
+    window = modulus // 2
+    assert p.counter_recent(p.counter_for(100 - window + 1), p.counter_for(100))  # window − 1 behind: recent
+    assert p.counter_recent(p.counter_for(100), p.counter_for(100))
+    assert not p.counter_recent(p.counter_for(100 - window), p.counter_for(100))  # a stale half, dropped
+    assert not p.counter_recent(p.counter_for(101), p.counter_for(100))  # ahead: not recent but new
+    # what a frame carries is that counter, in the protection's bits only (the rest of byte 1 kept)
+    payload = bytes([0, 0xFF, 1, 2, 3, 4, 5, 6])
+    for tick in (0, 7, 8, 15, 16, 255, 256, 1001):
+        data = p.protect(ID_COMMAND + 1, payload, tick)
+        assert p.counter(data) == tick % modulus
+        assert data[1] | (modulus - 1) == 0xFF and data[2:] == payload[2:]
+        assert p.supervisor().intact(ID_COMMAND + 1, bytes(data))
+
+
+def _sync_counters(out) -> list[tuple[int, int]]:
+    """(Tick, E2E_Counter) of every SYNC frame in a run's bus log, decoded with the run's own DBC."""
+    import can
+    import cantools
+
+    from bridge.dbc import ID_SYNC
+
+    db = cantools.database.load_file(str(out / "bus.dbc"), strict=False)
+    sync = db.get_message_by_frame_id(ID_SYNC)
+    with can.BLFReader(str(out / "bus.blf")) as log:
+        decoded = [sync.decode(bytes(m.data)) for m in log if m.arbitration_id == ID_SYNC]
+    return [(int(d["Tick"]), int(d["E2E_Counter"])) for d in decoded]
+
+
+def test_a_new_protection_is_its_class_plus_registration_and_brings_its_counter(tmp_path, counters):
+    """A protection with a 3-bit counter: offered by bus.protection at once; a lockstep run over the bus
+    (authenticated, the default) completes with it, every frame carrying tick mod 8, and gives the ticks.csv
+    of the default protection (a protection changes the frames, never the results)."""
+    assert any(r["key"] == "bus.protection" and Counter3.name in r["choices"] for r in schema())
+    sets = ["bus.interface=virtual", "timing.duration=1"]
+    base = run(load_scenario(EXAMPLE1, sets), tmp_path / "e2e", plots=False)
+    narrow = run(load_scenario(EXAMPLE1, [*sets, f"bus.protection={Counter3.name}"]), tmp_path / "c3", plots=False)
+    assert narrow["ticks"] == base["ticks"] == 100 and not narrow["partial"]
+    assert (tmp_path / "c3" / "ticks.csv").read_bytes() == (tmp_path / "e2e" / "ticks.csv").read_bytes()
+    assert narrow["e2e_rejected"] == 0 and narrow["security"]["auth"] == "secoc"
+    assert "E2E_Counter : 8|3@1+" in (tmp_path / "c3" / "bus.dbc").read_text()  # the DBC says its width
+    syncs = _sync_counters(tmp_path / "c3")
+    assert [t for t, _ in syncs] == list(range(100))
+    assert [c for _, c in syncs] == [t % 8 for t in range(100)]
+    assert all(c == t % 16 for t, c in _sync_counters(tmp_path / "e2e"))  # and E2E's its own 4 bits
+
+
+def test_a_wider_counter_runs_where_the_authenticator_can_carry_it(tmp_path, counters):
+    """An 8-bit counter does not fit a classical authenticator frame's 4-bit counter field: bad input, naming
+    the key, before anything runs; on CAN FD (the authenticator in each frame) or unauthenticated it runs,
+    its frames carrying tick mod 256."""
+    wide = [f"bus.protection={Counter8.name}", "bus.interface=virtual", "timing.duration=2"]
+    with pytest.raises(BadInput, match=r"bus.protection = test_counter8: its 8-bit counter does not fit"):
+        make_plan(load_scenario(EXAMPLE1, wide))
+    fd = run(load_scenario(EXAMPLE1, [*wide, "bus.fd=true"]), tmp_path / "fd", plots=False)
+    plain = run(load_scenario(EXAMPLE1, [*wide, "security.auth=none"]), tmp_path / "none", plots=False)
+    for out, summary in ((tmp_path / "fd", fd), (tmp_path / "none", plain)):
+        assert summary["ticks"] == 200 and not summary["partial"] and summary["e2e_rejected"] == 0
+        syncs = _sync_counters(out)
+        assert max(c for _, c in syncs) == 199  # past 15: the whole byte
+        assert all(c == t % 256 for t, c in syncs)
+    assert (tmp_path / "fd" / "ticks.csv").read_bytes() == (tmp_path / "none" / "ticks.csv").read_bytes()
 
 
 def test_plant_completes_a_set_only_from_its_whole_frames_and_never_goes_back(two_link_fmu):
