@@ -14,6 +14,7 @@ before there was a governor: two pollers starved the third process of a test). W
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 PRESSURE = "/proc/pressure/cpu"
 CHECK_S = 0.25
@@ -31,13 +32,19 @@ def _some_total_us(path: str) -> int | None:
 
 
 class PollGovernor:
-    def __init__(self, budget_s: float, path: str = PRESSURE):
+    """`clock` (seconds) and `pressure` (the "some" total in µs, or None where the kernel does not say) are
+    injectable for tests; by default the monotonic clock and /proc/pressure/cpu at `path`."""
+
+    def __init__(self, budget_s: float, path: str = PRESSURE, *, clock: Callable[[], float] = time.perf_counter,
+                 pressure: Callable[[], int | None] | None = None):
         self.budget_s = budget_s
         self.path = path
-        self._total = _some_total_us(path) if budget_s > 0 else None
+        self._clock = clock
+        self._pressure = pressure if pressure is not None else lambda: _some_total_us(path)
+        self._total = self._pressure() if budget_s > 0 else None
         if self._total is None:
             budget_s = self.budget_s = 0.0  # no pressure information (or no budget): never poll
-        self._checked = time.perf_counter()
+        self._checked = clock()
         self._off_until = 0.0
         self.polled_s = 0.0  # wall time spent with polling allowed / held off, for the node's figures
         self.held_s = 0.0
@@ -47,14 +54,14 @@ class PollGovernor:
         """How long to poll before sleeping, now."""
         if self.budget_s <= 0:
             return 0.0
-        now = time.perf_counter()
+        now = self._clock()
         if now - self._checked >= CHECK_S:
             span = now - self._checked
             if self._allowed:
                 self.polled_s += span
             else:
                 self.held_s += span
-            total = _some_total_us(self.path)
+            total = self._pressure()
             if total is None or (total - self._total) * 1e-6 > LIMIT * span:
                 self._off_until = now + HOLD_S
                 total = self._total if total is None else total

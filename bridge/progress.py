@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import mmap
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +28,11 @@ SIZE = 4 * 8
 
 
 class ProgressBoard:
-    """The node's side: create the board at `path` (or none at all: ``path=None``) and keep it current."""
+    """The node's side: create the board at `path` (or none at all: ``path=None``) and keep it current.
+    `clock` (ns) stamps the beats: ``time.monotonic_ns``, the reader's too (injectable for tests)."""
 
-    def __init__(self, path: Path | None):
+    def __init__(self, path: Path | None, clock: Callable[[], int] = time.monotonic_ns):
+        self._clock = clock
         self._map = self._words = None
         if path is not None:
             with open(path, "w+b") as f:
@@ -43,7 +46,7 @@ class ProgressBoard:
         w = self._words
         if w is not None:
             w[TICK] = tick
-            w[BEAT] = time.monotonic_ns()
+            w[BEAT] = self._clock()
             w[STATE] = state
             w[FAULT] = fault
 
@@ -55,10 +58,12 @@ class ProgressBoard:
 
 
 class BoardReader:
-    """The supervisor's side: what the board at `path` says (nothing yet, until the node has made it)."""
+    """The supervisor's side: what the board at `path` says (nothing yet, until the node has made it).
+    `clock` (ns) must be the one the node stamps its beats with: ``time.monotonic_ns`` (injectable for tests)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, clock: Callable[[], int] = time.monotonic_ns):
         self.path = path
+        self._clock = clock
         self._map = self._words = None
 
     def read(self) -> tuple[int, float, NodeState, NodeFault] | None:
@@ -74,7 +79,7 @@ class BoardReader:
                 return None
         w = self._words
         tick, beat, state, fault = int(w[TICK]), int(w[BEAT]), int(w[STATE]), int(w[FAULT])
-        return tick, max(0.0, (time.monotonic_ns() - beat) * 1e-9), NodeState(state), NodeFault(fault)
+        return tick, max(0.0, (self._clock() - beat) * 1e-9), NodeState(state), NodeFault(fault)
 
     def close(self) -> None:
         if self._map is not None:

@@ -57,8 +57,8 @@ class Boards:
     """What the engine knows of the nodes while they run: their progress boards (:mod:`bridge.progress`),
     read every poll. ``tick`` is the plant's ticks done once it runs (−1 before)."""
 
-    def __init__(self, nodes_dir: Path) -> None:
-        self.readers = {name: BoardReader(nodes_dir / f"{name}.progress") for name in ("plant", "controller")}
+    def __init__(self, nodes_dir: Path, clock=time.monotonic_ns) -> None:
+        self.readers = {name: BoardReader(nodes_dir / f"{name}.progress", clock) for name in ("plant", "controller")}
         self.seen: dict[str, tuple[int, float, NodeState, NodeFault] | None] = dict.fromkeys(self.readers)
 
     def poll(self) -> None:
