@@ -144,18 +144,19 @@ def _spin() -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", "while True: pass"])
 
 
-def machine_floor(ticks: int, dt: float) -> dict:
+def machine_floor(ticks: int, dt: float, *, wall_clock=None, clock=time.perf_counter) -> dict:
     """The machine itself over as long as a realtime run, with no program in the way: (a) a drift-free dt
     loop on bridge.clock's WallClock that does no work, as the plant node waits for its ticks: how late each
     tick wakes (the sleep's overshoot) and the ticks a whole period late (a deadline miss, as the node counts
     them); (b) a pure busy loop reading perf_counter: the gaps between consecutive reads (the process or the
     vCPU descheduled), how many exceed 0.5 ms, and per dt window the largest gap (p99 and max over the windows,
-    comparable with the tick jitter)."""
+    comparable with the tick jitter). `wall_clock` (a WallClock(dt) by default) and `clock` (perf_counter) are
+    injectable for tests."""
     from bridge.clock import WallClock
 
-    clock = WallClock(dt)
-    late = np.array([clock.wait(n) for n in range(ticks)])
-    clock_now = time.perf_counter
+    wall_clock = wall_clock or WallClock(dt)
+    late = np.array([wall_clock.wait(n) for n in range(ticks)])
+    clock_now = clock
     start = prev = clock_now()
     end = start + ticks * dt
     gaps = []  # (since start, gap) of the gaps above 10 µs: below that the loop is just running
