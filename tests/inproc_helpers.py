@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from mtjsim import scenarios
@@ -69,3 +70,31 @@ def assert_tables_consistent(md: str) -> None:
         if header is None:
             header = len(cells)
         assert len(cells) == header, line
+
+
+def running_plants(boards) -> list[int]:
+    """The ticks done of each running plant among these progress board files (bridge.progress), as a
+    supervisor sees them: what a test waits on instead of a sleep."""
+    from bridge.dbc import NodeState
+    from bridge.progress import BoardReader
+
+    done = []
+    for board in boards:
+        reader = BoardReader(board)
+        try:
+            seen = reader.read()
+        except (OSError, ValueError):  # the board going away with its run
+            seen = None
+        finally:
+            reader.close()
+        if seen is not None and seen[2] == NodeState.RUNNING:
+            done.append(seen[0])
+    return done
+
+
+def wait_for(predicate, timeout: float = 120.0, what: str = "") -> None:
+    """Waits for something the test can observe, polling, with a deadline far beyond what it takes."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what or predicate}"
+        time.sleep(0.05)

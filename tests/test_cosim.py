@@ -8,13 +8,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
+from inproc_helpers import EXAMPLE1, resent, run, run_case, running_plants, user_env, wait_for
 
 from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.plan import load_scenario
@@ -191,21 +190,33 @@ def _children(pid: int) -> list[int]:
     return found
 
 
+def plant_ticks_done(out) -> int:
+    """The plant's ticks done while it runs, from its progress board in the run's staging folder beside `out`
+    (mtjsim.engine.outdir); -1 before it runs."""
+    return max(running_plants(out.parent.glob(f".mtjsim-staging-{out.name}-*/nodes/plant.progress")), default=-1)
+
+
 def test_ctrl_c_stops_both_nodes_and_leaves_nothing_running(tmp_path):
     env = user_env()
-    proc = subprocess.Popen([sys.executable, "-m", "mtjsim", "run", str(EXAMPLE1), "--out", str(tmp_path),
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "mtjsim", "run", str(EXAMPLE1), "--out", str(out),
                              "--set", "bus.interface=udp_multicast", "--set", "timing.mode=realtime",
                              "--set", "timing.duration=60"], env=env, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while len(_children(proc.pid)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.1)
-    nodes = _children(proc.pid)
-    assert len(nodes) == 2
-    time.sleep(2.0)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    try:
+        wait_for(lambda: len(_children(proc.pid)) >= 2, what="the two nodes")
+        nodes = _children(proc.pid)
+        assert len(nodes) == 2
+        wait_for(lambda: plant_ticks_done(out) >= 10, what="the plant's tenth tick")  # the run is going
+        seen = plant_ticks_done(out)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     assert proc.returncode == 130, err
     assert "interrupted" in err
     assert not any(_alive(pid) for pid in nodes)  # no orphan, wherever it might have been reparented
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["partial"] and 0 < summary["ticks"] < 6000
+    summary = json.loads((out / "summary.json").read_text())
+    # what ran before the interrupt is kept, marked partial: at least the ticks the plant had done, not all
+    assert summary["partial"] and seen <= summary["ticks"] < 6000

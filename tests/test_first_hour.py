@@ -7,7 +7,6 @@ import json
 import re
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -168,7 +167,6 @@ def test_nodes_by_hand_say_when_they_start_and_end_and_two_pairs_are_named(tmp_p
     threads = [threading.Thread(target=collect, args=(p,)) for p in twins]
     for t in threads:
         t.start()
-        time.sleep(0.2)
     for t in threads:
         t.join()
     assert all(p.returncode == 1 for p in twins), errors

@@ -10,25 +10,39 @@ from bridge import bus as busmod
 from bridge.loopback import _own_port_filter, drop_own
 
 
-def _drain(bus: can.BusABC) -> list[int]:
-    got = []
-    while (m := bus.recv(0.1)) is not None:
-        got.append(m.arbitration_id)
+def _until(bus: can.BusABC, last: int, count: int | None = None, timeout: float = 30.0) -> list[int]:
+    """The IDs received until the frame `last` (or `count` frames) arrived; a deadline far beyond it."""
+    got: list[int] = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = bus.recv(0.5)
+        if m is not None:
+            got.append(m.arbitration_id)
+            if (count is None and m.arbitration_id == last) or (count is not None and len(got) == count):
+                break
     return got
 
 
+def _msg(ident: int) -> can.Message:
+    return can.Message(arbitration_id=ident, data=bytes([ident & 0xFF]), is_extended_id=False)
+
+
 def test_a_node_never_reads_its_own_frames_and_the_others_read_them_all():
+    """Each node's last frame is a fence for the other: a node's own frames, sent before its peer's fence,
+    would have reached it before the fence; no sleep decides when to look."""
     config = busmod.resolve(busmod.BusConfig(interface="udp_multicast"))
     plant, ctrl = busmod.open_bus(config), busmod.open_bus(config)
     logger = can.Bus(interface="udp_multicast", channel=config.channel, port=config.port, hop_limit=1)  # plain
     try:
         for i in range(5):
-            plant.send(can.Message(arbitration_id=0x100 + i, data=bytes([i]), is_extended_id=False))
-        ctrl.send(can.Message(arbitration_id=0x200, data=b"\x07", is_extended_id=False))
-        time.sleep(0.05)
-        assert _drain(plant) == [0x200]
-        assert _drain(ctrl) == [0x100, 0x101, 0x102, 0x103, 0x104]
-        assert sorted(_drain(logger)) == [0x100, 0x101, 0x102, 0x103, 0x104, 0x200]  # the wire format unchanged
+            plant.send(_msg(0x100 + i))
+        ctrl.send(_msg(0x200))
+        plant.send(_msg(0x300))  # the fence for the controller
+        ctrl.send(_msg(0x201))  # the fence for the plant
+        assert _until(plant, 0x201) == [0x200, 0x201]
+        assert _until(ctrl, 0x300) == [0x100, 0x101, 0x102, 0x103, 0x104, 0x300]
+        everything = [0x100, 0x101, 0x102, 0x103, 0x104, 0x200, 0x201, 0x300]
+        assert sorted(_until(logger, 0, count=len(everything))) == everything  # the wire format unchanged
     finally:
         for b in (plant, ctrl, logger):
             b.shutdown()

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, user_env
+from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, running_plants, user_env, wait_for
 
 from mtjsim import scenarios
 from mtjsim.engine.plan import load_scenario, make_plan
@@ -401,26 +401,27 @@ def _session_processes(sids: list[int]) -> list[str]:
 
 
 def test_ctrl_c_stops_the_local_cluster_and_leaves_no_process_behind(tmp_path):
+    # realtime points of 600 s: none can finish before the test interrupts (a realtime run keeps the wall
+    # clock), however fast or slow the machine
     f = write(tmp_path / "long.toml", """
 scenario = "example1"
-set = ["engine=can", "bus.interface=udp_multicast", "timing.duration=600"]
+set = ["engine=can", "bus.interface=udp_multicast", "timing.mode=realtime", "timing.duration=600"]
 [grid]
 "controller.kp" = [20, 25, 30, 35]
 """)
     out = tmp_path / "sweep"
-    proc = subprocess.Popen([*MTJSIM, "sweep", str(f), "--out", str(out), "--workers", "2"], env=user_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    points = tmp_path / "tmp"  # where the workers run their points (tempfile), to see their progress boards
+    points.mkdir()
+    proc = subprocess.Popen([*MTJSIM, "sweep", str(f), "--out", str(out), "--workers", "2"],
+                            env=user_env(TMPDIR=str(points)), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 120
-        nodes: list[str] = []
-        while time.monotonic() < deadline:  # wait for both points' nodes: 2 plants, 2 controllers
-            nodes = [p for p in _session_processes([proc.pid]) if " -m mtjsim plant " in p or " -m mtjsim controller "
-                     in p]
-            if len(nodes) >= 4:
-                break
-            time.sleep(0.2)
+        # both points running: each one's plant past its tenth tick (its progress board)
+        wait_for(lambda: sum(t >= 10 for t in running_plants(points.glob("*/.mtjsim-staging-*/nodes/plant.progress")))
+                 >= 2, timeout=180, what="two points' plants running")
+        nodes = [p for p in _session_processes([proc.pid]) if " -m mtjsim" in p and (" plant " in p or " controller "
+                 in p)]
         assert len(nodes) >= 4, _session_processes([proc.pid])
-        time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole foreground group
         _, err = proc.communicate(timeout=120)
     finally:
