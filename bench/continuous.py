@@ -13,8 +13,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from mtjsim.studies import readings as rd
-from mtjsim.studies.paper_cases import CASES
+from mtjsim.studies.paper_example1 import readings as rd
+from mtjsim.studies.paper_example1.cases import CASES
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mtjsim.engine.execute import run
 from mtjsim.engine.plan import load_scenario, make_plan
-from mtjsim.studies.paper_cases import CASES
+from mtjsim.studies.paper_example1.cases import CASES
 
 
 def main() -> None:

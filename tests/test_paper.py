@@ -54,19 +54,19 @@ def fake_results(tj_steady: float, mtj_steady: float) -> dict:
 
 
 def test_claims_are_computed_from_the_runs():
-    five = {c["id"]: c for c in claims(fake_results(0.05, 0.01))}
-    assert five["fig4"]["holds"] and five["fig4"]["measured"] == pytest.approx(5.0)
-    assert five["fig3"]["holds"] and not five["fig2"]["holds"]
-    same = {c["id"]: c for c in claims(fake_results(0.011, 0.01))}
-    assert same["fig2"]["holds"] and not same["fig4"]["holds"]
+    five = {c.id: c for c in claims(fake_results(0.05, 0.01))}
+    assert five["fig4"].verdict == "holds" and five["fig4"].measured == pytest.approx(5.0)
+    assert five["fig3"].holds and five["fig2"].verdict == "does not hold"
+    same = {c.id: c for c in claims(fake_results(0.011, 0.01))}
+    assert same["fig2"].holds and same["fig4"].holds is False
     r = fake_results(0.05, 0.01)
     r["fig4"]["mb2"]["rms_error_steady_m"] = 0.005  # MB case 2 now beats MTJ: the claim flips
-    assert not {c["id"]: c for c in claims(r)}["fig4_mb2"]["holds"]
+    assert {c.id: c for c in claims(r)}["fig4_mb2"].holds is False
     r2 = copy.deepcopy(r)
     r2["fig4"]["mtj"]["energy_J"] = PAPER_ENERGY_J["mtj"]
-    assert {c["id"]: c for c in claims(r2)}["energy_mtj"]["holds"]
+    assert {c.id: c for c in claims(r2)}["energy_mtj"].holds
     r2["fig4"]["mtj"]["energy_J"] = 2 * PAPER_ENERGY_J["mtj"]
-    assert not {c["id"]: c for c in claims(r2)}["energy_mtj"]["holds"]
+    assert {c.id: c for c in claims(r2)}["energy_mtj"].holds is False
 
 
 def test_high_frequency_rms_separates_noise_from_motion():
@@ -82,29 +82,32 @@ def test_high_frequency_rms_separates_noise_from_motion():
 def test_a_case_that_did_not_complete_is_said_and_used_nowhere():
     r = fake_results(0.05, 0.01)
     r["fig4"]["tj"].update(partial=True, failure="controller node killed by SIGKILL", sim_s=2.47, energy_J=12.0)
-    by_id = {c["id"]: c for c in claims(r)}
-    for cid in ("fig4", "energy_tj"):
+    by_id = {c.id: c for c in claims(r)}
+    for cid in ("fig4", "energy_tj", "fig4_peaks"):  # fig4_peaks: "all four algorithms", one of them failed
         c = by_id[cid]
-        assert c["measured"] is None and c["holds"] is None
-        assert "did not complete (controller node killed by SIGKILL, at t = 2.47 s)" in c["incomplete"]
-    assert by_id["fig3"]["holds"] and by_id["fig4_mb2"]["measured"] is not None  # the others stand
-    from mtjsim.studies.paper_example1 import claims_table
+        assert c.measured is None and c.holds is None and c.verdict == "not measurable"
+        assert "did not complete (controller node killed by SIGKILL, at t = 2.47 s)" in c.incomplete
+    assert by_id["fig3"].holds and by_id["fig4_mb2"].measured is not None  # the others stand
+    from mtjsim.studies.kit import ClaimsMatrix, matrix_lines
 
-    row = next(line for line in claims_table(list(by_id.values())) if "five times" in line)
-    assert "did not complete" in row and "not measured" in row
+    m = ClaimsMatrix()
+    m.add("sampled", by_id.values(), "sampled 10 ms controller")
+    row = next(line for line in matrix_lines(m) if "five times" in line)
+    assert "did not complete" in row and "not measurable" in row
 
 
 def test_reproduction_with_a_case_forced_to_fail(tmp_path, monkeypatch):
-    import mtjsim.studies.paper_example1 as paper
+    from mtjsim.studies.paper_example1 import cases as paper_cases
 
-    cases = {fig: dict(laws) for fig, laws in paper.CASES.items()}
+    cases = {fig: dict(laws) for fig, laws in paper_cases.CASES.items()}
     cases["fig4"]["tj"] = (*cases["fig4"]["tj"], "controller.kp=[1e12, 1e12]", "bus.ideal=true")  # diverges
-    monkeypatch.setattr(paper, "CASES", cases)
+    monkeypatch.setattr(paper_cases, "CASES", cases)
     r = reproduce(tmp_path, Options(duration=1.0, interface="inproc", evidence=False, noise=False, readings=False,
                                     identify=False, design=False))
     assert any(line.startswith("fig4 TJ: did not complete") for line in r["incomplete"])
     by_id = {c["id"]: c for c in r["claims"]}
     assert by_id["fig4"]["measured"] is None and by_id["energy_tj"]["measured"] is None
+    assert by_id["fig4"]["verdict"] == "not measurable" and by_id["fig4_peaks"]["holds"] is None
     assert "tj" not in r["energy_rate_J_per_s"] and "tj" not in r["implied_duration_s"]
     md = (tmp_path / "example1.md").read_text()
     assert "did not complete" in md

@@ -276,9 +276,9 @@ def test_identification_recovers_known_thresholds(tmp_path):
     search finds those thresholds and that duration, and every other grid point costs more. (Where k stays
     near 1 the figures hardly depend on the thresholds — ė_max ≥ 0.3 in runs this short — and the fit can
     only bound them: the known point is taken where they matter.)"""
-    from mtjsim.studies import identify as ident
-    from mtjsim.studies import readings as rd
-    from mtjsim.studies.paper_cases import CASES
+    from mtjsim.studies.paper_example1 import identify as ident
+    from mtjsim.studies.paper_example1 import readings as rd
+    from mtjsim.studies.paper_example1.cases import CASES
 
     known, duration, t_known, track_from = (0.3, 0.1), 4.0, 3.5, 1.0
     thresholds = (f"controller.e_max={known[0]}", f"controller.edot_max={known[1]}")
@@ -315,7 +315,7 @@ def test_identification_recovers_known_thresholds(tmp_path):
 def test_the_fit_is_a_pure_function_of_the_series():
     """Two synthetic grid points: the one whose energies and ratio are the targets wins, at the duration
     where its energies meet them; a point with a missing run costs infinity and says why."""
-    from mtjsim.studies import identify as ident
+    from mtjsim.studies.paper_example1 import identify as ident
 
     t = np.arange(0, 12.0, 0.01)
 
@@ -348,7 +348,7 @@ def test_paper_gains_the_readings_as_columns(tmp_path, monkeypatch):
     import json
 
     import mtjsim.studies.paper_example1 as paper
-    from mtjsim.studies import identify as ident
+    from mtjsim.studies.paper_example1 import identify as ident
 
     best = {"reading": "continuous", "e_max": 1.0, "edot_max": 1.0, "T": 1.5, "cost": 0.5,
             "residuals": {"energy_tj": 0.1}}
@@ -392,7 +392,7 @@ def test_what_to_do_on_a_10ms_controller(tmp_path):
     """At Table II's Δt·Kp/Kd = 0.005: the sampled loop is stable only below k_b ≈ 1 − Δt·Kp/Kd, eq. (12a)'s
     acceleration term makes k = 1 stable; measured, the acceleration-term MTJ and a leaky memory at
     k = 0.99 track better than TJ with the same gains, and TJ at Table II's gains (scale 5) is unstable."""
-    from mtjsim.studies import sampled_design as design
+    from mtjsim.studies.paper_example1 import sampled_design as design
 
     d = design.study(tmp_path, duration=10.0, workers=2)
     lin = {row["ratio"]: row for row in d["linear"]}

@@ -15,20 +15,17 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mtjsim import scenarios
-from mtjsim.engine.execute import run
 from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.results import energy_at_rows, peaks_at_rows
-from mtjsim.studies.paper_cases import CASES
+from mtjsim.studies.kit import CaseRunner, execute
+from mtjsim.studies.paper_example1.cases import CASES, SCENARIO
 
-SCENARIO = scenarios.path("example1")
 MEMORY_DELAY = 0.01  # s: the paper's Δt_n
 CONTINUOUS = ("engine=inproc", "bus.ideal=true", "timing.control=continuous", f"timing.memory_delay={MEMORY_DELAY}")
 # Substeps (s), coarse to fine; each divides the 10 ms tick and the memory delay.
@@ -49,16 +46,17 @@ def workers_default() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
-def pool_map(fn: Callable, jobs: Sequence, workers: int) -> list:
-    """fn over jobs, in order: in this process (workers ≤ 1) or in a pool of worker processes."""
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-        try:
-            return list(pool.map(fn, jobs))
-        except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
+def pool_map(fn: Callable, jobs: Sequence, workers: int, runner: CaseRunner | None = None,
+             phase: str = "in-process runs") -> list:
+    """fn over jobs, in order: in this process (workers ≤ 1) or in a pool of worker processes, through the
+    study's case runner (its progress; a fresh one without)."""
+    runner = runner or CaseRunner("mtjsim paper example1")
+    return runner.map(fn, jobs, workers, keys=[_job_name(j) for j in jobs], phase=phase)
+
+
+def _job_name(job) -> str:
+    """A job's folder below the study's (its last parts: ``continuous/fig4/tj``)."""
+    return "/".join(Path(job.out).parts[-3:])
 
 
 def tracking_rms(t: np.ndarray, err: np.ndarray, start: float = TRACK_FROM_S, end: float = np.inf) -> float | None:
@@ -80,9 +78,7 @@ def run_job(job: Job) -> dict:
     """Runs one job; its summary with ``rms_error_tracking_m`` (and ``series`` if asked). A run that did
     not complete keeps ``partial`` and ``failure``; Ctrl-C stops everything."""
     s = load_scenario(SCENARIO, [*job.sets, f"timing.duration={job.duration}"])
-    r = run(make_plan(s), Path(job.out), plots=False)
-    if r.interrupted:
-        raise KeyboardInterrupt(f"interrupted in {job.out}: partial results there")
+    r = execute(make_plan(s), Path(job.out))
     out = dict(r.summary)
     out["out"] = job.out
     log = r.log
@@ -186,7 +182,8 @@ def case_sets(fig: str, law: str, extra: Iterable[str] = ()) -> tuple[str, ...]:
 
 def continuous_cases(out: Path, duration: float, steps: Sequence[float], workers: int,
                      extra: Iterable[str] = (), figs: Iterable[str] = tuple(CASES),
-                     steps_by_fig: dict | None = None) -> dict:
+                     steps_by_fig: dict | None = None, runner: CaseRunner | None = None,
+                     phase: str = "continuous reading") -> dict:
     """Every case of Figs. 2–4 (or of `figs`) under the continuous reading (the scenario's thresholds, or
     `extra`'s), each on its ladder (`steps`, or `steps_by_fig[fig]`): {fig: {law: summary}}."""
     figs = tuple(figs)
@@ -199,7 +196,7 @@ def continuous_cases(out: Path, duration: float, steps: Sequence[float], workers
             jobs.append(Ladder(str(out / fig / law), case_sets(fig, law, extra), duration, ladder_steps, series=True))
             keys.append((fig, law))
     order = sorted(range(len(jobs)), key=lambda i: keys[i][1] != "mtj")  # the long ladders first
-    done_in_order = pool_map(ladder, [jobs[i] for i in order], workers)
+    done_in_order = pool_map(ladder, [jobs[i] for i in order], workers, runner, phase)
     done = [None] * len(jobs)
     for i, s in zip(order, done_in_order, strict=True):
         done[i] = s

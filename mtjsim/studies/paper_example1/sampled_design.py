@@ -31,8 +31,9 @@ from controller import analysis as an
 from controller.law import LinearForm
 from controller.laws import LAWS
 from mtjsim.engine.plan import load_scenario, plant_spec
-from mtjsim.studies import readings as rd
 from mtjsim.studies.analyze import linear_law, linearise, operating_point
+from mtjsim.studies.kit import CaseRunner
+from mtjsim.studies.paper_example1 import readings as rd
 
 DT = 0.01
 KD = 60.0  # Table II's MTJ damping; Kp follows from the ratio Δt·Kp/Kd
@@ -129,13 +130,13 @@ def _arm_minv() -> np.ndarray:
     return linearise(s, spec, operating_point(s, spec))[0]
 
 
-def study(out: Path, duration: float = 20.0, workers: int = 1) -> dict:
+def study(out: Path, duration: float = 20.0, workers: int = 1, runner: CaseRunner | None = None) -> dict:
     if duration < 2 * rd.TRACK_FROM_S:
         raise ValueError(f"the 10 ms study compares tracking errors over t ≥ {rd.TRACK_FROM_S:g} s: needs runs of at "
                          f"least {2 * rd.TRACK_FROM_S:g} s, got {duration:g}")
     variants = _variants()
     jobs = [rd.Job(str(out / name), sets, duration, series=True) for name, _, sets in variants]
-    done = rd.pool_map(rd.run_job, jobs, workers)
+    done = rd.pool_map(rd.run_job, jobs, workers, runner, "10 ms controller study")
     runs = {}
     minv = _arm_minv()
     for (name, info, _), s in zip(variants, done, strict=True):
@@ -214,7 +215,7 @@ def headline(d: dict) -> list[str]:
 
 
 def _mm(v: float | None) -> str:
-    return "–" if v is None else f"{v * 1e3:.2f}"
+    return "–" if v is None else f"{v * 1e3:.2f}"  # hundredths of a millimetre: the study's differences
 
 
 def recommended(d: dict) -> dict:

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mtjsim.studies import readings as rd
-from mtjsim.studies.paper_cases import CASES
+from mtjsim.studies.kit import CaseRunner
+from mtjsim.studies.paper_example1 import readings as rd
+from mtjsim.studies.paper_example1.cases import CASES
 
 T_MIN, T_MAX = 10.0, 21.0  # s: the durations tried
 # Thresholds spaced ×3 up to where k ≈ 1 (above 1 the figures stop depending on them, and the continuous
@@ -150,7 +151,8 @@ def _execute(job) -> dict:
 
 def identify(out: Path, *, grid: dict = GRID, readings_: tuple[str, ...] = READINGS, targets: Targets = PAPER,
              duration: float = T_MAX, t_min: float = T_MIN, steps: tuple[float, ...] = rd.STEPS,
-             workers: int = 1, cases: dict | None = None, extra_points: list[dict] | None = None) -> dict:
+             workers: int = 1, cases: dict | None = None, extra_points: list[dict] | None = None,
+             runner: CaseRunner | None = None) -> dict:
     """Runs the grid (Fig. 4's cases, MTJ at every (e_max, ė_max), the others once per reading) and fits."""
     cases = cases or CASES["fig4"]
     jobs, keys = [], []
@@ -162,7 +164,7 @@ def identify(out: Path, *, grid: dict = GRID, readings_: tuple[str, ...] = READI
             sets = (*cases["mtj"], f"controller.e_max={e:g}", f"controller.edot_max={ed:g}")
             jobs.append(_job(reading, out / reading / f"mtj_e{e:g}_ed{ed:g}", sets, duration, steps))
             keys.append((reading, "mtj", e, ed))
-    done = rd.pool_map(_execute, jobs, workers)
+    done = rd.pool_map(_execute, jobs, workers, runner, "identification")
     runs: dict = {}
     for key, s in zip(keys, done, strict=True):
         runs[key] = s
