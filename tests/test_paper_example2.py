@@ -20,33 +20,38 @@ def figures(rms: float, accel: float = 2.0, later: float = 1.0, before: float = 
             "k_base_first_10s": k[0], "k_base_last_10s": k[1], "t_switch": 58.0}
 
 
-def by_id(m: dict) -> dict:
-    return {c["id"]: c for c in claims(m)}
+def by_id(m: dict, failures: dict | None = None) -> dict:
+    return {c.id: c for c in claims(m, failures)}
 
 
 def test_claims_hold_on_figures_that_say_what_the_paper_says():
     c = by_id({"tj": figures(50e-3), "mb": figures(2e-3, thrust=1.2), "mtj": figures(1e-3, thrust=3.0, sat=40)})
-    assert all(x["holds"] for x in c.values()), {k: (x["measured"], x["holds"]) for k, x in c.items()}
-    assert c["fig6_ratio"]["measured"] == 50.0
+    assert all(x.holds for x in c.values()), {k: (x.measured, x.verdict) for k, x in c.items()}
+    assert c["fig6_ratio"].measured == 50.0
 
 
 def test_claims_fail_where_the_figures_differ():
     c = by_id({"tj": figures(5e-3, accel=0.5, sat=3), "mb": figures(2e-3, thrust=4.0, final=2.0),
                "mtj": figures(1e-3, k=(0.9, 0.9), torque_first=3.0)})
-    assert c["fig6_ratio"]["holds"] is False and c["fig6_ratio"]["measured"] == 5.0
-    assert c["fig6_tj_start"]["holds"] is False
-    assert c["errors_vanish"]["holds"] is False  # MB's error is still there at the end
-    assert c["fig7_peaks"]["holds"] is False  # MB needs 4x TJ's thrust
-    assert c["fig7_mtj_saturates"]["holds"] is False  # MTJ never saturated
-    assert c["fig7_tj_mb_within"]["holds"] is False  # TJ did
-    assert c["fig7_torque"]["holds"] is False  # MTJ's base torque saturated long before the switch
-    assert c["mtj_k"]["holds"] is False
-    assert c["switch_transient"]["holds"] is True
+    assert c["fig6_ratio"].holds is False and c["fig6_ratio"].measured == 5.0
+    assert c["fig6_tj_start"].holds is False
+    assert c["errors_vanish"].holds is False  # MB's error is still there at the end
+    assert c["fig7_peaks"].holds is False  # MB needs 4x TJ's thrust
+    assert c["fig7_mtj_saturates"].holds is False  # MTJ never saturated
+    assert c["fig7_tj_mb_within"].holds is False  # TJ did
+    assert c["fig7_torque"].holds is False  # MTJ's base torque saturated long before the switch
+    assert c["mtj_k"].holds is False
+    assert c["switch_transient"].holds is True
 
 
 def test_a_run_that_did_not_complete_measures_nothing():
-    c = by_id({"tj": figures(5e-3), "mb": figures(2e-3)})  # MTJ missing
-    assert c["fig6_ratio"]["holds"] is None and c["fig7_mtj_saturates"]["holds"] is None
+    c = by_id({"tj": figures(5e-3), "mb": figures(2e-3)}, {"mtj": "did not complete (diverged, at t = 3.00 s)"})
+    assert c["fig6_ratio"].holds is None and c["fig7_mtj_saturates"].holds is None
+    # the claims about every law do not hold for the two that completed: they are not measurable
+    for cid in ("switch_transient", "errors_vanish", "fig7_torque"):
+        assert c[cid].verdict == "not measurable" and "MTJ: did not complete (diverged" in c[cid].incomplete, cid
+    # what needs only TJ and MB stands
+    assert c["fig7_peaks"].holds is True and c["fig7_tj_mb_within"].holds is True
 
 
 def test_short_reproduction_writes_its_report(tmp_path):

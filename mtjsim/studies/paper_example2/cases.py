@@ -1,0 +1,39 @@
+"""The paper's Example 2 cases: TJ, MB and MTJ on ``mtjsim/scenarios/example2.toml`` (Table III's gains),
+the readings (the paper's 10 ms over the bus, evidence runs at 1 ms), and the actuator groups."""
+
+from __future__ import annotations
+
+from mtjsim import scenarios
+from mtjsim.engine.plan import load_scenario
+
+SCENARIO = scenarios.path("example2")
+TJ_KP = [300.0] * 3 + [200.0] * 9 + [100.0] * 2  # Table III
+CASES: dict[str, tuple[str, ...]] = {
+    "tj": ("controller.law=tj", f"controller.kp={TJ_KP}", f"controller.kd={[2 * k for k in TJ_KP]}"),
+    "mb": ("controller.law=ct",),  # the scenario's Table III MB/MTJ gains and 5 % model error
+    "mtj": ("controller.law=mtj",),
+}
+LABELS = {"tj": "TJ", "mb": "MB", "mtj": "MTJ"}
+PANELS = {"tj": "(a) TJ", "mb": "(b) MB", "mtj": "(c) MTJ"}  # the paper's Figs. 6 and 7
+# The readings: the paper's 10 ms over the bus (the runs the claims are about), and evidence runs at
+# 1 ms in-process, through the same channel, on an ideal channel (no quantisation), and also without
+# actuator limits: each removes one thing the 10 ms runs have, so that a claim's failure can be traced.
+EVIDENCE = {
+    "1ms": ("dt = 1 ms, in-process", ("engine=inproc",)),
+    "1ms_ideal": ("dt = 1 ms, ideal channel", ("engine=inproc", "bus.ideal=true")),
+    "1ms_ideal_unlimited": ("dt = 1 ms, ideal channel, no limits", ("engine=inproc", "bus.ideal=true",
+                                                                    "actuators.tau_max=inf")),
+}
+THRUSTERS, TORQUES, JOINTS = slice(0, 3), slice(3, 6), slice(6, 14)
+COND_EVERY = 10  # cond(J) from every 10th tick's true state
+
+
+
+
+def transport(interface: str) -> str:
+    """The --set that puts a case on `interface` (``inproc``: the in-process engine, no bus)."""
+    return "engine=inproc" if interface == "inproc" else f"bus.interface={interface}"
+
+
+def scenario(sets: tuple[str, ...] = ()):
+    return load_scenario(SCENARIO, list(sets))

@@ -1,0 +1,75 @@
+"""What a run of Example 2 shows: the figures every claim is computed from (a pure function of one run's
+ticks), saturation per actuator, cond(J) along the run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from controller.capture import EE1
+from mtjsim.engine.plan import plant_spec, truth_model
+from mtjsim.engine.results import read_ticks
+from mtjsim.studies.paper_example2.cases import COND_EVERY, JOINTS, THRUSTERS, TORQUES
+
+
+def _segment_max(values: np.ndarray, t: np.ndarray, lo: float, hi: float) -> float | None:
+    sel = (t >= lo) & (t < hi)
+    return float(values[sel].max()) if sel.any() else None
+
+
+def _segment_mean(values: np.ndarray, t: np.ndarray, lo: float, hi: float) -> float | None:
+    sel = (t >= lo) & (t < hi)
+    return float(values[sel].mean()) if sel.any() else None
+
+
+def saturation(cmd: np.ndarray, limit: np.ndarray, t: np.ndarray, t_switch: float) -> dict:
+    """Per actuator: ticks whose command was beyond the limit (saturated: the applied value clipped to it;
+    in a run without limits, what the real actuators could not have done), the first such time, the
+    peak command, and its peak from the switch on."""
+    over = np.abs(cmd) > limit
+    first = [float(t[np.argmax(col)]) if col.any() else None for col in over.T]
+    after = t >= t_switch
+    return {"ticks": over.sum(axis=0).tolist(), "first_t": first, "peak_cmd": np.abs(cmd).max(axis=0).tolist(),
+            "peak_cmd_after_switch": np.abs(cmd[after]).max(axis=0).tolist() if after.any() else None,
+            "fraction": float(over.any(axis=1).mean())}
+
+
+def metrics(ticks: dict, *, t_switch: float, reach_time: float, accel_end: float, limits: np.ndarray,
+            duration: float, cond: np.ndarray | None = None) -> dict:
+    """The figures every claim is computed from (a pure function of one run's ticks)."""
+    t = ticks["t"]
+    e1 = np.column_stack([ticks[f"e[{i}]"] for i in range(EE1.start + 1, EE1.stop + 1)])
+    err = np.linalg.norm(e1, axis=1)
+    cmd = np.column_stack([ticks[f"tau_cmd[{i}]"] for i in range(1, 15)])
+    k_base = np.column_stack([ticks[f"k[{i}]"] for i in (1, 2, 3)]).mean(axis=1)
+    base_err = np.linalg.norm(np.column_stack([ticks[f"e[{i}]"] for i in (1, 2, 3)]), axis=1)
+    out = {
+        "ee1_rms_m": float(np.sqrt(np.mean(err**2))),
+        "ee1_max_m": float(err.max()),
+        "ee1_max_accelerating_m": _segment_max(err, t, 0.0, accel_end),
+        "ee1_max_before_switch_m": _segment_max(err, t, accel_end, t_switch),
+        "ee1_max_just_before_switch_m": _segment_max(err, t, t_switch - 5.0, t_switch),
+        "ee1_peak_after_switch_m": _segment_max(err, t, t_switch, t_switch + reach_time + 5.0),
+        "ee1_final_m": _segment_mean(err, t, duration - 2.0, duration + 1.0),
+        "thrusters": saturation(cmd[:, THRUSTERS], limits[THRUSTERS], t, t_switch),
+        "torques": saturation(cmd[:, TORQUES], limits[TORQUES], t, t_switch),
+        "joints": saturation(cmd[:, JOINTS], limits[JOINTS], t, t_switch),
+        "k_base_first_10s": _segment_mean(k_base, t, 0.0, 10.0),
+        "k_base_last_10s": _segment_mean(k_base, t, duration - 10.0, duration + 1.0),
+        "base_err_first_10s_m": _segment_mean(base_err, t, 0.0, 10.0),
+        "base_err_last_10s_m": _segment_mean(base_err, t, duration - 10.0, duration + 1.0),
+        "t_switch": t_switch,
+    }
+    if cond is not None:
+        out["cond_J_max"] = float(cond.max())
+    return out
+
+
+def cond_along(s, folder: Path) -> np.ndarray:
+    spec = plant_spec(s, build=False)
+    model = truth_model(s, spec)
+    t = read_ticks(folder / "ticks.csv")
+    q = np.column_stack([t[f"q[{i}]"] for i in range(1, spec.nq + 1)])
+    qd = np.zeros(spec.nv)
+    return np.array([np.linalg.cond(model.evaluate(q[n], qd).J) for n in range(0, len(q), COND_EVERY)])

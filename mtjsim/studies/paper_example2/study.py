@@ -1,0 +1,115 @@
+"""``mtjsim paper example2``: the paper's Example 2, the 14-DOF free-flyer capturing a drifting object,
+reproduced through the real co-simulation path.
+
+TJ, MB (computed torque with its model's masses and inertias 5 % off) and MTJ with Table III's gains
+each run the whole manoeuvre (``mtjsim/scenarios/example2.toml``) as two processes over the default bus,
+lockstep, at the paper's 10 ms. The claims table is computed from those runs (:mod:`.claims`, a pure
+function of each run's :mod:`.metrics`); the same claims are evaluated on evidence runs at dt = 1 ms
+(in-process, the same channel), beside the linear analysis of each law at the manoeuvre's start
+(spectral radius of the sampled loop, MTJ's k boundary), what the planned manoeuvre needs of each
+actuator (the rule the limits follow) and cond(J) along every run. Where a claim does not hold the
+report says why, from these figures. Writes example2.json, example2.md, example2.html and the figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mtjsim.engine.plan import make_plan, make_reference
+from mtjsim.engine.results import read_ticks
+from mtjsim.studies.kit import FAILS, CaseRunner, ClaimsMatrix, Outcome, completed, did_not_complete, study_folder
+from mtjsim.studies.paper_example2.cases import CASES, EVIDENCE, LABELS, scenario, transport
+from mtjsim.studies.paper_example2.claims import claims, diagnosis, why
+from mtjsim.studies.paper_example2.evidence import linear_analysis, plan_needs
+from mtjsim.studies.paper_example2.figures import figures
+from mtjsim.studies.paper_example2.metrics import cond_along, metrics
+from mtjsim.studies.paper_example2.report import write
+
+SHORT = ("ticks", "sim_s", "wall_s", "real_time_factor", "rms_error_m", "max_error_m", "partial", "failure",
+         "bus_load", "frames_tx", "cmd_clipped_ticks", "ct_ill_conditioned_ticks", "interface", "peak_tau")
+
+
+@dataclass(frozen=True)
+class Options:
+    duration: float | None = None  # None: the scenario's (80 s)
+    interface: str = "auto"
+    evidence: bool = True  # the dt = 1 ms runs (EVIDENCE)
+    fine_dt: float = 0.001
+
+
+def _short(s: dict) -> dict:
+    return {k: s.get(k) for k in SHORT if k in s}
+
+
+def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = None) -> dict:
+    """Runs the study into `out` (example2.json, .md, .html, the figures, every run's folder); returns its
+    results (``matrix``: the claims × readings)."""
+    out.mkdir(parents=True, exist_ok=True)
+    runner = runner or CaseRunner("mtjsim paper example2")
+    base = scenario()
+    duration = opts.duration or base.timing.duration
+    ref = make_reference(base)
+    limits = np.array(base.actuators.tau_max)
+    common = {"t_switch": ref.t_switch, "reach_time": base.trajectory.reach_time,
+              "accel_end": 0.5 * base.trajectory.base_move_time, "limits": limits, "duration": duration}
+    where = "in-process" if opts.interface == "inproc" else "over the bus"
+    readings = {"10ms": (f"dt = {base.timing.dt * 1e3:g} ms, {where}", base.timing.dt, (transport(opts.interface),))}
+    if opts.evidence:
+        for name, (label, sets) in EVIDENCE.items():
+            readings[name] = (label.replace("1 ms", f"{opts.fine_dt * 1e3:g} ms"), opts.fine_dt,
+                              (*sets, f"timing.dt={opts.fine_dt}"))
+    results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
+                     "limits": limits.tolist(), "readings": {}, "incomplete": []}
+    matrix = ClaimsMatrix(labels=LABELS)
+    runner.phase("runs", len(readings) * len(CASES))
+    for reading, (label, dt, sets) in readings.items():
+        block: dict = {"label": label, "dt": dt, "summaries": {}, "metrics": {}}
+        failures = {}
+        for law, law_sets in CASES.items():
+            folder = out / "runs" / reading / law
+            full = (*sets, *law_sets, f"timing.duration={duration}")
+            summary = runner.run(f"{reading}/{law}", make_plan(scenario(full)), folder).summary
+            block["summaries"][law] = _short(summary)
+            if not completed(summary):
+                failures[law] = did_not_complete(summary)
+                results["incomplete"].append(f"{reading} {LABELS[law]}: {summary.get('failure')}")
+                continue
+            cond = cond_along(scenario(full), folder)
+            block["metrics"][law] = metrics(read_ticks(folder / "ticks.csv"), cond=cond, **common)
+        matrix.add(reading, claims(block["metrics"], failures), label)
+        results["readings"][reading] = block
+    dts = (base.timing.dt, opts.fine_dt) if opts.evidence else (base.timing.dt,)
+    results["linear"] = linear_analysis(dts)
+    results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
+    for reading, block in results["readings"].items():
+        block["diagnosis"] = diagnosis(block, results["linear"])
+        for c in matrix.column(reading):
+            if c.verdict == FAILS:
+                c.why = why(c, reading, results, matrix)
+    for reading, block in results["readings"].items():
+        block["claims"] = [c.as_dict() for c in matrix.column(reading)]
+    results["claims_matrix"] = matrix.as_dict()
+    plots = figures(out, results)
+    write(out, results, matrix, plots)
+    results["matrix"] = matrix
+    return results
+
+
+def main(args) -> Outcome:
+    """``mtjsim paper example2``."""
+    out = Path(args.out)
+    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick)
+    length = f"{args.duration:g} s" if args.duration else "the whole manoeuvre"
+    with study_folder(out, f"Reproducing the paper's Example 2 over the bus ({args.interface}), {length} per law"
+                           f"{'' if args.quick else ', and the dt = 1 ms evidence in-process'}") as tmp:
+        r = reproduce(tmp, opts)
+    m = r["matrix"]
+    notes = [f"* {b['label']}: " + "; ".join(b["diagnosis"]) for b in r["readings"].values() if b.get("diagnosis")]
+    notes += [f"- {c.id} ({m.readings[k]}): {c.why}" for k in m.readings for c in m.column(k) if c.why]
+    return Outcome(matrix=m, notes=notes, report=f"{out / 'example2.md'} (and example2.html, example2.json)",
+                   incomplete=r["incomplete"],
+                   failed=None if any(b["metrics"] for b in r["readings"].values())
+                   else "no run completed: the reproduction can say nothing")
