@@ -6,6 +6,7 @@ import json
 import subprocess
 from pathlib import Path
 
+from inproc_helpers import assert_tables_consistent
 from inproc_helpers import mtjsim as _mtjsim
 
 
@@ -43,3 +44,7 @@ def test_default_demo_runs(tmp_path):
     for law in ("mtj", "mb1", "mb2"):
         summary = json.loads((tmp_path / "demo" / law / "summary.json").read_text())
         assert summary["frames_logged"] > 0 and (tmp_path / "demo" / law / "bus.blf").is_file()
+    md = (tmp_path / "demo" / "demo.md").read_text()  # the same table, through the study kit's report writer
+    assert_tables_consistent(md)
+    rows = json.loads((tmp_path / "demo" / "demo.json").read_text())["rows"]
+    assert {row[0].split()[0] for row in rows} == set(lines) and "unstable" in rows[0][0]

@@ -23,16 +23,15 @@ case, log scale, with the 2× line); each case's own run folder under ``runs/``.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from mtjsim.engine.errors import RunFailed
-from mtjsim.engine.execute import run
 from mtjsim.engine.plan import load_scenario, make_plan
-from mtjsim.engine.report import markdown_to_html, mm, save_figure
+from mtjsim.engine.report import fmt_value, mm, save_figure
+from mtjsim.studies.kit import CaseRunner, ClaimsMatrix, Outcome, judge, md_table, write_report
 
 TARGET_SHARE = 0.05  # of the command sets
 TARGET_RATIO = 2.0
@@ -126,47 +125,75 @@ def frames_per_command_set(plan) -> int:
 
 
 def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: tuple[str, ...] = (),
-          progress: Callable[[str], None] | None = None) -> dict:
-    """Runs the matrix for each law (default: the scenario's); writes the report; returns its data."""
+          runner: CaseRunner | None = None) -> dict:
+    """Runs the matrix for each law (default: the scenario's); writes the report; returns its data
+    (``matrix``: the target claim × the laws)."""
     out.mkdir(parents=True, exist_ok=True)
+    runner = runner or CaseRunner("mtjsim faults")
     base_sets = list(overrides)
     first = load_scenario(scenario, base_sets)
     laws = laws or (first.controller.law,)
     results: dict = {"scenario": str(scenario), "overrides": base_sets, "laws": {}, "target": {}}
+    matrix = ClaimsMatrix()
     for law in laws:
         law_sets = [*base_sets, f"controller.law={law}"] if law != first.controller.law else base_sets
         plan = make_plan(load_scenario(scenario, law_sets))
         fpc = frames_per_command_set(plan)
+        matrix_cases = cases(fpc, quick)
+        runner.phase(f"{law} fault matrix", 1 + len(matrix_cases))
         rows = []
-        base = run(plan, out / "runs" / law / "fault-free", plots=False)
-        if base.interrupted:
-            raise KeyboardInterrupt(f"interrupted during the fault-free {law} run")
+        base = runner.run(f"{law}: fault-free", plan, out / "runs" / law / "fault-free")
         if not base.ok:
             raise RunFailed(f"the fault-free {law} run failed: {base.failure}")
         ref = base.summary["rms_error_steady_m"]
         rows.append(_row("none", "fault-free", [], base, ref, 0, 0, "–"))
-        for i, case in enumerate(cases(fpc, quick)):
-            if progress is not None:
-                progress(f"{law}: {case.name} {case.label}")
+        for i, case in enumerate(matrix_cases):
             sets = [*law_sets, "faults.seed=1", *case.sets]
             where = out / "runs" / law / f"{i:02d}-{case.name.replace(' ', '_')}"
-            r = run(make_plan(load_scenario(scenario, sets)), where, plots=False)
-            if r.interrupted:  # Ctrl-C or SIGTERM: the matrix stops (its runs so far are in runs/)
-                raise KeyboardInterrupt(f"interrupted during {law}: {case.name} {case.label}")
+            r = runner.run(f"{law}: {case.name} {case.label}", make_plan(load_scenario(scenario, sets)), where)
             rows.append(_row(case.name, case.label, list(case.sets), r, ref, case.injected(r.summary),
                              case.detected(r.summary), case.detected_by))
         target = next(r for r in rows if r["fault"] == "command_drop" and "5 %" in r["case"])
-        holds = target["ratio"] is not None and target["ratio"] <= TARGET_RATIO
+        claim = _target_claim(target)
+        matrix.add(law, [claim], law.upper())
         results["laws"][law] = {"rows": rows, "frames_per_command_set": fpc, "fault_free_steady_m": ref,
                                 "delay_analysis": _delay_analysis(scenario, law_sets, out / "analysis" / law)}
-        results["target"][law] = {"case": target["case"], "ratio": target["ratio"], "holds": holds,
+        results["target"][law] = {"case": target["case"], "ratio": target["ratio"], "holds": claim.holds,
+                                  "verdict": claim.verdict,
                                   "share_of_ticks_without_command": target["no_command_share"]}
-    (out / "faults.json").write_text(json.dumps(results, indent=2) + "\n")
+    results["claims_matrix"] = matrix.as_dict()
     _plot(results, out / "faults.png")
-    md = _markdown(results)
-    (out / "faults.md").write_text(md)
-    (out / "faults.html").write_text(markdown_to_html(md, out, "mtjsim fault matrix"))
+    write_report(out, "faults", "mtjsim fault matrix", _markdown(results), results)
+    results["matrix"] = matrix
     return results
+
+
+def _target_claim(target: dict):
+    """The target on the matrix's row: its ratio, not measurable when the run did not complete."""
+    failed = target["outcome"] == "failed" or target["ratio"] is None
+    reason = {"5 % of the command sets dropped": f"did not complete ({target['failure']})"} if failed else {}
+    return judge("command_drop_5pct", f"5 % of the command sets dropped keep the steady-state error within "
+                 f"{TARGET_RATIO:g}× of the fault-free run", criterion=f"ratio ≤ {TARGET_RATIO:g}",
+                 unit="steady error / fault-free", measured=target["ratio"],
+                 holds=None if target["ratio"] is None else target["ratio"] <= TARGET_RATIO,
+                 cases=("5 % of the command sets dropped",), incomplete=reason)
+
+
+def main(args) -> Outcome:
+    """``mtjsim faults SCENARIO``."""
+    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}-faults"
+    laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
+    print(f"Fault matrix of {args.scenario} -> {out}/ (each case's run folder under {out / 'runs'}/ as it "
+          "completes) ...", flush=True)
+    r = study(args.scenario, out, overrides=args.set, quick=args.quick, laws=laws)
+    notes = []
+    for law, t in r["target"].items():
+        ratio = "-" if t["ratio"] is None else f"{t['ratio']:.3g}x"
+        verdict = {"holds": "holds", "does not hold": "does NOT hold"}.get(t["verdict"], t["verdict"])
+        notes.append(f"{law}: 5 % of command sets dropped -> steady error {ratio} the fault-free run "
+                     f"(target <= 2x: {verdict})")
+    return Outcome(matrix=r["matrix"], notes=notes, report=f"{out / 'faults.md'} (and faults.html, faults.json, "
+                   "faults.png)")
 
 
 def _row(fault: str, label: str, sets: list[str], r, ref: float | None, injected: int, detected: int,
@@ -197,21 +224,21 @@ def _delay_analysis(scenario: str, sets: list[str], where: Path) -> dict:
     return out
 
 
-def _fmt_ratio(x: float | None) -> str:
-    return "–" if x is None else (f"{x:.3g}×" if x < 1000 else f"{x:.2e}×")
+def _ratio_text(x: float | None) -> str:
+    return fmt_value(x) + ("×" if x is not None else "")
 
 
-def _markdown(results: dict) -> str:
+def _markdown(results: dict) -> list[str]:
     lines = ["# Fault matrix", "", f"Scenario `{results['scenario']}`"
              + (f" with `{' '.join(results['overrides'])}`" if results["overrides"] else "")
              + ", lockstep over the bus, `faults.seed = 1`. Each row reproduces with `mtjsim run SCENARIO --set …` "
                "and the row's overrides. Steady = RMS of the task-space error over t ≥ t_settle.", ""]
     for law, data in results["laws"].items():
         t = results["target"][law]
-        verdict = "holds" if t["holds"] else "does NOT hold"
+        verdict = {"holds": "holds", "does not hold": "does NOT hold"}.get(t["verdict"], t["verdict"])
         lines += [f"## {law.upper()}", "",
                   f"Target — 5 % of the command sets dropped keep the steady-state error within "
-                  f"{TARGET_RATIO:g}× of the fault-free run: **{verdict}** ({_fmt_ratio(t['ratio'])}; "
+                  f"{TARGET_RATIO:g}× of the fault-free run: **{verdict}** ({_ratio_text(t['ratio'])}; "
                   f"{t['share_of_ticks_without_command']:.1%} of the ticks had no command; a command set is "
                   f"{data['frames_per_command_set']} frame(s)).", ""]
         da = data["delay_analysis"]
@@ -221,22 +248,20 @@ def _markdown(results: dict) -> str:
                       f"({'stable' if da.get('with_delay', 2) < 1 else 'unstable'} with it). A dropped command is, "
                       "to the loop, the previous command held one tick longer: where the loop is unstable with a "
                       "tick of delay, dropped commands drive it away.", ""]
-        lines += ["| fault | case | outcome | steady / mm | × fault-free | max / mm | injected | detected | by |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for r in data["rows"]:
-            lines.append(f"| {r['fault']} | {r['case']} | {r['outcome']} | {mm(r['steady_m'])} | "
-                         f"{_fmt_ratio(r['ratio'])} | {mm(r['max_m'])} | {r['injected']} | {r['detected']} | "
-                         f"{r['detected_by']} |")
+        lines += md_table(["fault", "case", "outcome", "steady / mm", "× fault-free", "max / mm", "injected",
+                           "detected", "by"],
+                          ([r["fault"], r["case"], r["outcome"], mm(r["steady_m"]), _ratio_text(r["ratio"]),
+                            mm(r["max_m"]), r["injected"], r["detected"], r["detected_by"]] for r in data["rows"]))
         bad = [r for r in data["rows"] if r["ratio"] is not None and r["ratio"] > TARGET_RATIO]
         if bad:
             lines += ["", "Beyond 2× of the fault-free run: " + "; ".join(f"{r['fault']} {r['case']} "
-                                                                         f"({_fmt_ratio(r['ratio'])})" for r in bad)]
+                                                                         f"({_ratio_text(r['ratio'])})" for r in bad)]
         lines += [""]
     lines += ["![steady-state error ratio per case](faults.png)", "",
               "Outcomes: *completed* — every tick ran; *completed, safe state* — the watchdog applied zero torque "
               "for a while (bus-off, stuck sensor, bursts longer than timing.watchdog_ticks); *stopped safely* — "
-              "a node crashed and the run ended without a step on a stale command; *failed* — anything else.", ""]
-    return "\n".join(lines) + "\n"
+              "a node crashed and the run ended without a step on a stale command; *failed* — anything else."]
+    return lines
 
 
 def _plot(results: dict, path: Path) -> None:
