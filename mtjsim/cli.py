@@ -175,37 +175,12 @@ def cmd_analyze(args: argparse.Namespace) -> None:
         print(f"mtjsim: warning: the linear model and the co-simulation disagree: {failed}", file=sys.stderr)
 
 
-def cmd_paper(args: argparse.Namespace) -> None:
-    if args.example == "example2":
-        return cmd_paper_example2(args)
-    from mtjsim.engine.outdir import staged
-    from mtjsim.studies.paper_example1 import Options, claims_table, reproduce
-    from mtjsim.studies.readings import QUICK_FINEST, STEPS, workers_default
+def cmd_study(args: argparse.Namespace) -> None:
+    """Any registered study (mtjsim.studies.registry): its outcome through the kit's one printer."""
+    from mtjsim.studies import registry
+    from mtjsim.studies.kit import print_outcome
 
-    if args.duration is None:
-        args.duration = 20.0
-    out = Path(args.out)
-    jobs = getattr(args, "jobs", None)
-    jobs = workers_default() if jobs is None else jobs
-    if jobs < 1:
-        raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
-    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, noise=not args.quick,
-                   identify=not args.quick, design=not args.quick,
-                   finest_step=QUICK_FINEST if args.quick else STEPS[-1], workers=jobs)
-    print(f"Reproducing the paper's Example 1 over the bus ({args.interface}), {args.duration:g} s per case "
-          f"-> {out}/ ...", flush=True)
-    with staged(out) as tmp:
-        r = reproduce(tmp, opts)
-    print("\n".join(claims_table(r["claims"])))
-    for c in r["claims"]:
-        if c.get("why"):
-            print(f"- {c['id']}: {c['why']}")
-    print(f"report: {out / 'example1.md'} (and example1.html, example1.json)")
-    if r.get("incomplete"):
-        print(f"mtjsim: {len(r['incomplete'])} case(s) did not complete: " + "; ".join(r["incomplete"]),
-              file=sys.stderr)
-        if not any(c.get("measured") is not None for c in r["claims"]):
-            raise RunFailed("no case completed: the reproduction can say nothing")
+    print_outcome(registry.run(args))
 
 
 def cmd_sweep(args: argparse.Namespace) -> None:
@@ -228,53 +203,6 @@ def cmd_sweep(args: argparse.Namespace) -> None:
                         f"report; the others completed), e.g. point {first['index']}: {first['error']}")
 
 
-def cmd_paper_example2(args: argparse.Namespace) -> None:
-    from mtjsim.engine.outdir import staged
-    from mtjsim.studies.paper_example2 import Options, claims_table, reproduce
-
-    out = Path(args.out)
-    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick)
-    length = f"{args.duration:g} s" if args.duration else "the whole manoeuvre"
-    print(f"Reproducing the paper's Example 2 over the bus ({args.interface}), {length} per law"
-          f"{'' if args.quick else ', and the dt = 1 ms evidence in-process'} -> {out}/ ...", flush=True)
-    with staged(out) as tmp:
-        r = reproduce(tmp, opts)
-    print("\n".join(claims_table(r)))
-    for block in r["readings"].values():
-        if block.get("diagnosis"):
-            print(f"* {block['label']}: " + "; ".join(block["diagnosis"]))
-    for block in r["readings"].values():
-        for c in block["claims"]:
-            if c.get("why"):
-                print(f"- {c['id']} ({block['label']}): {c['why']}")
-    print(f"report: {out / 'example2.md'} (and example2.html, example2.json)")
-    if r.get("incomplete"):
-        print(f"mtjsim: {len(r['incomplete'])} run(s) did not complete: " + "; ".join(r["incomplete"]), file=sys.stderr)
-        if not any(b["metrics"] for b in r["readings"].values()):
-            raise RunFailed("no run completed: the reproduction can say nothing")
-
-
-def cmd_demo(args: argparse.Namespace) -> None:
-    from mtjsim.studies.demo import run_demo
-
-    run_demo(Path(args.out), duration=args.duration)
-
-
-def cmd_faults(args: argparse.Namespace) -> None:
-    from mtjsim.studies.faults import study
-
-    out = Path(args.out) if args.out else _default_out(args.scenario, "-faults")
-    laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
-    print(f"Fault matrix of {args.scenario} -> {out}/ ...", flush=True)
-    r = study(args.scenario, out, overrides=args.set, quick=args.quick, laws=laws,
-              progress=lambda text: print(f"  {text}", flush=True))
-    for law, t in r["target"].items():
-        ratio = "-" if t["ratio"] is None else f"{t['ratio']:.3g}x"
-        print(f"{law}: 5 % of command sets dropped -> steady error {ratio} the fault-free run "
-              f"(target <= 2x: {'holds' if t['holds'] else 'does NOT hold'})")
-    print(f"report: {out / 'faults.md'} (and faults.html, faults.json, faults.png)")
-
-
 def cmd_key(args: argparse.Namespace) -> None:
     from bridge import secoc
 
@@ -292,15 +220,17 @@ def cmd_key(args: argparse.Namespace) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     from mtjsim.engine.scenario import keys_text
+    from mtjsim.studies import registry
 
     ap = argparse.ArgumentParser(
         prog="mtjsim",
         description="Co-simulation of TJ / MTJ / CT robot control with FMU plants. "
         "Without a subcommand: the reproduction of the paper's Example 1 over a real bus (mtjsim paper example1).",
+        epilog=registry.listing(), formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--version", action="version", version=f"mtjsim {__version__}")
-    ap.set_defaults(func=cmd_paper, example="example1", duration=20.0, out="out/paper", interface="auto",
-                    quick=False)
+    ap.set_defaults(func=cmd_study, study_command="paper", example="example1", duration=20.0, out="out/paper",
+                    interface="auto", quick=False)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
     fmu = sub.add_parser("fmu", help="plant FMUs")
@@ -324,19 +254,9 @@ def _parser() -> argparse.ArgumentParser:
     scen.add_argument("--keys", action="store_true", help="print every scenario key as a Markdown table instead")
     scen.set_defaults(func=cmd_scenarios)
 
-    paper = sub.add_parser("paper", help="reproduce the paper's Example 1 (the 2-link arm: figures, claims, "
-                                         "energies) or Example 2 (the 14-DOF free-flyer)")
-    paper.add_argument("example", choices=["example1", "example2"])
-    paper.add_argument("--out", default="out/paper", metavar="DIR", help="output directory (default out/paper)")
-    paper.add_argument("--duration", type=float, default=None,
-                       help="simulated seconds per case (default: example1 20, example2 the scenario's 80)")
-    paper.add_argument("--interface", default="auto", help="bus.interface for the runs (default auto)")
-    paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise, "
-                       "no identification nor 10 ms study, continuous ladders stopped at 0.25 ms (example2: no "
-                       "dt = 1 ms runs)")
-    paper.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="example1: processes for the in-process runs (default: up to 2)")
-    paper.set_defaults(func=cmd_paper)
+    registry.add_commands(sub)  # the studies: paper, faults, demo, and any registered
+    for name in (c.name for c in registry.commands()):
+        sub.choices[name].set_defaults(func=cmd_study)
 
     analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
     _scenario_args(analyze, "out/<scenario>-analysis")
@@ -375,24 +295,11 @@ def _parser() -> argparse.ArgumentParser:
                        help=SET_HELP + "; applies to every point (not to a key the sweep varies)")
     sweep.set_defaults(func=cmd_sweep)
 
-    faults = sub.add_parser("faults", help="the fault matrix: each fault at several rates against the fault-free run")
-    faults.add_argument("scenario", metavar="SCENARIO")
-    faults.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-faults)")
-    faults.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
-    faults.add_argument("--quick", action="store_true", help="one rate per fault")
-    faults.add_argument("--laws", default="", help="comma-separated laws to run the matrix for (default: the "
-                                                     "scenario's), e.g. mtj,tj")
-    faults.set_defaults(func=cmd_faults)
-
     key = sub.add_parser("key", help="write a new random key for the frames' authentication (mode 0600)")
     key.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
     key.add_argument("--mac", default="aes-cmac", choices=["aes-cmac", "hmac-sha256"], help="security.mac")
     key.set_defaults(func=cmd_key)
 
-    demo = sub.add_parser("demo", help="a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus")
-    demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
-    demo.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
-    demo.set_defaults(func=cmd_demo)
     return ap
 
 
