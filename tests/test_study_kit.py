@@ -137,3 +137,12 @@ def test_help_lists_every_study():
     for s in registry.studies():
         assert s.summary in proc.stdout, s.name
         assert s.command in proc.stdout
+
+
+@pytest.mark.parametrize("command", [["paper", "example1"], ["paper", "example2"], ["faults", "example1"], ["demo"]])
+def test_a_study_refuses_an_output_folder_below_a_file(tmp_path, command):
+    afile = tmp_path / "a_file"
+    afile.write_text("mine\n")
+    proc = mtjsim(*command, "--out", str(afile / "sub"))
+    assert proc.returncode == 2 and str(afile) in proc.stderr and "is a file, not a folder" in proc.stderr, proc.stderr
+    assert afile.read_text() == "mine\n"

@@ -111,15 +111,13 @@ def _json(v):
 
 
 def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path) -> dict:
-    from mtjsim.engine.execute import run
+    from mtjsim.studies.kit import execute
 
     def simulate(name: str, *sets: str):
         t = assembly.load_scenario(s.source, [*s.overrides, "engine=inproc", "bus.ideal=true",
                                               "timing.mode=lockstep", f"timing.delay_ticks={result['delay_ticks']}",
                                               *sets])
-        r = run(assembly.make_plan(t), out / "checks" / name, plots=False)
-        if r.interrupted:
-            raise KeyboardInterrupt(r.failure)
+        r = execute(assembly.make_plan(t), out / "checks" / name)
         return r.log, r.summary
 
     point = ", ".join(repr(float(v)) for v in result["operating_point_x"])

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mtjsim.engine.errors import RunFailed
+from mtjsim.engine.outdir import make_folder
 from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.report import fmt_value, mm, save_figure
 from mtjsim.studies.kit import CaseRunner, ClaimsMatrix, Outcome, judge, md_table, write_report
@@ -181,7 +182,7 @@ def _target_claim(target: dict):
 
 def main(args) -> Outcome:
     """``mtjsim faults SCENARIO``."""
-    out = Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}-faults"
+    out = make_folder(Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}-faults")
     laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
     print(f"Fault matrix of {args.scenario} -> {out}/ (each case's run folder under {out / 'runs'}/ as it "
           "completes) ...", flush=True)
