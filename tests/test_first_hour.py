@@ -7,7 +7,6 @@ import json
 import re
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -102,7 +101,7 @@ def test_version_help_and_the_keys():
         text = mtjsim(command, "--help").stdout
         assert re.search(r"--set KEY=VALUE\s+override a scenario key", text), command
     assert "Fig. 4" in mtjsim("--help").stdout  # demo says what it is
-    readme = (Path(__file__).resolve().parents[1] / "scenarios" / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "mtjsim" / "scenarios" / "README.md").read_text()
     generated = readme.split("<!-- keys:begin -->\n", 1)[1].split("<!-- keys:end -->", 1)[0]
     assert generated == keys_markdown(), "mtjsim/scenarios/README.md's keys: regenerate with mtjsim scenarios --keys"
 
@@ -168,7 +167,6 @@ def test_nodes_by_hand_say_when_they_start_and_end_and_two_pairs_are_named(tmp_p
     threads = [threading.Thread(target=collect, args=(p,)) for p in twins]
     for t in threads:
         t.start()
-        time.sleep(0.2)
     for t in threads:
         t.join()
     assert all(p.returncode == 1 for p in twins), errors
