@@ -2,7 +2,7 @@
 tables have consistent columns and header cells, the Markdown's lists are lists, no Markdown marker is
 left in the visible text, the stylesheet applies, and nothing is fetched from the network.
 
-Every study that writes HTML is here: Example 1 and 2, the analysis, a sweep and the fault matrix (slow).
+Every study that writes HTML is here: Example 1 and 2, the analysis, a sweep and the fault matrix.
 MTJSIM_REQUIRE_BROWSER=1 turns a missing chromium or Playwright into a failure instead of a skip."""
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def _list_items(md: str) -> int:
     return sum(bool(re.match(r"(- |\d+\. )", line)) for line in md.splitlines())
 
 
-def _check_page(browser, path, md_path=None):
+def _check_page(browser, path, md_path=None, figures: bool = True):
     """Opens a report's page; checks its images, tables, lists and text; returns (images, tables)."""
     page = browser.new_page()
     fetched = []
@@ -70,7 +70,7 @@ def _check_page(browser, path, md_path=None):
         "table", "ts => ts.map(t => getComputedStyle(t).borderCollapse)")
     text = page.inner_text("body")
     page.close()
-    assert images and all(done and width > 0 for done, width, _ in images), images
+    assert bool(images) == figures and all(done and width > 0 for done, width, _ in images), images
     assert in_figures == len(images)  # every figure as a figure (with its caption when it has one)
     assert tables and all(len(set(rows)) == 1 for rows in tables), tables
     assert all(first_row and n > 0 for first_row, n in headers), headers
@@ -130,7 +130,13 @@ name = "plain"
     assert n_img >= 1 and n_tab >= 1
 
 
-@pytest.mark.slow  # about 2 minutes: 16 runs of 4 s over the bus
+def test_demo_html_in_a_browser(browser, tmp_path):
+    proc = mtjsim("demo", "--duration", "1", "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    _, n_tab, _ = _check_page(browser, tmp_path / "demo.html", figures=False)
+    assert n_tab >= 1
+
+
 def test_faults_html_in_a_browser(browser, tmp_path):
     proc = mtjsim("faults", "example1", "--quick", "--set", "timing.duration=4", "--out", str(tmp_path), timeout=1200)
     assert proc.returncode == 0, proc.stderr
