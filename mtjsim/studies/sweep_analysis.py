@@ -81,9 +81,11 @@ def agreement(rows: list[dict]) -> dict:
 
 def base_form(sweep: Sweep, block: str, lin: Linearisation):
     """The block's first point's scenario, its task-space inverse inertia and its law's linear form."""
-    p = next(p for p in sweep.points if p.block == block and p.scenario is not None)
-    minv, law = lin.form(p.scenario)
-    return p.scenario, minv, law
+    for p in sweep.points:
+        if p.block == block and p.scenario is not None:
+            minv, law = lin.form(p.scenario)
+            return p.scenario, minv, law
+    raise ValueError(f"block {block!r} has no point with a scenario")
 
 
 def k_boundary_curve(sweep: Sweep, block: str, lin: Linearisation, ratios: np.ndarray) -> np.ndarray:

@@ -98,7 +98,7 @@ def heatmap(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearis
     spec = opts["heatmap"]
     x, y = spec["x"], spec["y"]
     values = spec.get("values") or ["rms_error_steady_m"]
-    names = []
+    names: list[str] = []
     done = [r for r in rows if r["status"] in ("ok", "failed")]
     if not done:
         return names
@@ -190,8 +190,8 @@ def distributions(sweep: Sweep, block: str, rows: list[dict], out: Path) -> tupl
         if not all_vals.size:
             continue
         log = bool(all_vals.min() > 0 and all_vals.max() / all_vals.min() > 30)
-        bins = np.geomspace(all_vals.min(), all_vals.max(), 30) if log else np.linspace(all_vals.min(),
-                                                                                         all_vals.max(), 30)
+        spaced = np.geomspace if log else np.linspace
+        bins: np.ndarray | int = spaced(all_vals.min(), all_vals.max(), 30)
         if all_vals.min() == all_vals.max():
             bins = 10
         for st in stats:

@@ -172,7 +172,7 @@ def run_sweep(sweep: Sweep, out: Path, *, scheduler: str | None = None, workers:
     skipped = sum(r is not None for r in records)
     todo = [p for p, r in zip(sweep.points, records, strict=True) if r is None]
     started = time.time()
-    meta = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started))}
+    meta: dict = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(started))}
     _write_json(out / "sweep.json", sweep_json(sweep, records, {**meta, "state": "running"}))
     bar = Progress(len(todo), f"sweep {sweep.name}", unit="points", eta=True) if progress else None
     if bar and skipped:
