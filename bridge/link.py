@@ -30,6 +30,7 @@ import numpy as np
 from bridge.codec import Codec, Decoded
 from bridge.framelog import FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
+from bridge.loopback import kernel_drops
 from bridge.poll import PollGovernor
 
 
@@ -213,4 +214,5 @@ class Link:
                 "repeats_rx": self.repeats + (sec.verifier.held_repeats if sec is not None else 0),
                 "retransmitted_tx": self.retransmitted,
                 "transport_discarded": getattr(self.bus, "discarded", 0), "poll": self.poll.figures(),
+                "kernel_dropped_rx": kernel_drops(getattr(self.bus, "inner", self.bus)),
                 "faults_injected": dict(self.faults.injected)}

@@ -17,6 +17,7 @@ frames itself (bridge.link), only slower.
 from __future__ import annotations
 
 import ctypes
+import os
 import socket
 import struct
 
@@ -65,8 +66,10 @@ def drop_own(bus: can.BusABC) -> bool:
         return False
 
     last_timeout: list[float | None] = [None]
+    sent = [0]  # datagrams sent from the second port: the filter drops each one's loopback copy
 
     def send(data: bytes, timeout: float | None = None) -> None:
+        sent[0] += 1
         try:
             if timeout != last_timeout[0]:  # a system call: only when it changes (python-can does the same)
                 sender.settimeout(timeout)
@@ -79,6 +82,7 @@ def drop_own(bus: can.BusABC) -> bool:
             raise can.CanOperationError("failed to send via socket") from error
 
     multicast.send = send  # this bus's sends, from now on
+    multicast.own_filtered = lambda: sent[0]  # what the kernel counts as dropped by the filter
     shutdown = multicast.shutdown
 
     def shutdown_both() -> None:
@@ -87,3 +91,26 @@ def drop_own(bus: can.BusABC) -> bool:
 
     multicast.shutdown = shutdown_both
     return True
+
+
+def kernel_drops(bus: can.BusABC) -> int | None:
+    """Datagrams the kernel dropped for the udp_multicast `bus`'s receiving socket other than the node's own
+    (its receive buffer full: a flood, or a node that could not read in time), from /proc/net/udp6 (udp),
+    whose count includes what the socket filter of :func:`drop_own` dropped; None for another bus or where
+    the kernel does not say."""
+    multicast = getattr(bus, "_multicast", None)
+    receiving = getattr(multicast, "_socket", None)
+    own = getattr(multicast, "own_filtered", lambda: 0)
+    if not isinstance(receiving, socket.socket):
+        return None
+    try:
+        inode = str(os.fstat(receiving.fileno()).st_ino)
+        for table in ("/proc/net/udp6", "/proc/net/udp"):
+            with open(table) as f:
+                for line in f.readlines()[1:]:
+                    fields = line.split()
+                    if len(fields) >= 13 and fields[9] == inode:
+                        return int(fields[-1]) - own()
+    except (OSError, ValueError):
+        return None
+    return None

@@ -323,9 +323,12 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> N
     # authenticator then waits in vain
     excess = {"plant": plant["auth"]["rejected_total"] - sent["forged"] - sent["replayed_to_plant"],
               "controller": ctrl["auth"]["rejected_total"] - sent["replayed_to_controller"]}
-    if summary["lockstep_resends"] == 0:
+    # (and a rogue frame the kernel itself dropped, its receive buffer full on a loaded host, never reached
+    # the node: the kernel's count of them bounds what is missing)
+    dropped = sum(node.get("kernel_dropped_rx") or 0 for node in (plant, ctrl))
+    if summary["lockstep_resends"] == 0 and dropped == 0:
         assert excess == {"plant": 0, "controller": 0}, (excess, by)
-    assert 0 <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by)
+    assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by, dropped)
     assert by["unauthenticated"] >= sent["forged"] + sent["replayed_frames"]
     assert by["replay"] + by["stale_freshness"] == sent["replayed_authenticators"] and by["bad_mac"] == 0
     # the genuine frames were never rejected for what they said, and the attack was recorded

@@ -419,8 +419,7 @@ set = ["engine=can", "bus.interface=udp_multicast", "timing.mode=realtime", "tim
         # both points running: each one's plant past its tenth tick (its progress board)
         wait_for(lambda: sum(t >= 10 for t in running_plants(points.glob("*/.mtjsim-staging-*/nodes/plant.progress")))
                  >= 2, timeout=180, what="two points' plants running")
-        nodes = [p for p in _session_processes([proc.pid]) if " -m mtjsim" in p and (" plant " in p or " controller "
-                 in p)]
+        nodes = [p for p in _session_processes([proc.pid]) if " -m mtjsim.engine.node " in p]  # spawned nodes
         assert len(nodes) >= 4, _session_processes([proc.pid])
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole foreground group
         _, err = proc.communicate(timeout=120)
