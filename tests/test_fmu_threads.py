@@ -31,18 +31,60 @@ STEPS = 4000  # per instance and run: ~0.1 s of doSteps (10 RK4 substeps each)
 MIN_CYCLES = 30  # failing runs of the erring instance, at least, while the other steps
 
 # A variant of two_link (same nq, nv) that fails inside mj_step with a real MuJoCo error: contacts on,
-# a wall the second link reaches at t = 0.095 s, and too little memory for the first contact
+# a wall the second link reaches at t = 0.095 s (in doStep 9), and too little memory for the first contact
 # (mju_error "mj_stackAlloc: out of memory"), while the free motion before needs no more.
+#
+# How much memory a contact needs is MuJoCo's own business and changes between versions: at the first
+# contact the arena (contacts, constraints and MuJoCo's stack share one block of <size memory>) peaks at
+# 2404 bytes with MuJoCo 4.0.1 and at 1696 with 4.1.0 (its changelog: "fused contact Jacobian construction
+# and direct sparse CSR contact assembly"), the free motion at 1000 and 1016. A fixed size (this test had
+# 1960) errs on one and runs clean on the other; MuJoCo's error path is the same in both. So the size is
+# measured with the MuJoCo that runs the FMU (the process loads one libmujoco: checked below): the first
+# contact's peak less 8 bytes. The contact and its constraints still fit (were they the ones left without
+# room, MuJoCo would drop them with a warning, not fail), and the stack allocated on top of them runs out:
+# mj_stackAlloc's mju_error, which MuJoCo's own mj_step is checked to raise here before the FMU is.
 WALL = '<geom name="wall" type="box" size="3 0.05 0.5" pos="0 1.25 0" contype="1" conaffinity="1" mass="0"/>'
+WALL_STEP = 9  # the doStep [0.09, 0.10] in which the arm meets the wall (the geometry's, not MuJoCo's)
 
 
-def wall_model(xml: str) -> str:
+def wall_model(xml: str, memory: int | str) -> str:
     out = xml.replace('contact="disable" constraint="disable" ', "")
     out = out.replace('contype="0" conaffinity="0"', 'contype="1" conaffinity="1"')
     out = out.replace("<worldbody>", f"<worldbody>\n    {WALL}", 1)
-    out = out.replace("<option ", '<size memory="1960"/>\n  <option ', 1)
+    out = out.replace("<option ", f'<size memory="{memory}"/>\n  <option ', 1)
     assert out.count("contype=\"1\"") == 2 and "memory" in out and "contact=" not in out
     return out
+
+
+def wall_memory(xml: str) -> dict:
+    """The wall model's arena size, measured with this process's MuJoCo stepped as the FMU steps it (RK4 at
+    the model's 1 ms from its keyframe): the peak use before the wall and at it, the size chosen (the
+    contact's peak less 8 bytes), and what mj_step does with that size: the error it raises, when."""
+    import mujoco
+
+    def stepped(memory):
+        m = mujoco.MjModel.from_xml_string(wall_model(xml, memory))
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_forward(m, d)
+        return m, d
+
+    m, d = stepped("1M")
+    free = 0
+    while d.ncon == 0 and d.time < 0.2:  # until the substep that meets the wall
+        free = d.maxuse_arena
+        mujoco.mj_step(m, d)
+    contact, contact_t = d.maxuse_arena, d.time
+    memory = contact - 8
+    m, d = stepped(memory)
+    error = None
+    try:
+        while d.time < 0.2:
+            mujoco.mj_step(m, d)
+    except mujoco.FatalError as exc:
+        error = str(exc).splitlines()[0]
+    return {"free": free, "contact": contact, "contact_t": contact_t, "memory": memory, "error": error,
+            "error_t": d.time, "version": mujoco.__version__}
 
 
 def torque(seed: int, k: int) -> tuple[float, float]:
@@ -168,10 +210,13 @@ def main(case: str, fmu: str) -> None:
     second = first if case.endswith("shared") else Path(extract(fmu, str(tmp / "b")))
     erring = case.startswith("error")
     resources_b = None
+    wall = None
     if erring:  # B gets the wall model (and still its own binary or A's, by case)
         resources_b = tmp / "wall"
         resources_b.mkdir()
-        (resources_b / "two_link.xml").write_text(wall_model((first / "resources" / "two_link.xml").read_text()))
+        xml = (first / "resources" / "two_link.xml").read_text()
+        wall = wall_memory(xml)
+        (resources_b / "two_link.xml").write_text(wall_model(xml, wall["memory"]))
 
     # The host: its own MuJoCo data (the bindings then install their profiling timer, mjcb_time), its
     # own legacy error and warning handlers, and a thread of its own that raises MuJoCo errors and warnings.
@@ -253,6 +298,7 @@ def main(case: str, fmu: str) -> None:
     mapped = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines()}
     report = {
         "errors": result["errors"],
+        "wall": wall,
         "a_equal": bits(result.get("a", [])) == bits(alone_a),
         "a_digest": [digest(alone_a), digest(result.get("a", []))],
         "a_log": a.log,
@@ -313,10 +359,18 @@ def test_concurrent_instances_step_as_alone(two_link_fmu, case):
 def test_an_error_stays_with_its_instance(two_link_fmu, case):
     out = run_case(case, two_link_fmu)
     assert out["errors"] == []
-    # the erring instance, alone: a MuJoCo error inside mj_step, then a diverging step, both fmi2Error
+    # the wall model's memory, as this MuJoCo needs it: enough for the free motion, not for the first
+    # contact, and with it MuJoCo's own mj_step raises the out-of-memory error at the wall
+    wall = out["wall"]
+    assert wall["free"] <= wall["memory"] < wall["contact"], wall
+    assert WALL_STEP * DT <= wall["contact_t"] < (WALL_STEP + 1) * DT, wall
+    assert wall["error"] and wall["error"].startswith("mj_stackAlloc: out of memory"), wall
+    assert WALL_STEP * DT <= wall["error_t"] < (WALL_STEP + 1) * DT, wall
+    # the erring instance, alone: that MuJoCo error inside mj_step, then a diverging step, both fmi2Error
     (mj_rows, mj_log), (div_rows, div_log) = out["b_alone"]
-    assert mj_rows[-1] == ["failed", 9, 3], mj_rows[-1]  # the step in which the arm meets the wall
-    assert any(m.startswith("3:fmi2DoStep: MuJoCo error at t=0.09") and "mj_stackAlloc" in m for m in mj_log), mj_log
+    assert mj_rows[-1] == ["failed", WALL_STEP, 3], (mj_rows[-1], wall)  # the step in which the arm meets the wall
+    assert any(m.startswith(f"3:fmi2DoStep: MuJoCo error at t={WALL_STEP * DT:g}") and wall["error"] in m
+               for m in mj_log), (mj_log, wall)
     assert div_rows[-1] == ["failed", 0, 3] and any("diverged" in m for m in div_log), div_log
     # concurrently: many failing cycles while A stepped, each exactly as alone; A unaffected, silent
     assert out["b_cycles"] >= MIN_CYCLES and out["b_cycles_during_a"] >= 10, out
