@@ -17,7 +17,7 @@ fi
 # the tests run with MTJSIM_PYTHON (ci/test.sh: the venv of the installed wheel), else this python
 python=${MTJSIM_PYTHON:-$(python3 -c 'import sys; print(sys.executable)')}
 vng="$(dirname "$python")/vng"  # beside the interpreter: pyenv's shims may not know a new script yet
-[[ -x $vng ]] || "$python" -m pip install --quiet "virtme-ng>=1.30"
+[[ -x $vng ]] || "$python" -m pip install --quiet -c ci/constraints.txt "virtme-ng>=1.30"
 [[ -x $vng ]] || vng=$(command -v vng)
 kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 echo "vcan-vm: booting $kernel (software emulation)"

@@ -4,14 +4,23 @@
 # then the test suite against the installed package (pytest --import-mode=importlib on the checkout's
 # tests/; conftest checks the package does not come from the checkout). Prints the venv's python on the
 # last line of stdout for the VM stage. Arguments go to pytest.
+#
+# The dependencies are installed at the versions of ci/constraints.txt (the last green run's; moved on by
+# ci/update-constraints.sh); MTJSIM_CONSTRAINTS= (empty) installs the newest versions pyproject.toml
+# allows instead, as a user's pip does. Each test has a time limit (pytest-timeout, --timeout: generous, for a
+# loaded 2-core machine; longer than the tests' own subprocess limits, which say more when they fire): a hung
+# test fails with its traceback and names itself, and the rest of the suite still runs.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
+constraints=${MTJSIM_CONSTRAINTS-$root/ci/constraints.txt}
+pip_constraints=()
+[[ -z $constraints ]] || pip_constraints=(-c "$constraints")
 work=${MTJSIM_WHEEL_WORK:-$(mktemp -d /tmp/mtjsim-wheel.XXXXXX)}
 python3 -m pip wheel --quiet --no-deps -w "$work/dist" "$root" >&2
 wheel=$(ls "$work"/dist/mtjsim-*.whl)
 python3 -m venv "$work/venv"
 "$work/venv/bin/python" -m pip install --quiet --upgrade pip >&2
-"$work/venv/bin/python" -m pip install --quiet "$wheel[test]" >&2
+"$work/venv/bin/python" -m pip install --quiet "${pip_constraints[@]}" "$wheel[test]" >&2
 cd "$work"
 unset PYTHONPATH
 export PATH="$work/venv/bin:$PATH" MTJSIM_CACHE="$work/cache"
@@ -22,5 +31,5 @@ mtjsim run example1 --set timing.duration=2 --out "$work/out/run" >&2
 mtjsim paper example1 --quick --out "$work/out/paper" >&2
 python "$root/bench/__main__.py" --quick --json "$work/out/bench.json" >&2  # figures only: fails only on an error
 MTJSIM_TEST_INSTALLED=1 python -m pytest --import-mode=importlib -p no:cacheprovider --rootdir "$root" \
-  -c "$root/pyproject.toml" "$root/tests" "$@" >&2
+  -c "$root/pyproject.toml" --timeout 1800 --timeout-method=signal "$root/tests" "$@" >&2
 echo "$work/venv/bin/python"
