@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import can
 import numpy as np
@@ -89,14 +90,14 @@ class Codec:
         self._compiled = {m.frame_id: CompiledMessage(m) for m in self.db.messages}
         sensor_c = [self._compiled[m.frame_id] for m in self.sensor_msgs]
         command_c = [self._compiled[m.frame_id] for m in self.command_msgs]
-        self._q_quant = [None] * layout.nq
-        self._qd_quant = [None] * layout.nv
+        self._q_quant: list[Any] = [None] * layout.nq  # each coordinate's quantiser, filled in below
+        self._qd_quant: list[Any] = [None] * layout.nv
         for c, signals in zip(sensor_c, self._sensor_signals, strict=True):
             for name, group, i in signals:
                 (self._q_quant if group == "q" else self._qd_quant)[i] = c.quantiser(name)
-        self._tau_quant = [None] * layout.nv
-        for c, signals in zip(command_c, self._command_signals, strict=True):
-            for name, i in signals:
+        self._tau_quant: list[Any] = [None] * layout.nv
+        for c, tau_signals in zip(command_c, self._command_signals, strict=True):
+            for name, i in tau_signals:
                 self._tau_quant[i] = c.quantiser(name)
 
     def for_node(self) -> Codec:
@@ -179,9 +180,10 @@ class Codec:
         if kind is None:
             return None
         t = time.perf_counter()
-        values = self._compiled[msg.arbitration_id].decode(bytes(msg.data))
+        data = bytes(msg.data)
+        values = self._compiled[msg.arbitration_id].decode(data)
         self.costs.add("codec", t)
-        return Decoded(kind[0], kind[1], self.protection.counter(msg.data), values, msg.timestamp or time.time())
+        return Decoded(kind[0], kind[1], self.protection.counter(data), values, msg.timestamp or time.time())
 
     def sensor_values(self, frames: list[Decoded]) -> tuple[np.ndarray, np.ndarray]:
         q, qd = np.zeros(self.layout.nq), np.zeros(self.layout.nv)

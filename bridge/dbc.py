@@ -228,4 +228,7 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
 
 
 def load(text: str) -> cantools.database.can.Database:
-    return cantools.database.load_string(text, "dbc", strict=True)
+    db = cantools.database.load_string(text, "dbc", strict=True)
+    if not isinstance(db, cantools.database.can.Database):  # (load_string also reads diagnostics databases)
+        raise TypeError(f"not a CAN database: {type(db).__name__}")
+    return db

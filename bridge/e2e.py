@@ -159,7 +159,7 @@ class E2EProfile2:
 
     name = "e2e"
     header_bits = 16  # CRC (8) + counter (4) + 4 spare
-    header_signals = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))
+    header_signals: tuple[tuple[str, int, int], ...] = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))
     description = "AUTOSAR E2E profile 2: CRC-8 and a 4-bit counter (integrity, freshness; not authenticity)"
 
     def protect(self, frame_id: int, payload: bytes, counter: int) -> bytearray:

@@ -106,7 +106,7 @@ def merge(records: dict[str, list[Record]]) -> Merged:
     for recs in records.values():  # the nodes read disjoint IDs (each its peer's): no frame is seen twice
         rx = [r for r in recs if not r.tx]
         more = {k for k, n in Counter(map(_key, rx)).items() if n > sent[k]}  # more copies than were sent:
-        seen = Counter()
+        seen: Counter[tuple[int, bytes]] = Counter()
         for r in rx if more else ():  # the copies after the sent ones came from elsewhere
             if r.key in more:
                 seen[r.key] += 1

@@ -19,6 +19,7 @@ from __future__ import annotations
 import ctypes
 import socket
 import struct
+from typing import Any
 
 import can
 
@@ -43,7 +44,7 @@ def _attach(sock: socket.socket, program: list[tuple[int, int, int, int]]) -> No
 
 def drop_own(bus: can.BusABC) -> bool:
     """Makes the udp_multicast `bus` send from its own port and drop what comes from it; True if done."""
-    multicast = getattr(bus, "_multicast", None)
+    multicast: Any = getattr(bus, "_multicast", None)  # python-can's internals: checked below, not typed
     receiving = getattr(multicast, "_socket", None)
     destination = getattr(multicast, "_send_destination", None)
     if not isinstance(receiving, socket.socket) or destination is None or not callable(getattr(multicast, "send",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -24,7 +25,7 @@ class ColumnLog:
             shape = (ticks,) if width == 0 else (ticks, width)
             self.data[name] = np.zeros(shape, dtype=np.int64 if name in ints else float)
         self.rows = 0
-        self._stream = None
+        self._stream: TextIO | None = None
         self._written = 0
 
     def record(self, n: int, **values) -> None:
@@ -54,9 +55,9 @@ class ColumnLog:
             w.writerows(self._rows(0, self.rows))
 
     def stream(self, path: Path) -> None:
-        self._stream = path.open("w", newline="")
-        csv.writer(self._stream).writerow(self.columns())
-        self._stream.flush()
+        self._stream = stream = path.open("w", newline="")
+        csv.writer(stream).writerow(self.columns())
+        stream.flush()
         self._written = 0
 
     def flush(self) -> None:

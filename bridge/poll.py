@@ -34,9 +34,10 @@ class PollGovernor:
     def __init__(self, budget_s: float, path: str = PRESSURE):
         self.budget_s = budget_s
         self.path = path
-        self._total = _some_total_us(path) if budget_s > 0 else None
-        if self._total is None:
+        total = _some_total_us(path) if budget_s > 0 else None
+        if total is None:
             budget_s = self.budget_s = 0.0  # no pressure information (or no budget): never poll
+        self._total = total or 0  # (read only while budget_s > 0)
         self._checked = time.perf_counter()
         self._off_until = 0.0
         self.polled_s = 0.0  # wall time spent with polling allowed / held off, for the node's figures

@@ -59,20 +59,21 @@ class BoardReader:
 
     def __init__(self, path: Path):
         self.path = path
-        self._map = self._words = None
+        self._map: mmap.mmap | None = None
+        self._words: np.ndarray | None = None
 
     def read(self) -> tuple[int, float, NodeState, NodeFault] | None:
         """(tick, seconds since the last beat, state, fault), or None if the node has not made its board."""
-        if self._map is None:
+        w = self._words
+        if w is None:
             try:
                 with open(self.path, "rb") as f:
                     if f.seek(0, 2) < SIZE:
                         return None
                     self._map = mmap.mmap(f.fileno(), SIZE, access=mmap.ACCESS_READ)
-                    self._words = np.frombuffer(self._map, dtype=np.int64)
+                    self._words = w = np.frombuffer(self._map, dtype=np.int64)
             except FileNotFoundError:
                 return None
-        w = self._words
         tick, beat, state, fault = int(w[TICK]), int(w[BEAT]), int(w[STATE]), int(w[FAULT])
         return tick, max(0.0, (time.monotonic_ns() - beat) * 1e-9), NodeState(state), NodeFault(fault)
 

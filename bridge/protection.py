@@ -41,10 +41,10 @@ class FrameProtection(Protocol):
     def supervisor(self) -> Supervisor: ...
 
 
-PROTECTIONS: dict[str, type] = {}
+PROTECTIONS: dict[str, type[FrameProtection]] = {}
 
 
-def register(cls: type) -> type:
+def register(cls: type[FrameProtection]) -> type[FrameProtection]:
     PROTECTIONS[cls.name] = cls
     return cls
 

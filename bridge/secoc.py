@@ -61,10 +61,14 @@ import stat
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 
 from bridge.errors import BadInput, RunFailed
+
+if TYPE_CHECKING:
+    from cryptography.hazmat.primitives.cmac import CMAC
 
 FV_BITS = 16
 MAC_BITS = 40
@@ -157,14 +161,13 @@ class Mac:
     def __init__(self, key: Key):
         self.key = key
         self.bytes = MAC_BITS // 8
+        self._cmac: CMAC | None = None  # (hmac-sha256: none)
         if key.algorithm == "aes-cmac":
             from cryptography.hazmat.primitives.ciphers import algorithms
             from cryptography.hazmat.primitives.cmac import CMAC
 
             self._cmac = CMAC(algorithms.AES(key.secret))
-        elif key.algorithm == "hmac-sha256":
-            self._cmac = None
-        else:
+        elif key.algorithm != "hmac-sha256":
             raise KeyFileError(f"unknown MAC {key.algorithm!r}; valid: {', '.join(MACS)}")
 
     def tag(self, data: bytes) -> bytes:

@@ -14,6 +14,7 @@ pip_constraints=()
 [[ -z $constraints ]] || pip_constraints=(-c "$constraints")
 python3 -m pip install --quiet "${pip_constraints[@]}" -e '.[test]'
 python3 -m ruff check .
+python3 -m mypy  # the packages and settings: pyproject.toml, [tool.mypy]
 venv_python=$(MTJSIM_REQUIRE_BROWSER=1 bash ci/wheel-stage.sh "$@" | tail -n 1)
 if [[ -e /sys/class/net/vcan0 ]]; then
   echo "ci/test.sh: vcan0 is here: the vcan tests ran above"

@@ -122,7 +122,7 @@ class Capture:
         """h_i, ḣ_i, ḧ_i: the end effectors with the arms' joints held and the base on its path."""
         p, pd, pdd, quat, w, wd = base or self.base(t)
         rot = _rotation(quat)
-        out = []
+        out: list[tuple[np.ndarray, ...]] = []
         for r in self.r:
             u = rot @ r
             wu = cross3(w, u)

@@ -43,7 +43,7 @@ class LinearForm:
     regulating factor where it has one (`k`, None otherwise) and, for a model-based law, the model's
     task-space inertia. :meth:`matrices` gives it as a discrete LTI controller."""
 
-    law: type
+    law: type[ControlLaw]
     kp: np.ndarray
     kd: np.ndarray
     options: Any = NoOptions()

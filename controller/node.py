@@ -61,12 +61,12 @@ class ControllerNodeConfig:
 @dataclass
 class SensorSet:
     tick: int = -1
-    frames: dict | None = None
+    frames: dict = field(default_factory=dict)  # index -> its frame
     arrived: float = 0.0  # when its SYNC was received (epoch seconds, the frame's timestamp)
     seqs: dict = field(default_factory=dict)  # index -> arrival number of its frame
 
     def complete(self, n_frames: int) -> bool:
-        return self.tick >= 0 and self.frames is not None and len(self.frames) == n_frames
+        return self.tick >= 0 and len(self.frames) == n_frames
 
 
 class ControllerNode(NodeShell):
@@ -97,7 +97,7 @@ class ControllerNode(NodeShell):
         self.deadline_misses = 0
         self.skipped = 0
         self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
-        self._same = None  # per coordinate: consecutive sets with an identical reading
+        self._same = np.zeros(0, dtype=int)  # per coordinate: consecutive sets with an identical reading
         self.stuck_ticks = 0
         self.bus_off_ticks = 0
         self.stuck_detected_at: int | None = None
@@ -114,17 +114,15 @@ class ControllerNode(NodeShell):
             tick = frame.tick
             if s.tick != tick:  # a new tick with this counter: keep only frames that came after the last set
                 s.tick = tick
-                s.frames = {i: f for i, f in (s.frames or {}).items() if s.seqs.get(i, 0) > self.completed_seq}
+                s.frames = {i: f for i, f in s.frames.items() if s.seqs.get(i, 0) > self.completed_seq}
             s.arrived = frame.timestamp
         elif frame.kind == "sensor":
-            if s.frames is None:
-                s.frames = {}
             s.frames[frame.index] = frame
             s.seqs[frame.index] = self.seq
         if s.complete(len(self.codec.sensor_msgs)) and (self.newest is None or s.tick > self.newest.tick):
             self.newest = SensorSet(s.tick, dict(s.frames), s.arrived)
             self.completed_seq = self.seq
-            s.tick, s.frames, s.seqs = -1, None, {}
+            s.tick, s.frames, s.seqs = -1, {}, {}
 
     def off_bus(self, n: int) -> bool:
         """faults.bus_off_*: a bus-off node neither sends nor receives; the sets of those ticks never reach
@@ -252,6 +250,7 @@ class ControllerNode(NodeShell):
 
     def run_realtime(self) -> str:
         first = self.newest
+        assert first is not None  # main waited for it
         arrived = first.arrived - (time.time() - time.perf_counter())  # on the perf_counter clock
         clock = WallClock(self.cfg.dt, start=arrived + (self.cfg.rt_phase - first.tick) * self.cfg.dt)
         k = first.tick
@@ -266,8 +265,8 @@ class ControllerNode(NodeShell):
             if self.newest is not None and self.newest.tick > self.last_tick:
                 sensors, self.newest = self.newest, None
                 self.step(sensors)
-            elif self.plant_finished():
-                return self.plant_finished()
+            elif ending := self.plant_finished():
+                return ending
             else:
                 self.skipped += 1
                 if time.perf_counter() - self.link.last_rx_time > self.cfg.stale_timeout:

@@ -29,7 +29,8 @@ class Reference:
 
 
 class Trajectory(Protocol):
-    dim: int
+    @property
+    def dim(self) -> int: ...  # the task vector's size (read-only: a field of a frozen dataclass, or a property)
 
     def sample(self, t: float) -> Reference: ...
 

@@ -163,7 +163,8 @@ class PlantNode(NodeShell):
             self._sync_sent.pop(min(self._sync_sent))
         damaged = self.link.send(frames)
         # a resend sends the frames exactly as they first went out (secured: authenticators included)
-        return self.link.last_sent, damaged, self.codec.sensor_values([self.codec.decode(f) for f in frames[1:]])
+        decoded = [d for f in frames[1:] if (d := self.codec.decode(f)) is not None]  # (ours: each one decodes)
+        return self.link.last_sent, damaged, self.codec.sensor_values(decoded)
 
     def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""

@@ -103,8 +103,8 @@ class FmuStepper:
         self._logger = fmi2CallbackLoggerTYPE(self._log)
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = self._logger
-        self._callbacks.allocateMemory = ctypes.cast(None, type(self._callbacks.allocateMemory))
-        self._callbacks.freeMemory = ctypes.cast(None, type(self._callbacks.freeMemory))
+        self._callbacks.allocateMemory = type(self._callbacks.allocateMemory)()  # NULL
+        self._callbacks.freeMemory = type(self._callbacks.freeMemory)()
         self._fmu = FMU2Slave(guid=self.model_description.guid, unzipDirectory=self._unzipdir,
                               modelIdentifier=cs.modelIdentifier, instanceName=instance_name)
         self._logging_on = logging_on
@@ -184,6 +184,7 @@ class FmuStepper:
             g = self._inputs.get(name)
             if g is None:
                 self._set(name, value, allowed=("input",))  # raises the right error
+                continue
             if type(value) is np.ndarray and value.shape == g.buffer.shape:
                 g.buffer[:] = value  # the usual case: one array of the right size
             elif np.ndim(value) != 1 or len(value) != g.size:
