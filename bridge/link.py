@@ -64,7 +64,7 @@ class LossyBus:
 
 
 class Link:
-    def __init__(self, bus: can.BusABC, codec: Codec, accept_ids: frozenset[int],
+    def __init__(self, bus: can.BusABC | LossyBus, codec: Codec, accept_ids: frozenset[int],
                  faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None,
                  poll: PollGovernor | None = None):
         self.bus = bus

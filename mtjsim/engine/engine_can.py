@@ -29,6 +29,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -98,19 +99,19 @@ class Node:
         self.thread: threading.Thread | None = None
         self.result: tuple[str, dict] | None = None
         self.error: BaseException | None = None
-        self._stderr = None
+        self._stderr: TextIO | None = None
 
     def start_process(self, scenario_json: Path) -> None:
         """Runs this node of the resolved scenario as a child process, through the node's entry point
         (:mod:`mtjsim.engine.node`): forked from this one if it can be (no imports to pay for,
         :mod:`mtjsim.engine.fork`), else spawned as ``python -m mtjsim.engine.node ROLE SCENARIO --out DIR``."""
-        self._stderr = (self.log_dir / f"{self.name}.stderr").open("w")
+        self._stderr = stderr = (self.log_dir / f"{self.name}.stderr").open("w")
         if can_fork():
-            self.proc = fork_call(lambda: node_main(self.name, scenario_json, self.log_dir), self._stderr.fileno(),
+            self.proc = fork_call(lambda: node_main(self.name, scenario_json, self.log_dir), stderr.fileno(),
                                   _child_setup)
         else:
             self.proc = subprocess.Popen([sys.executable, "-m", NODE_MODULE, self.name, str(scenario_json),
-                                          "--out", str(self.log_dir)], stdout=self._stderr,
+                                          "--out", str(self.log_dir)], stdout=stderr,
                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_child_setup)
 
     def start_thread(self, target) -> None:
@@ -365,7 +366,7 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
     if ctrl_csv.exists():
         c = read_columns(ctrl_csv)
         k_by_tick = {int(t): i for i, t in enumerate(c["tick"])}
-        k = stack(c, "k", ntask) if len(c["tick"]) else None
+        k = stack(c, "k", ntask) if len(c["tick"]) else np.zeros((0, ntask))  # (no ticks: none looked up)
         for n, tick in enumerate(p["cmd_tick"].astype(int)):
             i = k_by_tick.get(tick)
             if i is not None:

@@ -81,14 +81,15 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                         q_meas, qd_meas = codec.quantise_sensors(q_meas, qd_meas)
                     cmd, new_memory = law.compute(t, q_meas, qd_meas, trajectory.sample(t), memory.read())
                     memory.write(new_memory)
-                    fresh = actuation.to_actuators(q_meas, cmd.tau)
-                    if not np.isfinite(fresh).all():  # dropped, as the controller node drops it
+                    computed = actuation.to_actuators(q_meas, cmd.tau)
+                    fresh: np.ndarray | None = computed
+                    if not np.isfinite(computed).all():  # dropped, as the controller node drops it
                         figures["nonfinite_commands"] += 1
                         fresh = None
                     elif codec is not None:
-                        fresh, clipped = codec.clamp_commands(fresh)
+                        computed, clipped = codec.clamp_commands(computed)
                         figures["cmd_clipped_ticks"] += clipped
-                        fresh = codec.quantise_commands(fresh)
+                        fresh = codec.quantise_commands(computed)
                     in_transit.append(fresh)
                     fresh = in_transit.popleft() if len(in_transit) > delay_steps else None
                     tau_cmd, age = hold.update(i, fresh)

@@ -30,10 +30,9 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
         config = busmod.resolve(plan.bus, fresh=False)
     receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
     security = node_security(plan.scenario, codec, role)  # before the bus opens: a missing key is bad input (exit 2)
-    bus = busmod.open_bus(config, receive)
+    opened = busmod.open_bus(config, receive)
     loss = plan.scenario.bus.rx_loss
-    if loss > 0:
-        bus = LossyBus(bus, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant"))
+    bus = LossyBus(opened, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant")) if loss > 0 else opened
     poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
     rates, seed = plan.fault_rates[role]
     return Link(bus, codec, receive, FrameFaults(rates, seed), security=security, poll=poll)

@@ -73,8 +73,9 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
         unit = {v.name: v.unit or "" for v in md.modelVariables}
         nq = sum(n.startswith("q[") for n in unit)
         nv = sum(n.startswith("qd[") for n in unit)
-        units = tuple(tuple(unit.get(f"{g}[{i}]", "") for i in range(1, n + 1))
-                      for g, n in (("q", nq), ("qd", nv), ("tau", nv)))
+        units_q, units_qd, units_tau = (tuple(unit.get(f"{g}[{i}]", "") for i in range(1, n + 1))
+                                        for g, n in (("q", nq), ("qd", nv), ("tau", nv)))
+        units = (units_q, units_qd, units_tau)
         if not s.plant.model:
             raise scenario_error(s, "plant.model",
                                  "needed when plant.fmu is an FMU file (the MJCF, for task positions)")
@@ -311,10 +312,9 @@ def frame_faults(s: scn.Scenario, role: str) -> tuple[FrameFaultRates, int]:
     prefix = "sensor" if role == "plant" else "command"
     node = "plant" if role == "plant" else "controller"
     bus_off = (f.bus_off_at, f.bus_off_at + f.bus_off_ticks) if f.bus_off_node == node and f.bus_off_at >= 0 else None
-    rates = FrameFaultRates(*(getattr(f, f"{prefix}_{k}") for k in ("corrupt", "drop", "duplicate", "replay")),
-                            burst=getattr(f, f"{prefix}_burst"), burst_ticks=f.burst_ticks,
-                            delay=getattr(f, f"{prefix}_delay"), delay_ticks=f.delay_ticks,
-                            reorder=getattr(f, f"{prefix}_reorder"), bus_off=bus_off)
+    per_node = ("corrupt", "drop", "duplicate", "replay", "burst", "delay", "reorder")  # faults.<prefix>_<rate>
+    rates = FrameFaultRates(**{k: getattr(f, f"{prefix}_{k}") for k in per_node}, burst_ticks=f.burst_ticks,
+                            delay_ticks=f.delay_ticks, bus_off=bus_off)
     return rates, f.seed * 2 + (role != "plant")
 
 

@@ -27,7 +27,7 @@ from bridge.errors import BadInput
 from bridge.params import param, params_of
 from bridge.protection import DEFAULT as DEFAULT_PROTECTION
 from bridge.protection import PROTECTIONS
-from controller.law import DT
+from controller.law import DT, ControlLaw
 from controller.laws import LAWS
 from controller.task import TASK_BLOCKS
 from controller.trajectory import TRAJECTORIES
@@ -87,7 +87,7 @@ class Trajectory:
 
 def _section(name: str, base: type, components: list[type]) -> type:
     """A section dataclass: `base`'s keys, then every component's own (declared once, or alike)."""
-    fields_: list[tuple[str, type, Any]] = []
+    fields_: list[tuple[str, Any, Any]] = []  # (name, type or its annotation's text, dataclasses.field)
     seen: dict[str, dataclasses.Field] = {f.name: f for f in dataclasses.fields(base)}
     for options in components:
         for f in params_of(options):
@@ -104,7 +104,8 @@ def _section(name: str, base: type, components: list[type]) -> type:
 
 
 # the sections whose keys follow a registry: (the dataclass's name, its base, the registry)
-_REGISTERED = {"controller": ("ControllerSection", Controller, LAWS),
+_REGISTERED: dict[str, tuple[str, type, Mapping[str, Any]]] = {
+    "controller": ("ControllerSection", Controller, LAWS),
                "trajectory": ("TrajectorySection", Trajectory, TRAJECTORIES)}
 _built: dict[tuple, type] = {}
 
@@ -320,7 +321,7 @@ class Scenario:
         sections = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
         return {"engine": self.engine, "description": self.description, **sections}
 
-    def law_options(self, law_cls: type) -> Any:
+    def law_options(self, law_cls: type[ControlLaw]) -> Any:
         """The law's own options, from ``[controller]``."""
         keys = params_of(law_cls.Options)
         return law_cls.Options(**{f.name: _frozen(getattr(self.controller, f.name)) for f in keys})
@@ -480,7 +481,7 @@ def _assign(scenario: Scenario, source: str, dotted: str, value: Any) -> None:
     setattr(getattr(scenario, section), f.name, _coerce(source, dotted, f.metadata, value))
 
 
-def _coerce(source: str, key: str, meta: dict, value: Any) -> Any:
+def _coerce(source: str, key: str, meta: Mapping, value: Any) -> Any:
     kind = meta["kind"]
 
     def bad(reason: str) -> ScenarioError:
@@ -559,7 +560,7 @@ def schema() -> list[dict[str, Any]]:
 
 def _describe(f: dataclasses.Field) -> dict[str, Any]:
     m = f.metadata
-    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
     return {"kind": m["kind"], "default": default, "unit": m.get("unit", ""), "choices": list(m["choices"]),
             "size": m["size"], "doc": m["doc"]}
 
