@@ -18,7 +18,7 @@ TESTS = Path(__file__).resolve().parent
 if str(TESTS) not in sys.path:
     sys.path.insert(0, str(TESTS))
 if os.environ.get("MTJSIM_TEST_INSTALLED") == "1":
-    import mtjsim
+    import mtjsim.engine
 
     assert not Path(mtjsim.engine.__file__).resolve().is_relative_to(ROOT), (
         f"the installed package was to be tested, but mtjsim comes from the checkout: {mtjsim.__file__}")
