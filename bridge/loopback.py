@@ -20,6 +20,7 @@ import ctypes
 import os
 import socket
 import struct
+from typing import Any
 
 import can
 
@@ -44,7 +45,7 @@ def _attach(sock: socket.socket, program: list[tuple[int, int, int, int]]) -> No
 
 def drop_own(bus: can.BusABC) -> bool:
     """Makes the udp_multicast `bus` send from its own port and drop what comes from it; True if done."""
-    multicast = getattr(bus, "_multicast", None)
+    multicast: Any = getattr(bus, "_multicast", None)  # python-can's internals: checked below, not typed
     receiving = getattr(multicast, "_socket", None)
     destination = getattr(multicast, "_send_destination", None)
     if not isinstance(receiving, socket.socket) or destination is None or not callable(getattr(multicast, "send",
@@ -93,7 +94,7 @@ def drop_own(bus: can.BusABC) -> bool:
     return True
 
 
-def kernel_drops(bus: can.BusABC) -> int | None:
+def kernel_drops(bus: object) -> int | None:
     """Datagrams the kernel dropped for the udp_multicast `bus`'s receiving socket other than the node's own
     (its receive buffer full: a flood, or a node that could not read in time), from /proc/net/udp6 (udp),
     whose count includes what the socket filter of :func:`drop_own` dropped; None for another bus or where
