@@ -41,9 +41,10 @@ class PollGovernor:
         self.path = path
         self._clock = clock
         self._pressure = pressure if pressure is not None else lambda: _some_total_us(path)
-        self._total = self._pressure() if budget_s > 0 else None
-        if self._total is None:
+        total = self._pressure() if budget_s > 0 else None
+        if total is None:
             budget_s = self.budget_s = 0.0  # no pressure information (or no budget): never poll
+        self._total = total or 0  # (read only while budget_s > 0)
         self._checked = clock()
         self._off_until = 0.0
         self.polled_s = 0.0  # wall time spent with polling allowed / held off, for the node's figures
