@@ -18,7 +18,7 @@ from mtjsim.studies.kit import (
     Claim,
     ClaimsMatrix,
     Outcome,
-    Progress,
+    StudyProgress,
     judge,
     matrix_lines,
     md_table,
@@ -93,21 +93,26 @@ def test_print_outcome_prints_the_matrix_and_fails_when_nothing_was_measured(cap
 def test_progress_says_which_case_runs_how_many_are_done_and_the_time():
     now = [100.0]
     stream = io.StringIO()
-    p = Progress("study", stream=stream, clock=lambda: now[0], bar=False)
+    p = StudyProgress("study", stream=stream, clock=lambda: now[0], bar=False)
+    now[0] += 3  # the study's time counts from its start, across its phases
     p.begin("cases", 2)
     p.start("fig4/tj")
     now[0] += 65
     p.finish("fig4/tj", ok=False)
     p.start("fig4/mtj")
     lines = stream.getvalue().splitlines()
-    assert lines[0] == "study: cases running fig4/tj (0/2 done, 0:00 elapsed)"
-    assert lines[1] == "study: cases fig4/tj did not complete (1/2 done, 1:05 elapsed)"
-    assert lines[2] == "study: cases running fig4/mtj (1/2 done, 1:05 elapsed)"
+    assert lines[0] == "study cases: fig4/tj ... (0/2 cases done, 3.0 s)"
+    assert lines[1] == "study cases: 1/2 cases done, 1 failed, 1 min 08 s: fig4/tj did not complete"
+    assert lines[2] == "study cases: fig4/mtj ... (1/2 cases done, 1 failed, 1 min 08 s)"
+    p.begin("evidence", 1, parallel=True)
+    p.start("a")  # cases run at once: a line as each ends
+    p.finish("a", ok=True)
+    assert stream.getvalue().splitlines()[3:] == ["study evidence: 1/1 cases done, 1 min 08 s: a done"]
     bar = io.StringIO()
-    p = Progress("study", stream=bar, clock=lambda: now[0], bar=True)
+    p = StudyProgress("study", stream=bar, clock=lambda: now[0], bar=True)
     p.begin("cases", 1)
     p.finish("fig4/tj", ok=True)
-    assert "[####################] 1/1" in bar.getvalue() and bar.getvalue().endswith("\n")
+    assert "[##############################] 1/1 cases done" in bar.getvalue() and bar.getvalue().endswith("\n")
 
 
 def _summary(job: dict) -> dict:
@@ -115,7 +120,7 @@ def _summary(job: dict) -> dict:
 
 
 def test_the_runner_records_which_cases_completed():
-    runner = CaseRunner("t", Progress("t", stream=io.StringIO(), bar=False))
+    runner = CaseRunner("t", StudyProgress("t", stream=io.StringIO(), bar=False))
     jobs = [{"out": "a"}, {"out": "b", "partial": True, "failure": "diverged", "sim_s": 1.5}]
     assert runner.map(_summary, jobs, workers=1, keys=["a", "b"], phase="jobs") == jobs
     assert runner.incomplete == {"b": "did not complete (diverged, at t = 1.50 s)"}

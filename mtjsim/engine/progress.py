@@ -38,16 +38,19 @@ class Progress:
 
     `tty` forces the terminal bar on or off (default: whether `stream` is a terminal); `clock` is the
     time source (seconds, monotonic), injectable for tests; `eta` adds an estimate of the time left from
-    the mean time per step (for steps of similar length, such as a sweep's points)."""
+    the mean time per step (for steps of similar length, such as a sweep's points); `since` is when the
+    elapsed time starts (default: now; a study's phases count from the study's start)."""
 
     def __init__(self, total: int, label: str, stream: TextIO | None = None, *, unit: str = "ticks",
-                 tty: bool | None = None, clock: Callable[[], float] = time.monotonic, eta: bool = False):
+                 tty: bool | None = None, clock: Callable[[], float] = time.monotonic, eta: bool = False,
+                 since: float | None = None):
         self.total, self.label, self.unit = max(int(total), 1), label, unit
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self._isatty(self.stream) if tty is None else tty
         self.enabled = self.tty  # the tick bar (``__call__``) draws only on a terminal
         self.clock, self.eta = clock, eta
-        self.t0 = self._rate_t0 = clock()
+        self._rate_t0 = clock()
+        self.t0 = self._rate_t0 if since is None else since
         self._rate_done = 0
         self.done = self.failed = 0
         self.current = ""

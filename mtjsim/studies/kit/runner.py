@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from mtjsim.engine.execute import run
+from mtjsim.engine.progress import Progress
 from mtjsim.engine.results import RunResult
 
 
@@ -41,53 +42,38 @@ def completed(summary: dict) -> bool:
     return not summary.get("partial")
 
 
-def _clock_text(seconds: float) -> str:
-    m, s = divmod(int(seconds), 60)
-    return f"{m}:{s:02d}" if m < 60 else f"{m // 60}:{m % 60:02d}:{s:02d}"
-
-
-class Progress:
-    """A study's progress on `stream` (stderr): per phase, the case that runs, how many are done and the
-    time since the study started. On a terminal one bar line redrawn; otherwise one line per case."""
+class StudyProgress:
+    """A study's progress on `stream` (stderr), phase by phase: each phase of cases is one
+    :class:`mtjsim.engine.progress.Progress` (the one display of every long job: a bar on a terminal, a line
+    per case otherwise), its elapsed time counted from the study's start."""
 
     def __init__(self, title: str, stream: TextIO | None = None, clock: Callable[[], float] = time.monotonic,
                  bar: bool | None = None):
-        self.title, self.stream, self.clock = title, stream or sys.stderr, clock
-        self.bar = self.stream.isatty() if bar is None else bar
+        self.title, self.stream, self.clock, self.tty = title, stream or sys.stderr, clock, bar
         self.t0 = clock()
-        self.phase, self.total, self.done, self.parallel = "", 0, 0, False
-
-    def elapsed(self) -> str:
-        return _clock_text(self.clock() - self.t0)
+        self.phase, self.parallel = "", False
+        self._current: Progress | None = None
 
     def begin(self, phase: str, total: int, parallel: bool = False) -> None:
         """A phase of `total` cases; `parallel`: they run at once (a line as each ends, not as it starts)."""
-        self.phase, self.total, self.done, self.parallel = phase, total, 0, parallel
+        if self._current is not None:
+            self._current.close()
+        self.phase, self.parallel = phase, parallel
+        self._current = Progress(total, f"{self.title} {phase}".strip(), self.stream, unit="cases", tty=self.tty,
+                                 clock=self.clock, since=self.t0)
 
-    def _say(self, text: str, final: bool = False) -> None:
-        if self.bar:
-            frac = self.done / self.total if self.total else 1.0
-            bar = "#" * int(20 * frac)
-            self.stream.write(f"\r\x1b[K{self.title} {self.phase} [{bar:<20}] {self.done}/{self.total} "
-                              f"{self.elapsed()} {text}")
-            if final:
-                self.stream.write("\n")
-        else:
-            self.stream.write(f"{self.title}: {self.phase} {text} ({self.done}/{self.total} done, "
-                              f"{self.elapsed()} elapsed)\n")
-        self.stream.flush()
+    def _phase(self) -> Progress:
+        if self._current is None:
+            self.begin(self.phase, 1)
+        assert self._current is not None
+        return self._current
 
     def start(self, case: str) -> None:
         if not self.parallel:
-            self._say(f"running {case}")
+            self._phase().start(case)
 
     def finish(self, case: str, ok: bool) -> None:
-        self.done += 1
-        status = "done" if ok else "did not complete"
-        if self.bar:
-            self._say(f"{case} {status}", final=self.done >= self.total)
-        elif self.parallel or not ok:
-            self._say(f"{case} {status}")
+        self._phase().step(f"{case} {'done' if ok else 'did not complete'}", ok)
 
 
 @dataclass
@@ -103,8 +89,8 @@ class CaseRun:
 class CaseRunner:
     """Runs a study's cases and records which completed; see the module's docstring."""
 
-    def __init__(self, title: str = "mtjsim", progress: Progress | None = None):
-        self.progress = progress or Progress(title)
+    def __init__(self, title: str = "mtjsim", progress: StudyProgress | None = None):
+        self.progress = progress or StudyProgress(title)
         self.cases: dict[str, CaseRun] = {}
 
     @property
