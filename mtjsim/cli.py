@@ -20,10 +20,8 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 from mtjsim import __version__
 from mtjsim.engine.errors import BadInput, RunFailed, report
+from mtjsim.studies.registry import SET_HELP
 from plant_fmu.build import available_models, build_fmu
-
-SET_HELP = ("override a scenario key (dotted name; the value is a TOML literal, a bare word is a string), e.g. "
-            "--set controller.law=tj --set 'controller.kp=[30,30]'; repeatable; mtjsim run --help lists the keys")
 
 
 class Interrupted(KeyboardInterrupt):

@@ -18,11 +18,11 @@ from inproc_helpers import MTJSIM, assert_tables_consistent, mtjsim, running_pla
 
 from mtjsim import scenarios
 from mtjsim.engine.plan import load_scenario, make_plan
-from mtjsim.engine.scenario import parse_override
+from mtjsim.engine.scenario import parse_override, toml_literal
 from mtjsim.studies.sweep_analysis import Linearisation, verdict
 from mtjsim.studies.sweep_figures import overlay_kp_kd
 from mtjsim.studies.sweep_point import point_metrics, shared_bus
-from mtjsim.studies.sweep_spec import SweepError, load_sweep, toml_literal
+from mtjsim.studies.sweep_spec import SweepError, load_sweep
 from mtjsim.studies.sweep_table import read_table
 
 BASE = "example1"

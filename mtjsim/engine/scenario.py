@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+import numpy as np
+
 from bridge.actuation import BASE_FRAMES
 from bridge.errors import BadInput
 from bridge.params import param, params_of
@@ -360,29 +362,27 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ScenarioError(source, key, f"{raw!r} is not a TOML value (quote strings with spaces)") from None
 
 
-def toml_literal(value: Any, key: str = "") -> str:
-    """`value` written as the TOML literal :func:`parse_override` reads back as the same value (for a
-    ``--set`` given as a Python value: the API's ``set={key: value}``)."""
-    if isinstance(value, bool):
+def toml_literal(value: Any) -> str:
+    """`value` as the TOML literal that ``--set`` (:func:`parse_override`) reads back to the same value,
+    floats exactly (a sweep's points, the API's ``set={key: value}``); TypeError for what has none."""
+    if isinstance(value, bool | np.bool_):
         return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        if math.isnan(v):
             return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
     if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)  # a TOML basic string: the same escapes
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(toml_literal(v, key) for v in value) + "]"
+        return json.dumps(value)  # a TOML basic string: the same escapes
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(toml_literal(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_literal(v, key)}" for k, v in value.items()) + "}"
-    if hasattr(value, "tolist"):  # a NumPy array or scalar
-        return toml_literal(value.tolist(), key)
-    raise ScenarioError(f"set={{{key!r}: ...}}", key, f"{value!r} ({type(value).__name__}) is not a scenario value "
-                                                      "(a number, string, bool, list or table)")
+        return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_literal(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"no TOML literal for {value!r}")
 
 
 def overrides_of(values: dict[str, Any] | Sequence[str] | None) -> list[str]:
@@ -390,7 +390,14 @@ def overrides_of(values: dict[str, Any] | Sequence[str] | None) -> list[str]:
     if values is None:
         return []
     if isinstance(values, dict):
-        return [f"{key}={toml_literal(value, key)}" for key, value in values.items()]
+        out = []
+        for key, value in values.items():
+            try:
+                out.append(f"{key}={toml_literal(value)}")
+            except TypeError:
+                raise ScenarioError(f"set={{{key!r}: ...}}", key, f"{value!r} ({type(value).__name__}) is not a "
+                                    "scenario value (a number, string, bool, list or table)") from None
+        return out
     if isinstance(values, str):
         return [values]
     return list(values)

@@ -55,7 +55,7 @@ import numpy as np
 
 from mtjsim import scenarios
 from mtjsim.engine.errors import BadInput
-from mtjsim.engine.scenario import Scenario, ScenarioError, parse_override, schema
+from mtjsim.engine.scenario import Scenario, ScenarioError, parse_override, schema, toml_literal
 
 GRID_SPECS = ("linspace", "geomspace", "range")
 RANDOM_SPECS = ("uniform", "loguniform", "normal", "integers", "choice")
@@ -68,28 +68,6 @@ GRID_DIGITS = 12
 
 class SweepError(BadInput):
     """A sweep file (or its --set) is wrong: the message names the file, the block, the axis and why."""
-
-
-def toml_literal(value: Any) -> str:
-    """A value as the TOML literal that --set reads back to the same value (floats exactly)."""
-    if isinstance(value, bool | np.bool_):
-        return "true" if value else "false"
-    if isinstance(value, int | np.integer):
-        return str(int(value))
-    if isinstance(value, float | np.floating):
-        v = float(value)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(toml_literal(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{json.dumps(str(k))} = {toml_literal(v)}" for k, v in value.items()) + " }"
-    raise TypeError(f"no TOML literal for {value!r}")
 
 
 def scenario_hash(resolved: dict) -> str:
