@@ -134,28 +134,19 @@ def sweep(spec: str | Path, *, set: dict[str, Any] | None = None, out: str | Pat
 
 
 def paper(example: str = "example1", *, out: str | Path | None = None, quick: bool = False,
-          duration: float | None = None, interface: str = "auto") -> StudyResult:
-    """The paper's reproduction (``mtjsim paper example1|example2``): ``data`` is its JSON report (the
-    claims, the runs, the evidence); ``.out`` holds the Markdown and HTML reports and the figures."""
+          duration: float | None = None, interface: str = "auto", jobs: int | None = None) -> StudyResult:
+    """The paper's reproduction (``mtjsim paper example1|example2``, the same study through the study
+    registry): ``data`` is its JSON report (the claims, the runs, the evidence); ``.out`` holds the Markdown
+    and HTML reports and the figures. RunFailed when no case completed (nothing could be measured)."""
+    import argparse
     import json
 
-    from mtjsim.engine.errors import BadInput
-    from mtjsim.engine.outdir import staged
+    from mtjsim.studies import registry
 
+    study = registry.find("paper", example)  # BadInput naming the studies for an unknown one
     folder, tmp = _out(out, "paper")
-    if example == "example1":
-        from mtjsim.studies.paper_example1 import Options, reproduce
-        from mtjsim.studies.readings import QUICK_FINEST, STEPS, workers_default
-
-        opts = Options(duration=20.0 if duration is None else duration, interface=interface, evidence=not quick,
-                       noise=not quick, identify=not quick, design=not quick,
-                       finest_step=QUICK_FINEST if quick else STEPS[-1], workers=workers_default())
-    elif example == "example2":
-        from mtjsim.studies.paper_example2 import Options, reproduce  # type: ignore[assignment]
-
-        opts = Options(duration=duration, interface=interface, evidence=not quick)  # type: ignore[call-arg]
-    else:
-        raise BadInput(f"unknown example {example!r}; valid: example1, example2")
-    with staged(folder) as staging:
-        reproduce(staging, opts)
+    outcome = study.main()(argparse.Namespace(example=example, out=str(folder), quick=quick, duration=duration,
+                                              interface=interface, jobs=jobs))
+    if outcome.failed:
+        raise RunFailed(outcome.failed)
     return StudyResult(json.loads((folder / f"{example}.json").read_text()), folder, tmp)

@@ -20,16 +20,12 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 from mtjsim import __version__
 from mtjsim.engine.errors import BadInput, RunFailed, report
-from mtjsim.studies.registry import SET_HELP
+from mtjsim.studies.registry import SET_HELP, default_out, scenario_arguments
 from plant_fmu.build import available_models, build_fmu
 
 
 class Interrupted(KeyboardInterrupt):
     """SIGTERM, handled like Ctrl-C."""
-
-
-def _default_out(scenario: str, suffix: str = "") -> Path:
-    return Path("out") / f"{Path(scenario).stem}{suffix}"
 
 
 def cmd_fmu_build(args: argparse.Namespace) -> None:
@@ -58,7 +54,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     from mtjsim.engine.execute import run
 
     plan = _plan(args)
-    out = Path(args.out) if args.out else _default_out(args.scenario)
+    out = Path(args.out) if args.out else default_out(args.scenario)
     r = run(plan, out, plots=not args.no_plots, progress=True)
     if r.interrupted:
         raise KeyboardInterrupt(f"partial results ({r.log.rows} of {plan.ticks} ticks) written to {out}")
@@ -136,48 +132,12 @@ def _neutral_sets() -> list[str]:
             "actuators.tau_max=inf", "trajectory.kind=hold", "trajectory.point=0"]
 
 
-def cmd_analyze(args: argparse.Namespace) -> None:
-    from mtjsim.engine.outdir import staged
-    from mtjsim.studies.analyze import analyse
-
-    scenario = _load(args)
-    out = Path(args.out) if args.out else _default_out(args.scenario, "-analysis")
-    with staged(out) as tmp:
-        r = analyse(scenario, tmp, delay=True if args.delay else None, check=not args.no_check, progress=True)
-    verdict = "stable" if r["stable"] else "UNSTABLE"
-    extra = f", k_boundary {r['k_boundary']:.6f}" if "k_boundary" in r else ""
-    print(f"{out}: {r['law']} at dt = {r['dt'] * 1e3:g} ms: spectral radius {r['spectral_radius']:.6f} "
-          f"({verdict}){extra}")
-    for failed in r.get("checks_failed", []):
-        print(f"mtjsim: warning: the linear model and the co-simulation disagree: {failed}", file=sys.stderr)
-
-
 def cmd_study(args: argparse.Namespace) -> None:
     """Any registered study (mtjsim.studies.registry): its outcome through the kit's one printer."""
     from mtjsim.studies import registry
     from mtjsim.studies.kit import print_outcome
 
     print_outcome(registry.run(args))
-
-
-def cmd_sweep(args: argparse.Namespace) -> None:
-    from mtjsim.studies.sweep_run import run_sweep
-    from mtjsim.studies.sweep_spec import load_sweep
-
-    sweep = load_sweep(args.sweep, args.set)
-    out = Path(args.out) if args.out else _default_out(args.sweep)
-    print(f"mtjsim sweep {sweep.name}: {len(sweep.points)} points -> {out}/", file=sys.stderr, flush=True)
-    r = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial, plots=args.plots)
-    c = r.counts
-    print(f"{out}: {c['ok']} of {c['points']} points ok, {c['failed']} failed, {c['pending']} not run "
-          f"({c['skipped_done_before']} done before); {r.executor}, {r.wall_s:.1f} s; "
-          f"report {out / 'report.md'}, table {out / 'results.parquet'}")
-    if r.interrupted:
-        raise KeyboardInterrupt(f"{c['pending']} points not run; run the same command again to resume")
-    if r.failed:
-        first = r.failed[0]
-        raise RunFailed(f"{len(r.failed)} of {c['points']} points failed (recorded in sweep.json, results and "
-                        f"report; the others completed), e.g. point {first['index']}: {first['error']}")
 
 
 def cmd_key(args: argparse.Namespace) -> None:
@@ -222,7 +182,7 @@ def _parser() -> argparse.ArgumentParser:
                          epilog="scenario keys (--set KEY=VALUE; defaults after =):\n" + keys_text()
                          + "\n\nbus.interface: auto (vcan0 if up, else udp_multicast on an interface-local "
                            "ff11:: group), virtual, udp_multicast, socketcan, or any python-can interface")
-    _scenario_args(run, "out/<scenario name>")
+    scenario_arguments(run, "out/<scenario name>")
     run.add_argument("--no-plots", action="store_true", help="skip report.md's plots")
     run.add_argument("--strict", action="store_true", help="a degraded run (see timing.strict) fails with exit 1")
     run.set_defaults(func=cmd_run)
@@ -235,16 +195,10 @@ def _parser() -> argparse.ArgumentParser:
     for name in (c.name for c in registry.commands()):
         sub.choices[name].set_defaults(func=cmd_study)
 
-    analyze = sub.add_parser("analyze", help="linearised error dynamics of the scenario's law (python-control)")
-    _scenario_args(analyze, "out/<scenario>-analysis")
-    analyze.add_argument("--delay", action="store_true", help="one tick of transport delay (realtime CAN path)")
-    analyze.add_argument("--no-check", action="store_true", help="skip the checks against the co-simulation")
-    analyze.set_defaults(func=cmd_analyze)
-
     for role, func, text in (("plant", cmd_plant, "the plant node alone: the FMU on the bus (the rig side)"),
                              ("controller", cmd_controller, "the controller node alone: the law on the bus")):
         node = sub.add_parser(role, help=text)
-        _scenario_args(node)
+        scenario_arguments(node)
         node.add_argument("--node-out", metavar="DIR", help="write this node's logs and figures here")
         node.add_argument("--quiet", action="store_true", help="no start and end lines on stderr")
         node.set_defaults(func=func)
@@ -255,40 +209,12 @@ def _parser() -> argparse.ArgumentParser:
     dbc.add_argument("--out", metavar="FILE", help="write to FILE (default: stdout)")
     dbc.set_defaults(func=cmd_dbc)
 
-    sweep = sub.add_parser("sweep", help="a sweep or Monte Carlo of scenario runs on dask (a local cluster, or "
-                                         "an existing one by --scheduler)")
-    sweep.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML), or the name of a shipped one "
-                                                      "(mtjsim/scenarios/sweeps/: mtj_stability, mc_laws)")
-    sweep.add_argument("--out", metavar="DIR", help="output directory (default: out/<sweep name>); a re-run into "
-                                                    "the same directory skips the finished points")
-    sweep.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster, e.g. tcp://host:8786 (its "
-                                                          "workers need mtjsim installed); default: a LocalCluster")
-    sweep.add_argument("--workers", type=int, metavar="N", help="worker processes of the LocalCluster "
-                                                               "(default: one per core)")
-    sweep.add_argument("--serial", action="store_true", help="no cluster: the points one after the other in this "
-                                                             "process (debugging, the benchmark's baseline)")
-    sweep.add_argument("--plots", action="store_true", help="each point's own report.md and plots too")
-    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help=SET_HELP + "; applies to every point (not to a key the sweep varies)")
-    sweep.set_defaults(func=cmd_sweep)
-
     key = sub.add_parser("key", help="write a new random key for the frames' authentication (mode 0600)")
     key.add_argument("file", metavar="FILE", help="the key file to create (never overwritten)")
     key.add_argument("--mac", default="aes-cmac", choices=["aes-cmac", "hmac-sha256"], help="security.mac")
     key.set_defaults(func=cmd_key)
 
     return ap
-
-
-SCENARIO_HELP = "scenario: a TOML file, a resolved scenario.json, or the name of a shipped one (mtjsim scenarios)"
-
-
-def _scenario_args(parser: argparse.ArgumentParser, out: str | None = None) -> None:
-    """SCENARIO, --set (and --out DIR with its default said) for a command that runs a scenario."""
-    parser.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
-    if out is not None:
-        parser.add_argument("--out", metavar="DIR", help=f"output directory (default: {out})")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
 
 
 def _sigterm(signum, frame) -> None:

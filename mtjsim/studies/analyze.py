@@ -24,6 +24,7 @@ from mtjsim.engine import plan as assembly
 from mtjsim.engine.progress import Progress
 from mtjsim.engine.report import fmt_value, markdown_to_html, save_figure
 from mtjsim.engine.scenario import Scenario
+from mtjsim.studies.kit.outcome import Outcome
 from plant_fmu.model_description import read_interface
 
 CHECK_PERTURBATION = 1e-3  # rad (or m) on every coordinate, for the small-perturbation run
@@ -411,3 +412,25 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
     md = "\n".join(lines) + "\n"
     (out / "analysis.md").write_text(md)
     (out / "analysis.html").write_text(markdown_to_html(md, out, f"analysis: {r['law']}"))
+
+
+def main(args) -> Outcome:
+    """``mtjsim analyze SCENARIO``."""
+    import sys
+
+    from mtjsim.engine.outdir import staged
+    from mtjsim.engine.plan import load_scenario
+    from mtjsim.studies.registry import default_out
+
+    s = load_scenario(args.scenario, args.set)
+    for w in s.warnings:
+        print(f"mtjsim: warning: {w}", file=sys.stderr)
+    out = Path(args.out) if args.out else default_out(args.scenario, "-analysis")
+    with staged(out) as tmp:
+        r = analyse(s, tmp, delay=True if args.delay else None, check=not args.no_check, progress=True)
+    for failed in r.get("checks_failed", []):
+        print(f"mtjsim: warning: the linear model and the co-simulation disagree: {failed}", file=sys.stderr)
+    verdict = "stable" if r["stable"] else "UNSTABLE"
+    extra = f", k_boundary {r['k_boundary']:.6f}" if "k_boundary" in r else ""
+    return Outcome(notes=[f"{out}: {r['law']} at dt = {r['dt'] * 1e3:g} ms: spectral radius "
+                          f"{r['spectral_radius']:.6f} ({verdict}){extra}"])

@@ -12,6 +12,7 @@ import argparse
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from mtjsim.engine.errors import BadInput
 
@@ -113,6 +114,44 @@ SET_HELP = ("override a scenario key (dotted name; the value is a TOML literal, 
             "--set controller.law=tj --set 'controller.kp=[30,30]'; repeatable; mtjsim run --help lists the keys")
 
 
+SCENARIO_HELP = "scenario: a TOML file, a resolved scenario.json, or the name of a shipped one (mtjsim scenarios)"
+
+
+def scenario_arguments(parser: argparse.ArgumentParser, out: str | None = None) -> None:
+    """SCENARIO, --set (and --out DIR with its default said) for a command that runs a scenario."""
+    parser.add_argument("scenario", metavar="SCENARIO", help=SCENARIO_HELP)
+    if out is not None:
+        parser.add_argument("--out", metavar="DIR", help=f"output directory (default: {out})")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+
+
+def default_out(name: str, suffix: str = "") -> Path:
+    """A command's default output folder: ``out/<the scenario's or sweep's stem><suffix>``."""
+    return Path("out") / f"{Path(name).stem}{suffix}"
+
+
+def _analyze_arguments(analyze: argparse.ArgumentParser) -> None:
+    scenario_arguments(analyze, "out/<scenario>-analysis")
+    analyze.add_argument("--delay", action="store_true", help="one tick of transport delay (realtime CAN path)")
+    analyze.add_argument("--no-check", action="store_true", help="skip the checks against the co-simulation")
+
+
+def _sweep_arguments(sweep: argparse.ArgumentParser) -> None:
+    sweep.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML), or the name of a shipped one "
+                                                      "(mtjsim/scenarios/sweeps/: mtj_stability, mc_laws)")
+    sweep.add_argument("--out", metavar="DIR", help="output directory (default: out/<sweep name>); a re-run into "
+                                                    "the same directory skips the finished points")
+    sweep.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster, e.g. tcp://host:8786 (its "
+                                                          "workers need mtjsim installed); default: a LocalCluster")
+    sweep.add_argument("--workers", type=int, metavar="N", help="worker processes of the LocalCluster "
+                                                               "(default: one per core)")
+    sweep.add_argument("--serial", action="store_true", help="no cluster: the points one after the other in this "
+                                                             "process (debugging, the benchmark's baseline)")
+    sweep.add_argument("--plots", action="store_true", help="each point's own report.md and plots too")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help=SET_HELP + "; applies to every point (not to a key the sweep varies)")
+
+
 def _paper_arguments(paper: argparse.ArgumentParser) -> None:
     paper.add_argument("--out", default="out/paper", metavar="DIR", help="output directory (default out/paper)")
     paper.add_argument("--duration", type=float, default=None,
@@ -151,3 +190,9 @@ register(Study("faults", "faults", "mtjsim.studies.faults", "the fault matrix of
 register(Study("demo", "demo", "mtjsim.studies.demo", "the paper's Fig. 4 cases side by side over the bus"),
          Command("demo", "a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus",
                  _demo_arguments))
+register(Study("analyze", "analyze", "mtjsim.studies.analyze",
+               "the linearised error dynamics of a scenario's law, checked against the co-simulation"),
+         Command("analyze", "linearised error dynamics of the scenario's law (python-control)", _analyze_arguments))
+register(Study("sweep", "sweep", "mtjsim.studies.sweep_run", "a sweep or Monte Carlo of a scenario's runs on dask"),
+         Command("sweep", "a sweep or Monte Carlo of scenario runs on dask (a local cluster, or an existing one by "
+                          "--scheduler)", _sweep_arguments))

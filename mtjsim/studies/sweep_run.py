@@ -27,6 +27,7 @@ from pathlib import Path
 
 from mtjsim.engine.errors import BadInput, RunFailed
 from mtjsim.engine.progress import Progress
+from mtjsim.studies.kit.outcome import Outcome
 from mtjsim.studies.sweep_point import run_point, unzip_into
 from mtjsim.studies.sweep_spec import Point, Sweep
 
@@ -283,3 +284,29 @@ def _run_dask(sweep: Sweep, out: Path, todo: list[Point], records: list, schedul
             if cluster is not None:
                 with contextlib.suppress(Exception):
                     cluster.close(timeout=20)
+
+
+def main(args) -> Outcome:
+    """``mtjsim sweep SWEEP``: the points, then one line of counts; KeyboardInterrupt when interrupted (the
+    same command resumes), RunFailed when a point failed (the others completed)."""
+    import sys
+
+    from mtjsim.studies.registry import default_out
+    from mtjsim.studies.sweep_spec import load_sweep
+
+    sweep = load_sweep(args.sweep, args.set)
+    out = Path(args.out) if args.out else default_out(args.sweep)
+    print(f"mtjsim sweep {sweep.name}: {len(sweep.points)} points -> {out}/", file=sys.stderr, flush=True)
+    r = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, serial=args.serial, plots=args.plots)
+    c = r.counts
+    print(f"{out}: {c['ok']} of {c['points']} points ok, {c['failed']} failed, {c['pending']} not run "
+          f"({c['skipped_done_before']} done before); {r.executor}, {r.wall_s:.1f} s; "
+          f"report {out / 'report.md'}, table {out / 'results.parquet'}", flush=True)
+    if r.interrupted:
+        raise KeyboardInterrupt(f"{c['pending']} points not run; run the same command again to resume")
+    failed = None
+    if r.failed:
+        first = r.failed[0]
+        failed = (f"{len(r.failed)} of {c['points']} points failed (recorded in sweep.json, results and report; the "
+                  f"others completed), e.g. point {first['index']}: {first['error']}")
+    return Outcome(failed=failed)
