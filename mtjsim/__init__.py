@@ -7,24 +7,33 @@ is a thin layer over the engine (:mod:`mtjsim.engine`) and the studies built on 
 see docs/architecture.md.
 """
 
+import os
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
+# mtjsim never renders: without this, importing MuJoCo loads GLFW (≈ 65 ms in every process: the runner, the
+# API's caller and every node, spawned or forked). Set before anything imports MuJoCo; a user's own setting wins.
+os.environ.setdefault("MUJOCO_GL", "disable")
+
 from bridge.errors import BadInput, MtjsimError, RunFailed
-from mtjsim.api import Run, StudyResult, analyze, load, paper, run, sweep
+from mtjsim.api import StudyResult, analyze, load, paper, run, sweep
 
 try:
     __version__ = version("mtjsim")
 except PackageNotFoundError:  # running from a checkout that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["BadInput", "MtjsimError", "Run", "RunFailed", "ScenarioError", "StudyResult", "analyze", "load",
+__all__ = ["BadInput", "MtjsimError", "RunFailed", "RunResult", "ScenarioError", "StudyResult", "analyze", "load",
            "paper", "run", "sweep"]
 
 
-def __getattr__(name: str) -> Any:  # ScenarioError lives with the schema, which imports the registries
+def __getattr__(name: str) -> Any:  # these live with the engine, whose imports are heavy
     if name == "ScenarioError":
         from mtjsim.engine.scenario import ScenarioError
 
         return ScenarioError
+    if name == "RunResult":
+        from mtjsim.engine.results import RunResult
+
+        return RunResult
     raise AttributeError(f"module 'mtjsim' has no attribute {name!r}")

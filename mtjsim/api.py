@@ -1,13 +1,14 @@
 """The Python API: what the ``mtjsim`` command does, as functions that return results (docs/python-api.md).
 
-``mtjsim.run("example1", set={"timing.duration": 2.0})`` runs one co-simulation and returns a
-:class:`Run` (``.summary``: the summary dict; ``.ticks``: ticks.csv as a pandas DataFrame; ``.out``: the
-folder it was written to); :func:`analyze`, :func:`sweep` and :func:`paper` alike. A scenario is a shipped
-name, a file (TOML or a resolved ``scenario.json``) or a resolved :class:`~mtjsim.engine.scenario.Scenario`;
-``set`` is a dict of the ``--set`` keys (dotted names, Python values). Bad input raises the
-:class:`~mtjsim.engine.scenario.ScenarioError` (a :class:`BadInput`) the CLI turns into exit status 2; a run
-that fails raises :class:`RunFailed` (exit 1) with the partial result as ``.result``, unless ``check=False``.
-Without ``out`` a run is written into a temporary folder that lives as long as its result.
+``mtjsim.run("example1", set={"timing.duration": 2.0})`` runs one co-simulation and returns its
+:class:`~mtjsim.engine.results.RunResult` (``.summary``: the summary dict; ``.ticks``: ticks.csv as a
+pandas DataFrame; ``.out``: the folder it was written to); :func:`analyze`, :func:`sweep` and
+:func:`paper` alike. A scenario is a shipped name, a file (TOML or a resolved ``scenario.json``) or a
+resolved :class:`~mtjsim.engine.scenario.Scenario`; ``set`` is a dict of the ``--set`` keys (dotted names,
+Python values). Bad input raises the :class:`~mtjsim.engine.scenario.ScenarioError` (a
+:class:`BadInput`) the CLI turns into exit status 2; a run that fails raises :class:`RunFailed` (exit 1)
+with the partial result as ``.result``, unless ``check=False``. Without ``out`` a run is written into a
+temporary folder that lives as long as its result.
 
 The heavy imports (NumPy, MuJoCo, FMPy, python-can, pandas) happen on the first call, not on ``import mtjsim``.
 """
@@ -22,28 +23,9 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import RunFailed
 
 if TYPE_CHECKING:
-    import pandas as pd
-
+    from mtjsim.engine.results import RunResult
     from mtjsim.engine.scenario import Scenario
 
-
-
-@dataclass
-class Run:
-    """One co-simulation's result: its summary (summary.json's keys), its ticks (ticks.csv as a DataFrame,
-    the same columns in the same order), where it was written, and why it did not complete (``failure``:
-    None for a completed run)."""
-
-    summary: dict
-    ticks: pd.DataFrame
-    out: Path
-    failure: str | None = None
-    interrupted: bool = False
-    _tmp: Any = field(default=None, repr=False)  # the temporary folder's owner, when no out was given
-
-    @property
-    def ok(self) -> bool:
-        return self.failure is None
 
 
 @dataclass
@@ -66,36 +48,38 @@ def load(scenario: str | Path | Scenario, set: dict[str, Any] | None = None) -> 
     """The resolved scenario: a shipped name or a file, or a :class:`Scenario` with `set` applied to it;
     validated as ``mtjsim run`` validates it (ScenarioError naming the file or key and the reason)."""
     from mtjsim.engine import scenario as scn
-    from mtjsim.engine.plan import dims, load_scenario
+    from mtjsim.engine.plan import check_scenario, dims, load_scenario
 
     overrides = scn.overrides_of(set)
     if isinstance(scenario, scn.Scenario):
         base = Path(scenario.source).parent
-        return scn.from_raw(scenario.to_dict(), scenario.source, base, [*scenario.overrides, *overrides], dims=dims)
+        return check_scenario(scn.from_raw(scenario.to_dict(), scenario.source, base,
+                                           [*scenario.overrides, *overrides], dims=dims))
     return load_scenario(scenario, overrides)
 
 
 def run(scenario: str | Path | Scenario, *, set: dict[str, Any] | None = None,
-        out: str | Path | None = None, plots: bool | None = None, progress: bool = False, check: bool = True) -> Run:
+        out: str | Path | None = None, plots: bool | None = None, progress: bool = False,
+        check: bool = True) -> RunResult:
     """Runs one co-simulation of `scenario` (with the ``--set`` keys of `set`) into `out` (default: a
-    temporary folder); plots (report.md's figures) by default only when `out` is given."""
-    import pandas as pd
-
+    temporary folder that lives as long as the result); plots (report.md's figures) by default only when
+    `out` is given. Returns the engine's :class:`RunResult` (``.summary``, ``.ticks``, ``.out``, ``.ok``)."""
     from mtjsim.engine.execute import run as execute
     from mtjsim.engine.plan import make_plan
 
     plan = make_plan(load(scenario, set))
     folder, tmp = _out(out, "run")
     r = execute(plan, folder, plots=(out is not None) if plots is None else plots, progress=progress)
-    ticks = pd.read_csv(folder / "ticks.csv")
-    result = Run(r.summary, ticks, folder, r.failure, r.interrupted, tmp)
+    r.keep = tmp
     if r.interrupted:
-        raise KeyboardInterrupt(f"partial results ({r.log.rows} of {plan.ticks} ticks) written to {folder}")
-    if check and not r.ok:
-        exc = RunFailed(f"{r.failure}; partial results ({r.log.rows} of {plan.ticks} ticks) written to {folder}")
-        exc.result = result  # type: ignore[attr-defined]
-        raise exc
-    return result
+        where = f"written to {folder}" if out is not None else "attached to this exception as .result"
+        exc: BaseException = KeyboardInterrupt(f"partial results ({r.log.rows} of {plan.ticks} ticks) {where}")
+    elif check and not r.ok:
+        exc = RunFailed(f"{r.failure}; partial results ({r.log.rows} of {plan.ticks} ticks) in {folder}")
+    else:
+        return r
+    exc.result = r  # type: ignore[attr-defined]
+    raise exc
 
 
 def analyze(scenario: str | Path | Scenario, *, set: dict[str, Any] | None = None,
@@ -112,7 +96,7 @@ def analyze(scenario: str | Path | Scenario, *, set: dict[str, Any] | None = Non
     return StudyResult(data, folder, tmp)
 
 
-def sweep(spec: str | Path, *, set: dict[str, Any] | None = None, out: str | Path | None = None,
+def sweep(sweep: str | Path, *, set: dict[str, Any] | None = None, out: str | Path | None = None,
           scheduler: str | None = None, workers: int | None = None, serial: bool = False) -> StudyResult:
     """A sweep file or a shipped sweep's name (``mtjsim sweep``), run on Dask (a LocalCluster, `scheduler`'s
     cluster, or `serial` in this process); ``data`` is its sweep.json with ``counts``; ``.out`` holds the
@@ -123,11 +107,12 @@ def sweep(spec: str | Path, *, set: dict[str, Any] | None = None, out: str | Pat
     from mtjsim.studies.sweep_run import run_sweep
     from mtjsim.studies.sweep_spec import load_sweep
 
-    loaded = load_sweep(spec, scn.overrides_of(set))
+    loaded = load_sweep(sweep, scn.overrides_of(set))
     folder, tmp = _out(out, "sweep")
     r = run_sweep(loaded, folder, scheduler=scheduler, workers=workers, serial=serial, progress=False)
     if r.interrupted:
-        raise KeyboardInterrupt(f"{r.counts.get('pending', 0)} points not run; run again into {folder} to resume")
+        resume = f"; run again into {folder} to resume" if out is not None else ""
+        raise KeyboardInterrupt(f"{r.counts.get('pending', 0)} points not run{resume}")
     data = json.loads((folder / "sweep.json").read_text())
     data["counts"] = dict(r.counts)
     return StudyResult(data, folder, tmp)

@@ -8,15 +8,10 @@ interrupted (Ctrl-C or SIGTERM: what was written is marked partial).
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-
-# mtjsim never renders: without this, importing MuJoCo loads GLFW (≈ 65 ms in every process: the runner and
-# both nodes). A user's own setting wins.
-os.environ.setdefault("MUJOCO_GL", "disable")
 
 from mtjsim import __version__
 from mtjsim.engine.errors import BadInput, RunFailed, report

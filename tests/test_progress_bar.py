@@ -32,12 +32,18 @@ def test_off_a_terminal_each_step_is_one_line_with_count_and_elapsed_time():
     assert "\r" not in out.getvalue()
 
 
-def test_off_a_terminal_the_tick_bar_says_nothing():
-    out = io.StringIO()
-    p = Progress(100, "mtj can", out)
+def test_off_a_terminal_a_run_says_each_tenth_once():
+    out, clock = io.StringIO(), Clock()
+    p = Progress(100, "mtj can", out, clock=clock)
     for n in range(1, 101):
+        clock.t += 0.5
         p(n)
-    assert out.getvalue() == ""
+        p(n)  # called again at the same count: nothing more
+    lines = out.getvalue().splitlines()
+    assert lines == [f"mtj can: {10 * k}/100 ticks, {5.0 * k:.1f} s" for k in range(1, 11)]
+    p = Progress(7, "short", io.StringIO())
+    p(7)  # a jump past several tenths (or a run shorter than ten ticks): one line
+    assert len(p.stream.getvalue().splitlines()) == 1
 
 
 def test_on_a_terminal_the_bar_is_redrawn_in_place_and_its_line_ended_at_the_end():

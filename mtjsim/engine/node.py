@@ -19,7 +19,7 @@ from bridge import bus as busmod
 from bridge.link import NodeStop
 from mtjsim.engine.errors import BadInput, RunFailed, report
 from mtjsim.engine.nodes import ROLES, run_node
-from mtjsim.engine.plan import load_scenario, make_plan
+from mtjsim.engine.plan import RunPlan, load_scenario, make_plan
 from mtjsim.engine.scenario import Scenario
 
 
@@ -27,18 +27,22 @@ def _stop(signum, frame) -> None:
     raise NodeStop()
 
 
-def node_main(role: str, scenario: Scenario | str | Path, out: Path | None = None, *, quiet: bool = True,
+def node_main(role: str, scenario: RunPlan | Scenario | str | Path, out: Path | None = None, *, quiet: bool = True,
               prog: str = "mtjsim") -> int:
-    """Runs the `role` node of `scenario` (a resolved :class:`Scenario`, or a scenario file such as the
-    ``scenario.json`` the engine writes) on the bus it names; its logs and figures go into `out`. Returns
-    the exit status; what went wrong is said on stderr."""
+    """Runs the `role` node of `scenario` (a plan made already, as a forked node inherits it; a resolved
+    :class:`Scenario`; or a scenario file such as the ``scenario.json`` the engine writes) on the bus it
+    names; its logs and figures go into `out`. Returns the exit status (a node stopped by SIGTERM or Ctrl-C:
+    130); what went wrong is said on stderr."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop)
     try:
         if role not in ROLES:
             raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
-        s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        plan = make_plan(s)
+        if isinstance(scenario, RunPlan):
+            plan = scenario
+        else:
+            plan = make_plan(scenario if isinstance(scenario, Scenario) else load_scenario(scenario))
+        s = plan.scenario
         if plan.engine == "inproc" or s.bus.interface == "virtual":
             raise BadInput(f"{s.source}: a node alone needs a bus other processes share "
                            f"(engine = can, bus.interface not virtual): use mtjsim run for this one")
@@ -47,6 +51,8 @@ def node_main(role: str, scenario: Scenario | str | Path, out: Path | None = Non
             print(f"{prog} {role}: on {busmod.describe(config)}, waiting for the "
                   f"{'controller' if role == 'plant' else 'plant'} ...", file=sys.stderr, flush=True)
         ending, figures = run_node(plan, role, out, config)
+        if ending.startswith("stopped"):  # SIGTERM or Ctrl-C: an interrupt, its logs written (partial)
+            raise KeyboardInterrupt(f"{role} node {ending}")
         if ending != "done":
             raise RunFailed(f"{role} node: {ending}")
         if not quiet:

@@ -132,7 +132,12 @@ def dims(s: scn.Scenario) -> dict[str, int]:
 
 def load_scenario(path: str | Path, overrides=()) -> scn.Scenario:
     """Reads and validates a scenario (a path, or the name of a shipped one), sizes for its plant included."""
-    s = scn.load(scenarios.resolve(path), overrides, dims=dims)
+    return check_scenario(scn.load(scenarios.resolve(path), overrides, dims=dims))
+
+
+def check_scenario(s: scn.Scenario) -> scn.Scenario:
+    """What a scenario's keys must be together, checked (ScenarioError), and what is odd about them added
+    to its warnings; `s` returned."""
     c = s.controller
     ntask = len(c.task_axes)
     if any(a not in (0, 1, 2) for a in c.task_axes) or len(set(c.task_axes)) != ntask:

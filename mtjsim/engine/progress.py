@@ -2,8 +2,8 @@
 
 Two ways to use one :class:`Progress`:
 
-- a run's ticks: ``bar(done)`` with the number of ticks done, called as often as the loop likes; it draws
-  only on a terminal (a line per tick would flood a log) and at most ten times a second;
+- a run's ticks: called with the number of ticks done, as often as the loop likes; on a terminal it
+  redraws a bar at most ten times a second, elsewhere it writes a line at each tenth of the run;
 - a job of a few long steps (a sweep's points, an analysis, a study's cases): ``start(text)`` says what
   runs now, ``step(text)`` that one step finished. On a terminal both redraw the bar; elsewhere (a pipe, a
   CI log) each writes one line with the count done, the total and the elapsed time, so that a log shows
@@ -20,6 +20,7 @@ from typing import TextIO
 
 BAR_WIDTH = 30
 REDRAW_S = 0.1  # a terminal bar fed per tick is redrawn at most this often
+LINES_PER_RUN = 10  # off a terminal, a run's ticks are said at each tenth
 
 
 def fmt_elapsed(seconds: float) -> str:
@@ -47,7 +48,6 @@ class Progress:
         self.total, self.label, self.unit = max(int(total), 1), label, unit
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self._isatty(self.stream) if tty is None else tty
-        self.enabled = self.tty  # the tick bar (``__call__``) draws only on a terminal
         self.clock, self.eta = clock, eta
         self._rate_t0 = clock()
         self.t0 = self._rate_t0 if since is None else since
@@ -56,6 +56,7 @@ class Progress:
         self.current = ""
         self._last = float("-inf")
         self._open = False  # a terminal bar is drawn and its line not yet ended
+        self._next_line = max(self.total // LINES_PER_RUN, 1)  # off a terminal: the next tick to say
 
     @staticmethod
     def _isatty(stream) -> bool:
@@ -76,8 +77,14 @@ class Progress:
     # -- a run's ticks -----------------------------------------------------------------------------
 
     def __call__(self, done: int) -> None:
-        """`done` ticks of `total`: redraws the terminal bar (nothing elsewhere)."""
+        """`done` ticks of `total`: redraws the terminal bar; elsewhere (a pipe, a CI log) a line at each
+        tenth of the run, so a long run is not silent."""
         if not self.tty:
+            if done >= self._next_line:
+                self._line(f"{self.label}: {min(done, self.total)}/{self.total} {self.unit}, "
+                           f"{fmt_elapsed(self.elapsed)}")
+                while self._next_line <= done:
+                    self._next_line += max(self.total // LINES_PER_RUN, 1)
             return
         now = self.clock()
         if done < self.total and now - self._last < REDRAW_S:

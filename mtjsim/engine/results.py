@@ -9,12 +9,16 @@ over [t_n, t_n + dt), the MTJ regulating factor and cmd_age (ticks since the las
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from bridge.nodelog import ColumnLog, read_columns
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # The contract keys of summary.json whose value is a bus figure: 0 for the in-process loop.
 BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline_misses", "bus_load")
@@ -144,17 +148,29 @@ def fill_task_columns(log: TickLog, truth, trajectory) -> None:
 @dataclass
 class RunResult:
     """What a run gave, completed or not: its summary (``summary.json``), its log, where it was written,
-    and why it did not complete (``failure``; None for a completed run)."""
+    and why it did not complete (``failure``; None for a completed run); :attr:`ticks`, ticks.csv as a
+    pandas DataFrame. `keep` holds what must live as long as the result (the API's temporary folder)."""
 
     summary: dict
     log: TickLog
     out: Path
     failure: str | None = None
     interrupted: bool = False
+    keep: Any = field(default=None, repr=False, compare=False)
+    _ticks: Any = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
         return self.failure is None
+
+    @property
+    def ticks(self) -> pd.DataFrame:
+        """ticks.csv as written (its columns, in order), read once."""
+        if self._ticks is None:
+            import pandas as pd
+
+            self._ticks = pd.read_csv(self.out / "ticks.csv")
+        return self._ticks
 
     @property
     def completed_s(self) -> float:
