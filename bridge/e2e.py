@@ -9,7 +9,7 @@ byte 1) and its supervision are ours, as no Python library has them:
 - CRC wrong                      → rejected, reason ``crc``
 - counter equal to the last one  → rejected, ``repeated`` (a duplicate or a replayed frame)
 - counter 1..MAX_DELTA ahead     → accepted; ``lost`` counts the frames skipped (heartbeats, which are
-                                   never sent again: 1..STATUS_MAX_DELTA)
+                                   never sent again: 1..counter_window − 1)
 - anything else                  → rejected, ``wrong_sequence``; the next frame that continues from it
                                    resynchronises (so one replayed old frame costs one rejection, and a
                                    real gap costs one), as does the same frame sent again (a lockstep
@@ -30,8 +30,8 @@ from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, data_id
 
 MAX_DELTA = 3
 # Heartbeats are never sent again (a lost one is just lost; lockstep recovers data frames only), so their
-# counter may jump further: up to 6 lost in a row (an 8-old replay, faults.*_replay, is still refused).
-STATUS_MAX_DELTA = 7
+# counter may jump further: up to the protection's recent window less one (E2E's 4 bits: 7, so up to 6 lost in
+# a row, and an 8-old replay, faults.*_replay, is still refused). E2EMonitor takes it from its protection.
 REASONS = ("crc", "repeated", "wrong_sequence", "timeout", "invalid")
 COUNTER_BITS = 4  # profile 2's counter: the low nibble of byte 1 (its arithmetic: bridge.counter)
 STATUS_IDS = frozenset((ID_PLANT_STATUS, ID_CTRL_STATUS))
@@ -85,6 +85,8 @@ class E2EMonitor:
         self.protection = protection = protection or E2EProfile2()
         self._delta = protection.counter_delta
         self._counter = protection.counter
+        self._status_max_delta = protection.counter_window - 1  # E2E: 7
+        self._max_delta = min(MAX_DELTA, self._status_max_delta)
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
         self.lost = 0
         self.accepted = 0
@@ -110,7 +112,7 @@ class E2EMonitor:
             if delta == 0:
                 self.rejected["repeated"] += 1
                 return False
-            if delta > (STATUS_MAX_DELTA if frame_id in STATUS_IDS else MAX_DELTA):
+            if delta > (self._status_max_delta if frame_id in STATUS_IDS else self._max_delta):
                 candidate = self._candidate.get(frame_id)
                 self._candidate[frame_id] = (c, bytes(payload))
                 continues = candidate is not None and self._delta(c, candidate[0]) == 1

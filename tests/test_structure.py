@@ -168,6 +168,15 @@ def test_a_new_protection_is_its_class_plus_registration_and_brings_its_counter(
     assert [t for t, _ in syncs] == list(range(100))
     assert [c for _, c in syncs] == [t % 8 for t in range(100)]
     assert all(c == t % 16 for t, c in _sync_counters(tmp_path / "e2e"))  # and E2E's its own 4 bits
+    # what follows from the counter follows the protection: a set delayed past its window is refused, naming the key
+    late = ["engine=can", "faults.command_delay=0.1", "faults.delay_ticks=5"]
+    make_plan(load_scenario(EXAMPLE1, late))  # within E2E's window of 8
+    with pytest.raises(ScenarioError, match=r"faults\.delay_ticks: 5 ticks: .*counter window is 4 ticks\); at most 3"):
+        make_plan(load_scenario(EXAMPLE1, [*late, f"bus.protection={Counter3.name}"]))
+    from bridge.e2e import E2EMonitor
+
+    monitor = E2EMonitor(Counter3())  # heartbeats may jump up to the window less one, not E2E's 7
+    assert monitor._status_max_delta == 3 and E2EMonitor()._status_max_delta == 7
 
 
 def test_a_wider_counter_runs_where_the_authenticator_can_carry_it(tmp_path, counters):

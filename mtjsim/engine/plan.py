@@ -544,7 +544,13 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
         raise scenario_error(s, "faults.stuck_sensor", f"coordinate {s.faults.stuck_sensor} does not exist: the "
                                                        f"plant has {spec.nq} (1-based; 0: none)")
     act = actuation(s, spec)
-    return RunPlan(scenario=s, spec=spec, law_timing=timing, ntask=task_dim(s), codec=codec(s, spec),
+    frames = codec(s, spec)
+    window = frames.protection.counter_window
+    if (s.faults.sensor_delay or s.faults.command_delay) and s.faults.delay_ticks >= window:
+        raise scenario_error(s, "faults.delay_ticks", f"{s.faults.delay_ticks} ticks: a set this late carries the "
+                                                      f"counter of a recent tick ({s.bus.protection}'s counter "
+                                                      f"window is {window} ticks); at most {window - 1}")
+    return RunPlan(scenario=s, spec=spec, law_timing=timing, ntask=task_dim(s), codec=frames,
                    law=make_law(s, spec), reference=make_reference(s, spec), truth=truth_model(s, spec),
                    bus=bus_config(s), plant_node=plant_node_config(s, spec, act),
                    controller_node=controller_node_config(s, act),

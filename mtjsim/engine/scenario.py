@@ -236,8 +236,8 @@ class Faults:
     command_delay: float = _key(0.0, "float", low=0.0, high=1.0,
                                 doc="probability per tick that its command set arrives delay_ticks late")
     delay_ticks: int = _key(2, "int", low=1.0, high=7.0,
-                            doc="how late a delayed set arrives, ticks (≤ 7: its E2E counter, mod 16, must "
-                                "not pass for a recent one)")
+                            doc="how late a delayed set arrives, ticks (below the protection's counter window: "
+                                "E2E's 8, so ≤ 7; its counter must not pass for a recent one)")
     sensor_reorder: float = _key(0.0, "float", low=0.0, high=1.0,
                                  doc="probability per tick that its SYNC/sensor frames go out in reverse order")
     command_reorder: float = _key(0.0, "float", low=0.0, high=1.0,
