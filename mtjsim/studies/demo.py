@@ -63,5 +63,8 @@ def run_demo(out: Path = Path("out/demo"), duration: float = 10.0, interface: st
 def main(args) -> Outcome:
     """``mtjsim demo``."""
     out = make_folder(Path(args.out))
-    run_demo(out, duration=args.duration)
-    return Outcome(report=f"{out / 'demo.md'} (and demo.html, demo.json)")
+    runner = CaseRunner("mtjsim demo")
+    rows = run_demo(out, duration=args.duration, runner=runner)
+    incomplete = [f"{case}: {why}" for case, why in runner.incomplete.items()]
+    return Outcome(report=f"{out / 'demo.md'} (and demo.html, demo.json)", incomplete=incomplete,
+                   failed="no case completed: the demo can say nothing" if len(incomplete) == len(rows) else None)

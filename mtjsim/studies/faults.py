@@ -171,7 +171,7 @@ def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: 
 
 def _target_claim(target: dict):
     """The target on the matrix's row: its ratio, not measurable when the run did not complete."""
-    failed = target["outcome"] == "failed" or target["ratio"] is None
+    failed = not target["outcome"].startswith("completed") or target["ratio"] is None  # a partial run: no ratio
     reason = {"5 % of the command sets dropped": f"did not complete ({target['failure']})"} if failed else {}
     return judge("command_drop_5pct", f"5 % of the command sets dropped keep the steady-state error within "
                  f"{TARGET_RATIO:g}× of the fault-free run", criterion=f"ratio ≤ {TARGET_RATIO:g}",
@@ -182,7 +182,9 @@ def _target_claim(target: dict):
 
 def main(args) -> Outcome:
     """``mtjsim faults SCENARIO``."""
-    out = make_folder(Path(args.out) if args.out else Path("out") / f"{Path(args.scenario).stem}-faults")
+    from mtjsim.studies.registry import default_out
+
+    out = make_folder(Path(args.out) if args.out else default_out(args.scenario, "-faults"))
     laws = tuple(x for x in args.laws.split(",") if x) if args.laws else ()
     print(f"Fault matrix of {args.scenario} -> {out}/ (each case's run folder under {out / 'runs'}/ as it "
           "completes) ...", flush=True)

@@ -165,9 +165,7 @@ def _paper_arguments(paper: argparse.ArgumentParser) -> None:
 
 
 def _faults_arguments(faults: argparse.ArgumentParser) -> None:
-    faults.add_argument("scenario", metavar="SCENARIO")
-    faults.add_argument("--out", metavar="DIR", help="output directory (default: out/<scenario>-faults)")
-    faults.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    scenario_arguments(faults, "out/<scenario>-faults")
     faults.add_argument("--quick", action="store_true", help="one rate per fault")
     faults.add_argument("--laws", default="", help="comma-separated laws to run the matrix for (default: the "
                                                      "scenario's), e.g. mtj,tj")
