@@ -8,7 +8,6 @@ Writes analysis.json, analysis.md, analysis.html and the plots into the output d
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import control
@@ -22,9 +21,10 @@ from controller import analysis as an
 from controller.law import LinearForm
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.progress import Progress
-from mtjsim.engine.report import fmt_value, markdown_to_html, save_figure
+from mtjsim.engine.report import fmt_value, save_figure
 from mtjsim.engine.scenario import Scenario
 from mtjsim.studies.kit.outcome import Outcome
+from mtjsim.studies.kit.report import figure_lines, md_table, write_report
 from plant_fmu.model_description import read_interface
 
 CHECK_PERTURBATION = 1e-3  # rad (or m) on every coordinate, for the small-perturbation run
@@ -111,8 +111,7 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
     if check:
         result["checks"] = _checks(s, spec, q0, result, out, bar)
         result["checks_failed"] = check_failures(result["checks"])
-    (out / "analysis.json").write_text(json.dumps(result, indent=2, default=_json) + "\n")
-    _report(result, plots, out, s)
+    write_report(out, "analysis", f"analysis: {result['law']}", _report(result, plots, s), result)
     if bar:
         bar.close()
     return result
@@ -134,14 +133,6 @@ def _start(bar: Progress | None, text: str) -> None:
 def _step(bar: Progress | None, text: str) -> None:
     if bar:
         bar.step(text)
-
-
-def _json(v):
-    if isinstance(v, complex):
-        return [v.real, v.imag]
-    if isinstance(v, np.generic):
-        return v.item()
-    raise TypeError(type(v))
 
 
 # -- checks against the nonlinear co-simulation ------------------------------------------------------
@@ -353,7 +344,8 @@ def _plot_check(t, e, sigma_pred, path: Path) -> None:
 # -- the report ------------------------------------------------------------------------------------
 
 
-def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
+def _report(r: dict, plots: list, s: Scenario) -> list[str]:
+    """analysis.md's lines."""
     def f(v, digits=4):
         return fmt_value(v, digits)
 
@@ -364,14 +356,16 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
              f"Spectral radius **{r['spectral_radius']:.6f}**: the loop is "
              f"**{'stable' if r['stable'] else 'UNSTABLE'}**"
              + (f", settling (2 %) in {f(r['settling_time_s'])} s." if r["stable"] else "."), "",
-             "| pole z | s = ln z / Δt (1/s) | damping | ω_n (rad/s) |", "|---|---|---|---|"]
-    for z, sv, zeta, wn in zip(r["poles"], r["poles_s"], r["damping"], r["natural_frequency_rad_s"], strict=True):
-        lines.append(f"| {z[0]:.6f} {z[1]:+.6f}j | {sv[0]:.4g} {sv[1]:+.4g}j | {f(zeta, 3)} | {f(wn)} |")
-    lines += ["", "| loop | gain margin | phase margin | stability margin |", "|---|---|---|---|"]
+             *md_table(("pole z", "s = ln z / Δt (1/s)", "damping", "ω_n (rad/s)"),
+                       [(f"{z[0]:.6f} {z[1]:+.6f}j", f"{sv[0]:.4g} {sv[1]:+.4g}j", f(zeta, 3), f(wn))
+                        for z, sv, zeta, wn in zip(r["poles"], r["poles_s"], r["damping"],
+                                                   r["natural_frequency_rad_s"], strict=True)]), ""]
+    rows = []
     for m in r["margins"]:
         gm = "∞" if m["gain_margin"] is None else f"{m['gain_margin']:.3g} ({m['gain_margin_db']:.1f} dB)"
         pm = "none (no gain crossover)" if m["phase_margin_deg"] is None else f"{f(m['phase_margin_deg'], 3)}°"
-        lines.append(f"| L{m['axis']} | {gm} | {pm} | {f(m['stability_margin'], 3)} |")
+        rows.append((f"L{m['axis']}", gm, pm, f(m["stability_margin"], 3)))
+    lines += md_table(("loop", "gain margin", "phase margin", "stability margin"), rows)
     ng = r["noise_gains"]
     lines += ["", f"Sensor noise σ_q = {f(ng['sigma_q'])}, σ_q̇ = {f(ng['sigma_qd'])} (white, per tick): "
               + (f"torque RMS {f(ng['torque_rms'])}, task error RMS {f(ng['error_rms_m'])} m."
@@ -408,10 +402,7 @@ def _report(r: dict, plots: list, out: Path, s: Scenario) -> None:
                          f"{f(n['relative_difference'], 2)} "
                          f"({'within' if n['within_15_percent'] else 'NOT within'} 15 %).")
         plots = [*plots, "check_perturbation.png"]
-    lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots]
-    md = "\n".join(lines) + "\n"
-    (out / "analysis.md").write_text(md)
-    (out / "analysis.html").write_text(markdown_to_html(md, out, f"analysis: {r['law']}"))
+    return lines + figure_lines([(p, p) for p in plots], "## Plots")
 
 
 def main(args) -> Outcome:

@@ -5,10 +5,10 @@ figures of each block (:mod:`mtjsim.studies.sweep_figures`), the comparison with
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from mtjsim.engine.report import fmt_value, markdown_to_html, md_row, mm
+from mtjsim.engine.report import fmt_value, mm
+from mtjsim.studies.kit.report import md_table, write_report
 from mtjsim.studies.sweep_analysis import MARGINAL_FACTOR, Linearisation, agreement
 from mtjsim.studies.sweep_figures import distributions, heatmap, scatter
 from mtjsim.studies.sweep_spec import Sweep
@@ -16,8 +16,8 @@ from mtjsim.studies.sweep_table import build_rows, write_table
 
 
 def _table(header: list[str], rows: list[list]) -> list[str]:
-    """A Markdown table (cells through fmt_value, | escaped by md_row) and the blank line after it."""
-    return [md_row(header), "|" + "---|" * len(header), *(md_row([fmt_value(c) for c in r]) for r in rows), ""]
+    """A Markdown table (the kit's: cells through fmt_value, | escaped) and the blank line after it."""
+    return [*md_table(header, ([fmt_value(c) for c in r] for r in rows)), ""]
 
 
 def _axes_text(sweep: Sweep, name: str) -> str:
@@ -107,10 +107,7 @@ def write_outputs(sweep: Sweep, out: Path, records: list[dict | None], meta: dic
               "(one row per point: every swept value, every summary key, the run's error growth and the linear "
               "analysis' ρ), `points/NNNN/` (each point's run: summary.json, ticks.csv, scenario.json, point.json"
               " and, over CAN, the bus log and the nodes' logs).", ""]
-    md = "\n".join(lines) + "\n"
-    (out / "report.md").write_text(md)
-    (out / "report.html").write_text(markdown_to_html(md, out, f"mtjsim sweep {sweep.name}"))
-    (out / "report.json").write_text(json.dumps(numbers, indent=2, default=str) + "\n")
+    write_report(out, "report", f"mtjsim sweep {sweep.name}", lines, numbers)
     return numbers
 
 

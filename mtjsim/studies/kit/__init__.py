@@ -15,8 +15,8 @@
 from mtjsim.studies.kit.claims import FAILS, HOLDS, UNMEASURABLE, Claim, ClaimsMatrix, judge, matrix_lines, verdict_text
 from mtjsim.studies.kit.outcome import Outcome, print_outcome, study_folder
 from mtjsim.studies.kit.report import figure_lines, jsonable, md_table, write_report
-from mtjsim.studies.kit.runner import CaseRunner, StudyProgress, completed, did_not_complete, execute
+from mtjsim.studies.kit.runner import CaseRunner, StudyProgress, completed, did_not_complete, execute, pick, transport
 
 __all__ = ["FAILS", "HOLDS", "UNMEASURABLE", "CaseRunner", "Claim", "ClaimsMatrix", "Outcome", "StudyProgress",
            "completed", "did_not_complete", "execute", "figure_lines", "jsonable", "judge", "matrix_lines",
-           "md_table", "print_outcome", "study_folder", "verdict_text", "write_report"]
+           "md_table", "pick", "print_outcome", "study_folder", "transport", "verdict_text", "write_report"]

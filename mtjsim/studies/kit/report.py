@@ -54,7 +54,7 @@ def jsonable(v: Any) -> Any:
 def write_report(out: Path, name: str, title: str, lines: Sequence[str], data: Any) -> Path:
     """Writes ``out/NAME.md``, ``NAME.html`` and ``NAME.json``; returns the Markdown's path."""
     md = "\n".join(lines) + "\n"
-    (out / f"{name}.json").write_text(json.dumps(jsonable(data), indent=2) + "\n")
+    (out / f"{name}.json").write_text(json.dumps(jsonable(data), indent=2, default=str) + "\n")
     (out / f"{name}.md").write_text(md)
     (out / f"{name}.html").write_text(markdown_to_html(md, out, title))
     return out / f"{name}.md"

@@ -42,6 +42,16 @@ def completed(summary: dict) -> bool:
     return not summary.get("partial")
 
 
+def transport(interface: str) -> str:
+    """The --set that puts a case on `interface` (``inproc``: the in-process engine, no bus)."""
+    return "engine=inproc" if interface == "inproc" else f"bus.interface={interface}"
+
+
+def pick(summary: dict, keys: tuple[str, ...]) -> dict:
+    """The figures of a summary a study keeps of a run (a key the run did not give: None)."""
+    return {k: summary.get(k) for k in keys}
+
+
 class StudyProgress:
     """A study's progress on `stream` (stderr), phase by phase: each phase of cases is one
     :class:`mtjsim.engine.progress.Progress` (the one display of every long job: a bar on a terminal, a line

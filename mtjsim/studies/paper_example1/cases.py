@@ -58,7 +58,3 @@ CLAIM_CASES: dict[str, tuple[str, ...]] = {
     "fig4_peaks": tuple(key("fig4", law) for law in CASES["fig4"]),
 }
 
-
-def transport(interface: str) -> str:
-    """The --set that puts a case on `interface` (``inproc``: the in-process engine, no bus)."""
-    return "engine=inproc" if interface == "inproc" else f"bus.interface={interface}"

@@ -11,17 +11,13 @@ from controller import analysis as an
 from mtjsim.engine.plan import load_scenario, plant_spec
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.analyze import linear_law, linearise, operating_point
-from mtjsim.studies.kit import CaseRunner
+from mtjsim.studies.kit import CaseRunner, pick
 from mtjsim.studies.paper_example1 import cases as cs
 from mtjsim.studies.paper_example1 import readings as rd
 
 SHORT = ("rms_error_m", "rms_error_steady_m", "max_error_m", "energy_J", "peak_tau", "k_min", "partial",
          "cmd_clipped_ticks")
 THRESHOLDS = (10.0, 1.0)  # e_max = ė_max of the MTJ evidence runs
-
-
-def short(s: dict) -> dict:
-    return {k: s.get(k) for k in SHORT}
 
 
 def high_frequency_rms(tau: np.ndarray, dt: float, cutoff_hz: float) -> list[float]:
@@ -48,9 +44,9 @@ def evidence(out: Path, duration: float, workers: int, runner: CaseRunner) -> di
                      f"controller.edot_max={limit}"), duration) for limit in THRESHOLDS]
     done = iter(rd.pool_map(rd.run_job, jobs, workers, runner, "evidence"))
     for fig, laws in cs.CASES.items():
-        ev["dt_1ms"][fig] = {law: short(next(done)) for law in laws}
+        ev["dt_1ms"][fig] = {law: pick(next(done), SHORT) for law in laws}
     for limit in THRESHOLDS:
-        ev["thresholds"][f"e_max={limit:g}"] = short(next(done))
+        ev["thresholds"][f"e_max={limit:g}"] = pick(next(done), SHORT)
     for fig, laws in cs.CASES.items():
         ev["linear"][fig] = {}
         for law, sets in laws.items():

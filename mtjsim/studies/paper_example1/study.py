@@ -24,12 +24,12 @@ import numpy as np
 
 from mtjsim.engine.errors import BadInput
 from mtjsim.engine.plan import load_scenario, make_plan
-from mtjsim.studies.kit import CaseRunner, Outcome, completed, did_not_complete, study_folder
+from mtjsim.studies.kit import CaseRunner, Outcome, completed, did_not_complete, study_folder, transport
 from mtjsim.studies.paper_example1 import cases as cs
 from mtjsim.studies.paper_example1 import identify as ident
 from mtjsim.studies.paper_example1 import readings as rd
 from mtjsim.studies.paper_example1 import sampled_design as design
-from mtjsim.studies.paper_example1.cases import LABELS, PAPER_ENERGY_J, TRACKING, key, transport
+from mtjsim.studies.paper_example1.cases import LABELS, PAPER_ENERGY_J, TRACKING, key
 from mtjsim.studies.paper_example1.claims import claims_json, matrix
 from mtjsim.studies.paper_example1.evidence import evidence, noise_study
 from mtjsim.studies.paper_example1.figures import figures, reading_figures

@@ -30,10 +30,6 @@ COND_EVERY = 10  # cond(J) from every 10th tick's true state
 
 
 
-def transport(interface: str) -> str:
-    """The --set that puts a case on `interface` (``inproc``: the in-process engine, no bus)."""
-    return "engine=inproc" if interface == "inproc" else f"bus.interface={interface}"
-
 
 def scenario(sets: tuple[str, ...] = ()):
     return load_scenario(SCENARIO, list(sets))

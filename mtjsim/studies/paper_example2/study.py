@@ -20,8 +20,18 @@ import numpy as np
 
 from mtjsim.engine.plan import make_plan, make_reference
 from mtjsim.engine.results import read_ticks
-from mtjsim.studies.kit import FAILS, CaseRunner, ClaimsMatrix, Outcome, completed, did_not_complete, study_folder
-from mtjsim.studies.paper_example2.cases import CASES, EVIDENCE, LABELS, scenario, transport
+from mtjsim.studies.kit import (
+    FAILS,
+    CaseRunner,
+    ClaimsMatrix,
+    Outcome,
+    completed,
+    did_not_complete,
+    pick,
+    study_folder,
+    transport,
+)
+from mtjsim.studies.paper_example2.cases import CASES, EVIDENCE, LABELS, scenario
 from mtjsim.studies.paper_example2.claims import claims, diagnosis, why
 from mtjsim.studies.paper_example2.evidence import linear_analysis, plan_needs
 from mtjsim.studies.paper_example2.figures import figures
@@ -38,10 +48,6 @@ class Options:
     interface: str = "auto"
     evidence: bool = True  # the dt = 1 ms runs (EVIDENCE)
     fine_dt: float = 0.001
-
-
-def _short(s: dict) -> dict:
-    return {k: s.get(k) for k in SHORT if k in s}
 
 
 def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = None) -> dict:
@@ -72,7 +78,7 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
             folder = out / "runs" / reading / law
             full = (*sets, *law_sets, f"timing.duration={duration}")
             summary = runner.run(f"{reading}/{law}", make_plan(scenario(full)), folder).summary
-            block["summaries"][law] = _short(summary)
+            block["summaries"][law] = pick(summary, SHORT)
             if not completed(summary):
                 failures[law] = did_not_complete(summary)
                 results["incomplete"].append(f"{reading} {LABELS[law]}: {summary.get('failure')}")
