@@ -8,23 +8,20 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out="$root/ci/constraints.txt"
-# Pinned as well though nothing requires them yet: the dependencies that are on their way into pyproject.toml
-# (the reports' Markdown renderer and its one dependency; the DataFrames of the Python API). A constraint on a
-# package that is not installed has no effect.
-upcoming=(markdown-it-py mdurl pandas)
 work=$(mktemp -d /tmp/mtjsim-constraints.XXXXXX)
 trap 'rm -rf "$work"' EXIT
+rm -rf "$root/build"  # an earlier build's build/lib would go into the wheel
 python3 -m pip wheel --quiet --no-deps -w "$work/dist" "$root" >&2
 wheel=$(ls "$work"/dist/mtjsim-*.whl)
 python3 -m venv "$work/venv"
 "$work/venv/bin/python" -m pip install --quiet --upgrade pip >&2
-"$work/venv/bin/python" -m pip install --quiet "$wheel[test]" "${upcoming[@]}" >&2
+"$work/venv/bin/python" -m pip install --quiet "$wheel[test]" >&2
 "$work/venv/bin/python" -m pip check >&2
 {
   echo "# The versions CI installs (ci/test.sh, ci/wheel-stage.sh: pip install -c this file): the newest that"
   echo "# pyproject.toml allowed on $(date -u +%Y-%m-%d) for $("$work/venv/bin/python" -c 'import platform, sys; print(f"Python {platform.python_version()} on {sys.platform} {platform.machine()}")'),"
-  echo "# resolved by ci/update-constraints.sh and committed with the suite's green run on them; ${upcoming[*]}"
-  echo "# pinned ahead of their use. Not edited by hand: run the script, then the suite, then commit."
+  echo "# resolved by ci/update-constraints.sh and committed with the suite's green run on them. Not edited by"
+  echo "# hand: run the script, then the suite, then commit."
   "$work/venv/bin/python" -m pip freeze --exclude mtjsim
 } >"$out.new"
 mv "$out.new" "$out"

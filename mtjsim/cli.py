@@ -1,5 +1,7 @@
 """The ``mtjsim`` command line: an explicit list of subcommands, each a small function over the engine
-(:mod:`cosim`) or a study (:mod:`studies`).
+(:mod:`mtjsim.engine`: run, the nodes, dbc, fmu build, scenarios, key), and a subcommand for every study
+the study registry holds (:mod:`mtjsim.studies.registry`: paper, faults, demo, analyze, sweep). Nothing
+imports this module but ``python -m mtjsim`` and the ``mtjsim`` script.
 
 Exit status: 0 success, 2 bad input (the message names what is wrong), 1 a run that failed, 130
 interrupted (Ctrl-C or SIGTERM: what was written is marked partial).

@@ -79,3 +79,22 @@ def test_the_documents_examples_run_as_written(capsys):
     printed = capsys.readouterr().out
     assert "controller.law - 'pid' is not one of" in printed
     assert re.search(r"spectral radius \d\.\d{4} (stable|unstable)", printed)
+
+
+def test_paper_and_sweep_return_their_documents(tmp_path):
+    p = mtjsim.paper("example2", quick=True, duration=0.5, interface="inproc")
+    assert (p.out / "example2.md").is_file() and (p.out / "example2.html").is_file()
+    assert p.data["duration_s"] == 0.5 and set(p.data["claims_matrix"]["readings"]) == {"10ms"}
+    with pytest.raises(mtjsim.BadInput, match="no study 'example3'"):
+        mtjsim.paper("example3")
+    spec = tmp_path / "two.toml"
+    spec.write_text('scenario = "example1"\nset = ["engine=inproc", "timing.duration=0.2"]\n'
+                    '[grid]\n"controller.kp" = [20, 30]\n')
+    s = mtjsim.sweep(spec, out=tmp_path / "sweep", serial=True, set={"noise.seed": 3})
+    assert s.out == tmp_path / "sweep" and (s.out / "results.parquet").is_file()
+    assert s.data["counts"]["ok"] == 2
+    assert [[x for x in p["set"] if x.startswith("controller.kp")] for p in s.data["points"]] == [
+        ["controller.kp=20"], ["controller.kp=30"]]
+    assert all("noise.seed=3" in p["set"] for p in s.data["points"])  # set= applies to every point
+    with pytest.raises(mtjsim.BadInput):
+        mtjsim.sweep(tmp_path / "missing.toml", serial=True)

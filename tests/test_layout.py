@@ -94,15 +94,11 @@ def test_the_import_rule_holds_for_every_module():
     assert not broken, "\n".join(broken)
 
 
-def test_the_rule_is_checked_not_assumed():
+def test_the_rule_is_checked_not_assumed(tmp_path):
     # the walker sees an import inside a function, and a forbidden one is reported
-    tree = "def f():\n    from mtjsim.cli import main\n    import controller.node\n"
-    path = ROOT / "tests" / "_layout_probe.py"
-    path.write_text(tree)
-    try:
-        found = _imports(path, "plant_fmu.probe")
-    finally:
-        path.unlink()
+    path = tmp_path / "probe.py"
+    path.write_text("def f():\n    from mtjsim.cli import main\n    import controller.node\n")
+    found = _imports(path, "plant_fmu.probe")
     assert found >= {"mtjsim.cli", "controller.node"}
     assert not _allowed("controller.node", MAY_IMPORT["plant_fmu"])
     assert _allowed("bridge.errors", MAY_IMPORT["plant_fmu"])
@@ -114,8 +110,12 @@ def test_the_wheel_installs_exactly_the_four_packages(tmp_path):
         names = [str(f) for f in dist.files or ()]
         tops = {n.split("/")[0] for n in names if ".dist-info" not in n and not n.startswith("..")}
         top_level = set((dist.read_text("top_level.txt") or "").split())
-    else:  # built from the checkout, as ci/wheel-stage.sh builds it
-        subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+    else:  # built from the checkout's committed files (as ci/wheel-stage.sh builds it from a clean tree)
+        src = tmp_path / "src"
+        src.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", "HEAD"], check=True, capture_output=True)
+        subprocess.run(["tar", "-x", "-C", str(src)], input=archive.stdout, check=True)
+        subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", str(tmp_path), str(src)],
                        check=True, capture_output=True, timeout=600)
         with zipfile.ZipFile(next(tmp_path.glob("mtjsim-*.whl"))) as z:
             names = z.namelist()
