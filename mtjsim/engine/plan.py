@@ -191,7 +191,9 @@ def make_law(s: scn.Scenario, spec: PlantSpec) -> ControlLaw:
         raise _config_error(s, exc) from None
 
 
-def make_reference(s: scn.Scenario, spec: PlantSpec | None = None) -> Trajectory:
+def make_reference(s: scn.Scenario, spec: PlantSpec | None = None, truth: RobotModel | None = None) -> Trajectory:
+    """The reference; a kind planned from where the task starts takes it through `truth` (the plant's exact
+    kinematics, made here if not given)."""
     t = s.trajectory
     try:
         kind = TRAJECTORIES[t.kind]
@@ -199,7 +201,7 @@ def make_reference(s: scn.Scenario, spec: PlantSpec | None = None) -> Trajectory
         if kind.needs_start:  # planned from where the task starts: the plant's initial state, exact kinematics
             spec = spec or plant_spec(s, build=False)
             q0 = initial_q(s, spec)
-            start = truth_model(s, spec).evaluate(q0, np.zeros(spec.nv)).x
+            start = (truth or truth_model(s, spec)).evaluate(q0, np.zeros(spec.nv)).x
         return make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=task_dim(s), start=start)
     except ConfigError as exc:
         raise _config_error(s, exc) from None
@@ -545,13 +547,14 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
                                                        f"plant has {spec.nq} (1-based; 0: none)")
     act = actuation(s, spec)
     frames = codec(s, spec)
+    truth = truth_model(s, spec)
     window = frames.protection.counter_window
     if (s.faults.sensor_delay or s.faults.command_delay) and s.faults.delay_ticks >= window:
         raise scenario_error(s, "faults.delay_ticks", f"{s.faults.delay_ticks} ticks: a set this late carries the "
                                                       f"counter of a recent tick ({s.bus.protection}'s counter "
                                                       f"window is {window} ticks); at most {window - 1}")
     return RunPlan(scenario=s, spec=spec, law_timing=timing, ntask=task_dim(s), codec=frames,
-                   law=make_law(s, spec), reference=make_reference(s, spec), truth=truth_model(s, spec),
+                   law=make_law(s, spec), reference=make_reference(s, spec, truth), truth=truth,
                    bus=bus_config(s), plant_node=plant_node_config(s, spec, act),
                    controller_node=controller_node_config(s, act),
                    fault_rates={role: frame_faults(s, role) for role in ("plant", "controller")})
