@@ -321,8 +321,11 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> N
     # or beyond the window). Exactly so when the transport lost nothing; a genuine frame lost below the codec
     # (on a loaded host: recovered by lockstep, which the resends show) is counted too: its partner frame or
     # authenticator then waits in vain
-    excess = {"plant": plant["auth"]["rejected_total"] - sent["forged"] - sent["replayed_to_plant"],
-              "controller": ctrl["auth"]["rejected_total"] - sent["replayed_to_controller"]}
+    # A rogue frame byte-identical to a frame the node holds (a replayed command whose quantised torques and
+    # counter happen to equal a later tick's) is counted as a repeat of it, not as a rejection: both count.
+    excess = {"plant": plant["auth"]["rejected_total"] + plant["repeats_rx"] - sent["forged"]
+              - sent["replayed_to_plant"],
+              "controller": ctrl["auth"]["rejected_total"] + ctrl["repeats_rx"] - sent["replayed_to_controller"]}
     # (and a rogue frame the kernel itself dropped, its receive buffer full on a loaded host, never reached
     # the node: the kernel's count of them bounds what is missing)
     dropped = sum(node.get("kernel_dropped_rx") or 0 for node in (plant, ctrl))
@@ -330,7 +333,9 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> N
         assert excess == {"plant": 0, "controller": 0}, (excess, by)
     assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by, dropped)
     assert by["unauthenticated"] >= sent["forged"] + sent["replayed_frames"]
-    assert by["replay"] + by["stale_freshness"] == sent["replayed_authenticators"] and by["bad_mac"] == 0
+    judged = by["replay"] + by["stale_freshness"]  # replayed authenticators fail freshness, or are repeats of one
+    assert judged <= sent["replayed_authenticators"] <= judged + plant["repeats_rx"] + ctrl["repeats_rx"], by
+    assert by["bad_mac"] == 0
     # the genuine frames were never rejected for what they said, and the attack was recorded
     assert summary["e2e_rejected"] == 0 and summary["frames_foreign"] == 2 * N_ATTACK
     assert summary["ticks"] == 4000 and not summary["partial"]
