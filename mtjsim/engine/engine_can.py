@@ -101,13 +101,15 @@ class Node:
         self.error: BaseException | None = None
         self._stderr: TextIO | None = None
 
-    def start_process(self, scenario_json: Path) -> None:
+    def start_process(self, scenario_json: Path, plan: RunPlan | None = None) -> None:
         """Runs this node of the resolved scenario as a child process, through the node's entry point
-        (:mod:`mtjsim.engine.node`): forked from this one if it can be (no imports to pay for,
-        :mod:`mtjsim.engine.fork`), else spawned as ``python -m mtjsim.engine.node ROLE SCENARIO --out DIR``."""
+        (:mod:`mtjsim.engine.node`): forked from this one if it can be (no imports to pay for, and `plan`, the
+        nodes' plan made once from `scenario_json`, inherited: :mod:`mtjsim.engine.fork`), else spawned as
+        ``python -m mtjsim.engine.node ROLE SCENARIO --out DIR``, which makes its plan from the file."""
         self._stderr = stderr = (self.log_dir / f"{self.name}.stderr").open("w")
         if can_fork():
-            self.proc = fork_call(lambda: node_main(self.name, scenario_json, self.log_dir), stderr.fileno(),
+            source = plan if plan is not None else scenario_json
+            self.proc = fork_call(lambda: node_main(self.name, source, self.log_dir), stderr.fileno(),
                                   _child_setup)
         else:
             self.proc = subprocess.Popen([sys.executable, "-m", NODE_MODULE, self.name, str(scenario_json),
@@ -206,8 +208,9 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
             ctrl.start_thread(lambda: run_node(child, "controller", nodes_dir, config))
             plant.start_thread(lambda: run_node(child, "plant", nodes_dir, config))
         else:
+            inherited = node_plan(scenario_json) if can_fork() else None  # made once here, for both forks
             for node in (ctrl, plant):
-                node.start_process(scenario_json)
+                node.start_process(scenario_json, inherited)
         failure = _supervise(plan, plant, ctrl, watch, progress, pause)
     except KeyboardInterrupt:
         interrupted = True
