@@ -126,15 +126,20 @@ def heatmap(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearis
         if failed:
             ax.plot([number(r.get(x)) for r in failed], [number(r.get(y)) for r in failed], "o", mfc="none", mec="m",
                     ms=8, label="run failed (value from its partial log)")
-        ax.set_xlim(*xlim)
-        ax.set_ylim(*ylim)
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
-        ax.set_title(f"{sweep.name} / {block}: {value}", fontsize=10)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="best")
+        _frame(ax, xlim, ylim, x, y, f"{sweep.name} / {block}: {value}")
         names.append(save_figure(fig, out / f"{block}_heatmap_{_safe(value)}.png"))
     return names
+
+
+def _frame(ax, xlim, ylim, x: str, y: str, title: str) -> None:
+    """A heatmap's or scatter's axes: the limits kept (an overlay may reach beyond them), labels, title, legend."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(title, fontsize=10)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="best")
 
 
 def scatter(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearisation) -> list[str]:
@@ -164,13 +169,7 @@ def scatter(sweep: Sweep, block: str, rows: list[dict], out: Path, lin: Linearis
         ax.set_yscale("log")
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
     _overlay(ax, spec.get("overlay"), sweep, block, lin, xlim, ylim)
-    ax.set_xlim(*xlim)
-    ax.set_ylim(*ylim)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
-    ax.set_title(f"{sweep.name} / {block}: {y} against {x}, colour {color}", fontsize=10)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7, loc="best")
+    _frame(ax, xlim, ylim, x, y, f"{sweep.name} / {block}: {y} against {x}, colour {color}")
     return [save_figure(fig, out / f"{block}_scatter_{_safe(y)}.png")]
 
 def distributions(sweep: Sweep, block: str, rows: list[dict], out: Path) -> tuple[list[str], dict]:
