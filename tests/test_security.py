@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import adversary
 import can
 import numpy as np
 import pytest
@@ -292,21 +293,18 @@ N_ATTACK = 10_000
 
 
 def attack(tmp_path, interface: str, channel: str, port: int, extra=()) -> tuple[dict, dict]:
-    """A run with the rogue of tests/rogue.py on the same bus; (summary, what the rogue sent)."""
+    """A run with the rogue of tests/adversary.py (forge_replay) on the same bus; (summary, what it sent)."""
     sets = [f"bus.interface={interface}", f"bus.channel={channel}", "timing.duration=40", *extra]
     if interface == "udp_multicast":
         sets.append(f"bus.port={port}")
-    rogue = subprocess.Popen([sys.executable, str(TESTS / "rogue.py"), str(EXAMPLE1), interface, channel, str(port),
-                              str(N_ATTACK)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             env=dict(user_env(), PYTHONPATH=str(TESTS)))
+    rogue = adversary.launch("forge_replay", EXAMPLE1, interface, channel, port, N_ATTACK)
     try:
         summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
-        out, err = rogue.communicate(timeout=120)
-    finally:
-        if rogue.poll() is None:
-            rogue.kill()
-    assert rogue.returncode == 0, err
-    return summary, json.loads(out)
+    except BaseException:
+        rogue.kill()
+        rogue.wait()
+        raise
+    return summary, adversary.finish(rogue)
 
 
 def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> None:
