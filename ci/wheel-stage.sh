@@ -33,5 +33,5 @@ mtjsim >&2  # the README's first command's job: the default (the paper's Example
 test -s out/paper/example1.html
 python "$root/bench/__main__.py" --quick --json "$work/out/bench.json" >&2  # figures only: fails only on an error
 MTJSIM_TEST_INSTALLED=1 python -m pytest --import-mode=importlib -p no:cacheprovider --rootdir "$root" \
-  -c "$root/pyproject.toml" --timeout 1800 --timeout-method=signal "$root/tests" "$@" >&2
+  -c "$root/pyproject.toml" --timeout 1800 --timeout-method=signal --durations=15 "$root/tests" "$@" >&2
 echo "$work/venv/bin/python"

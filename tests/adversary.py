@@ -1,10 +1,10 @@
 """A hostile third node on the bus, as its own process: ``python adversary.py ATTACK SCENARIO INTERFACE CHANNEL PORT
-N``.
+N RESULT`` (or forked from a test: :func:`launch`).
 
 Each attack class is one function registered in :data:`ATTACKS` (``@attack("name")``) that gets a
 :class:`Rogue`: the bus, the run's codec, a seeded RNG, what the genuine nodes sent so far (their
 frames, the newest tick of SYNC seen) and ``sent``, the counts of what it sent by kind, which the process
-prints as JSON on stdout at the end. The rogue's own frames are tagged with channel "rogue" on
+writes as JSON to RESULT at the end. The rogue's own frames are tagged with channel "rogue" on
 udp_multicast (which loops them back) so that it skips its own echoes. Tests start one beside a run with
 :func:`launch` and read what it sent with :func:`finish`.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -26,6 +27,7 @@ import numpy as np
 from bridge import secoc
 from bridge.dbc import ID_SYNC
 from mtjsim.engine import plan as assembly
+from mtjsim.engine.fork import Forked, can_fork, fork_call
 from mtjsim.engine.plan import load_scenario
 
 ATTACKS: dict[str, Callable[[Rogue], None]] = {}
@@ -136,7 +138,7 @@ def forge_replay(r: Rogue) -> None:
             r.sent["replayed_to_plant" if m.arbitration_id in codec.ctrl_ids else "replayed_to_controller"] += 1
 
 
-def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int) -> None:
+def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int, result: str) -> int:
     s = load_scenario(scenario, [f"bus.interface={interface}"])
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
     kwargs = {"port": port, "hop_limit": 1} if interface == "udp_multicast" else {}
@@ -146,30 +148,49 @@ def main(name: str, scenario: str, interface: str, channel: str, port: int, n: i
         ATTACKS[name](rogue)
     finally:
         bus.shutdown()
-    print(json.dumps(dict(rogue.sent)), flush=True)
+    Path(result).write_text(json.dumps(dict(rogue.sent)))
+    return 0
 
 
-def launch(name: str, scenario: Path, interface: str, channel: str, port: int, n: int) -> subprocess.Popen:
-    """The attack `name` as its own process, on the bus of a run about to start."""
-    from inproc_helpers import user_env
+@dataclass
+class Launched:
+    proc: Forked | subprocess.Popen
+    result: Path  # what it sent (JSON), written when it ends
+    log: Path  # its output
 
-    here = Path(__file__).resolve().parent
-    return subprocess.Popen([sys.executable, str(here / "adversary.py"), name, str(scenario), interface, channel,
-                             str(port), str(n)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(user_env(), PYTHONPATH=str(here)))
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
 
 
-def finish(proc: subprocess.Popen, timeout: float = 120) -> dict:
-    """What the rogue sent (its JSON), once it has ended; its stderr if it failed."""
+def launch(name: str, scenario: Path, interface: str, channel: str, port: int, n: int) -> Launched:
+    """The attack `name` as a process of its own, on the bus of a run about to start: forked from this one
+    where that is safe (no import to pay: under the VM's emulation, minutes), else spawned."""
+    folder = Path(tempfile.mkdtemp(prefix="adversary-"))
+    result, log = folder / "sent.json", folder / "log.txt"
+    args = (name, str(scenario), interface, channel, port, n, str(result))
+    with log.open("w") as f:
+        if can_fork():
+            proc: Forked | subprocess.Popen = fork_call(lambda: main(*args), f.fileno(), setup=lambda: None)
+        else:
+            from inproc_helpers import user_env
+
+            here = Path(__file__).resolve().parent
+            proc = subprocess.Popen([sys.executable, str(here / "adversary.py"), *map(str, args)], stdout=f,
+                                    stderr=subprocess.STDOUT, env=dict(user_env(), PYTHONPATH=str(here)))
+    return Launched(proc, result, log)
+
+
+def finish(launched: Launched, timeout: float = 120) -> dict:
+    """What the rogue sent, once it has ended; its output if it failed."""
     try:
-        out, err = proc.communicate(timeout=timeout)
+        code = launched.proc.wait(timeout)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, err
-    return json.loads(out)
+        launched.kill()
+    assert code == 0 and launched.result.exists(), launched.log.read_text()
+    return json.loads(launched.result.read_text())
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4], int(sys.argv[5]), int(sys.argv[6]))
+    sys.exit(main(*sys.argv[1:5], int(sys.argv[5]), int(sys.argv[6]), sys.argv[7]))

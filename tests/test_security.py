@@ -292,25 +292,26 @@ def attack_reference(tmp_path_factory):
 N_ATTACK = 10_000
 
 
-def attack(tmp_path, interface: str, channel: str, port: int, extra=()) -> tuple[dict, dict]:
-    """A run with the rogue of tests/adversary.py (forge_replay) on the same bus; (summary, what it sent)."""
+def attack(tmp_path, interface: str, channel: str, port: int, extra=(), n: int = N_ATTACK) -> tuple[dict, dict]:
+    """A run with the rogue of tests/adversary.py (forge_replay, `n` frames of each kind) on the same bus, 40 s
+    unless `extra` says otherwise; (summary, what it sent)."""
     sets = [f"bus.interface={interface}", f"bus.channel={channel}", "timing.duration=40", *extra]
     if interface == "udp_multicast":
         sets.append(f"bus.port={port}")
-    rogue = adversary.launch("forge_replay", EXAMPLE1, interface, channel, port, N_ATTACK)
+    rogue = adversary.launch("forge_replay", EXAMPLE1, interface, channel, port, n)
     try:
         summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
     except BaseException:
         rogue.kill()
-        rogue.wait()
         raise
     return summary, adversary.finish(rogue)
 
 
-def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> None:
-    assert sent["forged"] == N_ATTACK and sent["replayed"] == N_ATTACK, sent
-    assert sent["replayed_authenticators"] > 1000 and sent["replayed_frames"] > 1000
-    assert sent["replayed_to_plant"] > 1000 and sent["replayed_to_controller"] > 1000
+def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: int = N_ATTACK,
+                 ticks_run: int = 4000) -> None:
+    assert sent["forged"] == n and sent["replayed"] == n, sent
+    assert sent["replayed_authenticators"] > n // 10 and sent["replayed_frames"] > n // 10
+    assert sent["replayed_to_plant"] > n // 10 and sent["replayed_to_controller"] > n // 10
     assert ticks == reference  # nothing the rogue sent moved the arm
     plant, ctrl = summary["plant"], summary["controller"]
     by = summary["auth_rejected_by_reason"]
@@ -335,8 +336,8 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes) -> N
     assert judged <= sent["replayed_authenticators"] <= judged + plant["repeats_rx"] + ctrl["repeats_rx"], by
     assert by["bad_mac"] == 0
     # the genuine frames were never rejected for what they said, and the attack was recorded
-    assert summary["e2e_rejected"] == 0 and summary["frames_foreign"] == 2 * N_ATTACK
-    assert summary["ticks"] == 4000 and not summary["partial"]
+    assert summary["e2e_rejected"] == 0 and summary["frames_foreign"] == 2 * n
+    assert summary["ticks"] == ticks_run and not summary["partial"]
 
 
 def test_a_rogue_on_udp_multicast_never_gets_through_and_every_frame_is_counted(tmp_path, attack_reference):

@@ -3,6 +3,11 @@
 These run on any Linux host with vcan0 (and vcan1) up, and inside the CI's virtme-ng VM
 (ci/vcan-vm.sh). Elsewhere they skip with the reason, except where MTJSIM_REQUIRE_VCAN=1 (the VM),
 where a missing vcan0 is a failure.
+
+Under the VM's software emulation every process start and every run costs tens of seconds: each test makes
+one run over vcan0 and checks all it can of it; the in-process reference they compare with is made once
+(``inproc_short``); what the host suite checks over udp_multicast already (the CLI's DBC, the identity of
+udp_multicast and in-process runs) is not checked again here.
 """
 
 from __future__ import annotations
@@ -13,8 +18,8 @@ import re
 import shutil
 import subprocess
 import sys
-import threading
 import time
+from collections import Counter
 
 import can
 import cantools
@@ -25,6 +30,7 @@ from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
 from bridge.e2e import protect
+from bridge.secoc import new_key_file
 from mtjsim.engine.plan import load_scenario
 
 pytestmark = pytest.mark.vcan
@@ -85,27 +91,23 @@ class Capture:
         return frames
 
 
-def test_lockstep_over_vcan0_is_identical_to_udp_multicast_and_inproc(tmp_path, vcan0):
-    summary = over_vcan(tmp_path / "vcan")
-    assert summary["interface"].startswith("socketcan vcan0")
-    run_case(tmp_path / "inproc", *SHORT)
-    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", *SHORT])
-    run(s, tmp_path / "udp", progress=False)
-    vcan = (tmp_path / "vcan" / "ticks.csv").read_bytes()
-    assert vcan == (tmp_path / "inproc" / "ticks.csv").read_bytes()
-    assert vcan == (tmp_path / "udp" / "ticks.csv").read_bytes()
-    assert summary["frames_logged"] == summary["frames_tx"] and summary["e2e_rejected"] == 0
+@pytest.fixture(scope="module")
+def inproc_short(tmp_path_factory) -> bytes:
+    """ticks.csv of the in-process run the vcan runs are compared with, byte for byte."""
+    out = tmp_path_factory.mktemp("inproc")
+    run_case(out, *SHORT)
+    return (out / "ticks.csv").read_bytes()
 
 
-def test_auto_finds_vcan0(tmp_path, vcan0):
-    s = load_scenario(EXAMPLE1, ["bus.interface=auto", "timing.duration=0.3"])
-    assert run(s, tmp_path, progress=False)["interface"].startswith("socketcan vcan0")
-
-
-def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0, candump):
+def test_lockstep_over_vcan0_found_by_auto_is_identical_to_inproc_and_candump_sees_the_log(
+        tmp_path, vcan0, candump, inproc_short):
     cap = Capture("vcan0", tmp_path / "candump.log")
-    summary = over_vcan(tmp_path / "run")
+    s = load_scenario(EXAMPLE1, ["bus.interface=auto", *SHORT])
+    summary = run(s, tmp_path / "run", progress=False)
     frames = cap.stop()
+    assert summary["interface"].startswith("socketcan vcan0")
+    assert (tmp_path / "run" / "ticks.csv").read_bytes() == inproc_short
+    assert summary["frames_logged"] == summary["frames_tx"] and summary["e2e_rejected"] == 0
     logged = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(tmp_path / "run" / "bus.blf"))]
     assert len(frames) == len(logged) == summary["frames_logged"]
     # the same frames, byte for byte, and each node's in the order it sent them (the log is merged from
@@ -116,9 +118,8 @@ def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0,
         def mine(seq, ids=ids):
             return [f for f in seq if (f[0] in plant_ids) == (ids is not None)]
         assert mine(frames) == mine(logged)
-    dbc = subprocess.run([sys.executable, "-m", "mtjsim", "dbc", str(EXAMPLE1)], capture_output=True, text=True,
-                         check=True, env=user_env()).stdout
-    db = cantools.database.load_string(dbc, "dbc", strict=True)
+    # the run's DBC (the host suite checks it is what `mtjsim dbc` prints) decodes what candump saw
+    db = cantools.database.load_string((tmp_path / "run" / "bus.dbc").read_text(), "dbc", strict=True)
     decoded = [db.decode_message(fid, data) for fid, data in frames]
     # one SYNC per tick, besides the copies a node sent again (lockstep recovery, counted)
     firsts = [(fid, d) for (fid, data), d, again in zip(frames, decoded, resent(frames), strict=True) if not again]
@@ -133,7 +134,7 @@ def test_candump_sees_what_the_log_holds_and_the_dbc_decodes_it(tmp_path, vcan0,
 def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, vcan0):
     if shutil.which("cansend") is None:
         pytest.fail("cansend (can-utils) is not installed")
-    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=4"])
+    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", "timing.duration=3"])
     from mtjsim.engine import plan as assembly
 
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
@@ -141,55 +142,50 @@ def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, v
     bad_crc = bytearray(genuine.data)
     bad_crc[0] ^= 0xFF
     stale = protect(ID_COMMAND + 1, bytes(genuine.data), 0)  # valid CRC, a counter from long ago
-    forged = {"bad_crc": bytes(bad_crc).hex().upper(), "stale": bytes(stale).hex().upper()}
-    sent = {"bad_crc": 0, "stale": 0}
-    done = threading.Event()
-
-    def inject():
-        with can.Bus(interface="socketcan", channel="vcan0") as watch:  # wait until the run is going
-            while not done.is_set():
-                msg = watch.recv(0.5)
-                if msg is not None and msg.arbitration_id == 0x080:
-                    break
-        while not done.is_set() and sum(sent.values()) < 40:
-            for kind, data in forged.items():
-                subprocess.run(["cansend", "vcan0", f"{ID_COMMAND + 1:03X}#{data}"], check=True)
-                sent[kind] += 1
-            time.sleep(0.02)
-
-    t = threading.Thread(target=inject)
-    t.start()
+    forged = {"bad_crc": bytes(bad_crc), "stale": bytes(stale)}
+    frame = {kind: f"{ID_COMMAND + 1:03X}#{data.hex().upper()}" for kind, data in forged.items()}
+    # can-utils alone, in a process of its own (a thread here would have the engine spawn its nodes rather
+    # than fork them: minutes under the VM's emulation): once the run's first SYNC is on the bus, 20 pairs
+    inject = subprocess.Popen(["bash", "-c", f"candump -n 1 vcan0,{0x080:03X}:7FF >/dev/null && for i in $(seq 20); "
+                               f"do cansend vcan0 {frame['bad_crc']} && cansend vcan0 {frame['stale']} && sleep 0.02; "
+                               "done"], stderr=subprocess.PIPE, text=True)
     try:
         summary = run(s, tmp_path, progress=False)
     finally:
-        done.set()
-        t.join()
+        inject.kill()
+        inject.wait()
+    # what reached the plant while it ran is what it recorded: the forgeries in the log
+    log = can.LogReader(str(tmp_path / "bus.blf"))
+    logged = Counter(bytes(m.data) for m in log if m.arbitration_id == ID_COMMAND + 1)
+    seen = {kind: logged[data] for kind, data in forged.items()}
     by = summary["e2e_rejected_by_reason"]
-    assert sent["bad_crc"] > 5 and by["crc"] >= sent["bad_crc"]
+    assert seen["bad_crc"] > 5 and by["crc"] >= seen["bad_crc"], (seen, by)
     # a valid CRC with a counter from long ago: E2E alone would refuse it by its counter; with the default
     # authentication it never gets that far (no authenticator covers it); the same bytes again are repeats
     auth = summary["auth_rejected_by_reason"]
     assert summary["security"]["auth"] == "secoc" and auth["unauthenticated"] >= 1
-    assert auth["unauthenticated"] + summary["plant"]["repeats_rx"] >= sent["stale"]
-    assert summary["frames_logged"] == summary["frames_tx"] + sum(sent.values())  # the forgeries are in the log
-    print("forged", sent, "rejected", by)
+    assert auth["unauthenticated"] + summary["plant"]["repeats_rx"] >= seen["stale"] > 5
+    assert summary["frames_logged"] == summary["frames_tx"] + sum(seen.values())  # only the forgeries besides
+    print("forged and seen", seen, "rejected", by)
 
 
-def test_can_fd_over_vcan(tmp_path, vcan0, candump):
+def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, vcan0, candump, inproc_short):
     cap = Capture("vcan0", tmp_path / "candump.log")
     summary = over_vcan(tmp_path / "run", "bus.fd=true")
     frames = cap.stop()
-    run_case(tmp_path / "inproc", *SHORT)
-    assert (tmp_path / "run" / "ticks.csv").read_bytes() == (tmp_path / "inproc" / "ticks.csv").read_bytes()
+    assert (tmp_path / "run" / "ticks.csv").read_bytes() == inproc_short
     assert all(m.is_fd for m in can.LogReader(str(tmp_path / "run" / "bus.blf")))
-    assert len(frames) == summary["frames_logged"] and any(len(d) > 8 for _, d in frames)
-    assert "##" in (tmp_path / "candump.log").read_text()
+    assert len(frames) == summary["frames_logged"]
+    assert "##" in (tmp_path / "candump.log").read_text()  # candump saw CAN FD frames
+    assert summary["security"]["layout"] == "in-frame trailer (CAN FD)" and summary["auth_rejected"] == 0
+    assert not any(fid in (0x1F0, 0x2F0, 0x702, 0x703) for fid, _ in frames)  # no authenticator frames
+    assert summary["auth_verified"] >= 3 * 200  # SYNC, one sensor frame, one command frame a tick, each verified
+    assert all(len(data) > 8 for _, data in frames)  # the 7-byte trailer makes every frame longer than 8 bytes
 
 
 def test_split_set_up_on_vcan1(tmp_path, vcan0):
     _require("vcan1")
-    key = tmp_path / "shared.key"
-    subprocess.run([sys.executable, "-m", "mtjsim", "key", str(key)], check=True, env=user_env(), capture_output=True)
+    key = new_key_file(tmp_path / "shared.key")  # what `mtjsim key` writes (the host suite runs that)
     env = user_env(MTJSIM_KEY_FILE=str(key))  # nodes started by hand share a key (mtjsim run makes its own)
     sets = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan1", "--set", "timing.duration=1"]
     ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets,
@@ -203,31 +199,23 @@ def test_split_set_up_on_vcan1(tmp_path, vcan0):
     assert figures["rows"] == 100 and figures["e2e"]["rejected_total"] == 0
 
 
+ROGUE_N = 2_500  # of each kind: the host suite's rogue sends 10^4 of each over 40 s (udp_multicast)
+ROGUE_SETS = ("timing.duration=10",)
+
+
 @pytest.fixture(scope="module")
 def unattacked(tmp_path_factory):
     out = tmp_path_factory.mktemp("unattacked")
-    run_case(out, "timing.duration=40")
+    run_case(out, *ROGUE_SETS)
     return (out / "ticks.csv").read_bytes()
 
 
 def test_a_rogue_on_vcan0_never_gets_through_and_every_frame_is_counted(tmp_path, vcan0, unattacked):
-    """tests/test_security.py's rogue third process (10^4 forged command frames with valid E2E, 10^4
-    replays of authentic frames), on the kernel's vcan0: none accepted, ticks.csv unchanged, all counted."""
+    """tests/test_security.py's rogue third process (forged command frames with valid E2E, replays of
+    authentic frames), on the kernel's vcan0: none accepted, ticks.csv unchanged, all counted."""
     from test_security import attack, check_attack
 
-    summary, sent = attack(tmp_path, "socketcan", "vcan0", 0)
+    summary, sent = attack(tmp_path, "socketcan", "vcan0", 0, ROGUE_SETS, n=ROGUE_N)
     assert summary["interface"].startswith("socketcan vcan0")
-    check_attack(summary, sent, (tmp_path / "ticks.csv").read_bytes(), unattacked)
+    check_attack(summary, sent, (tmp_path / "ticks.csv").read_bytes(), unattacked, n=ROGUE_N, ticks_run=1000)
     print("rogue sent", sent, "rejected", summary["auth_rejected_by_reason"], "wall", summary["run_wall_s"])
-
-
-def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, vcan0, candump):
-    cap = Capture("vcan0", tmp_path / "candump.log")
-    summary = over_vcan(tmp_path / "run", "bus.fd=true")
-    frames = cap.stop()
-    assert summary["security"]["layout"] == "in-frame trailer (CAN FD)" and summary["auth_rejected"] == 0
-    assert not any(fid in (0x1F0, 0x2F0, 0x702, 0x703) for fid, _ in frames)  # no authenticator frames
-    assert summary["auth_verified"] >= 3 * 200  # SYNC, one sensor frame, one command frame a tick, each verified
-    assert all(len(data) > 8 for _, data in frames)  # the 7-byte trailer makes every frame longer than 8 bytes
-    run_case(tmp_path / "inproc", *SHORT)
-    assert (tmp_path / "run" / "ticks.csv").read_bytes() == (tmp_path / "inproc" / "ticks.csv").read_bytes()
