@@ -23,11 +23,15 @@ kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 echo "vcan-vm: booting $kernel (software emulation)"
 # the built FMU is cached on the host first: compiling inside the slow guest is not needed
 MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.build import fmu_path; fmu_path("two_link")'
+# and so is matplotlib's font cache (built in the guest, it costs a minute): under /tmp, which the guest sees
+# (and may write, copy-on-write), where its home is read-only
+mplconfig=${MPLCONFIGDIR:-/tmp/mtjsim-mplconfig}
+MPLCONFIGDIR=$mplconfig "$python" -c 'import matplotlib.font_manager'
 # The guest sees this filesystem copy-on-write: what the tests write there is discarded with the VM.
 # Its console goes through a pipe: written straight to a log file, it truncated what came before.
 status=0
 timeout 1800 "$vng" --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
-  "MTJSIM_TEST_INSTALLED=${MTJSIM_PYTHON:+1} MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} bash $PWD/ci/vcan-guest.sh $python $PWD $*" </dev/null 2>&1 \
+  "MTJSIM_TEST_INSTALLED=${MTJSIM_PYTHON:+1} MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} MPLCONFIGDIR=$mplconfig bash $PWD/ci/vcan-guest.sh $python $PWD $*" </dev/null 2>&1 \
   | cat || status=$?
 if [[ $status -ne 0 ]]; then
   echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2

@@ -5,9 +5,10 @@ These run on any Linux host with vcan0 (and vcan1) up, and inside the CI's virtm
 where a missing vcan0 is a failure.
 
 Under the VM's software emulation every process start and every run costs tens of seconds: each test makes
-one run over vcan0 and checks all it can of it; the in-process reference they compare with is made once
-(``inproc_short``); what the host suite checks over udp_multicast already (the CLI's DBC, the identity of
-udp_multicast and in-process runs) is not checked again here.
+one run over vcan0 (no plots: rendering them under emulation costs more than the run) and checks all it
+can of it; the in-process reference they compare with is made once (``inproc_short``); what the host suite
+checks over udp_multicast already (the CLI's DBC, the identity of udp_multicast and in-process runs) is not
+checked again here.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, resent, run, run_case, user_env
+from inproc_helpers import EXAMPLE1, resent, run, user_env
 
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
@@ -63,7 +64,7 @@ def candump():
 
 def over_vcan(out, *overrides, channel="vcan0"):
     s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", f"bus.channel={channel}", *SHORT, *overrides])
-    return run(s, out, progress=False)
+    return run(s, out, plots=False)
 
 
 class Capture:
@@ -95,7 +96,7 @@ class Capture:
 def inproc_short(tmp_path_factory) -> bytes:
     """ticks.csv of the in-process run the vcan runs are compared with, byte for byte."""
     out = tmp_path_factory.mktemp("inproc")
-    run_case(out, *SHORT)
+    run(load_scenario(EXAMPLE1, ["engine=inproc", *SHORT]), out, plots=False)
     return (out / "ticks.csv").read_bytes()
 
 
@@ -103,7 +104,7 @@ def test_lockstep_over_vcan0_found_by_auto_is_identical_to_inproc_and_candump_se
         tmp_path, vcan0, candump, inproc_short):
     cap = Capture("vcan0", tmp_path / "candump.log")
     s = load_scenario(EXAMPLE1, ["bus.interface=auto", *SHORT])
-    summary = run(s, tmp_path / "run", progress=False)
+    summary = run(s, tmp_path / "run", plots=False)
     frames = cap.stop()
     assert summary["interface"].startswith("socketcan vcan0")
     assert (tmp_path / "run" / "ticks.csv").read_bytes() == inproc_short
@@ -150,7 +151,7 @@ def test_forged_command_frames_from_cansend_are_rejected_and_counted(tmp_path, v
                                f"do cansend vcan0 {frame['bad_crc']} && cansend vcan0 {frame['stale']} && sleep 0.02; "
                                "done"], stderr=subprocess.PIPE, text=True)
     try:
-        summary = run(s, tmp_path, progress=False)
+        summary = run(s, tmp_path, plots=False)
     finally:
         inject.kill()
         inject.wait()
@@ -187,11 +188,19 @@ def test_split_set_up_on_vcan1(tmp_path, vcan0):
     _require("vcan1")
     key = new_key_file(tmp_path / "shared.key")  # what `mtjsim key` writes (the host suite runs that)
     env = user_env(MTJSIM_KEY_FILE=str(key))  # nodes started by hand share a key (mtjsim run makes its own)
-    sets = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan1", "--set", "timing.duration=1"]
+    # two processes each importing everything: minutes under the VM's emulation on a busy host (a plant
+    # killed by a 120 s limit here while the controller was still starting), so their start-up may take long
+    sets = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan1", "--set", "timing.duration=1",
+            "--set", "timing.startup_timeout=400"]
     ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets,
                              "--node-out", str(tmp_path)], env=env, stderr=subprocess.PIPE, text=True)
-    plant = subprocess.run([sys.executable, "-m", "mtjsim", "plant", str(EXAMPLE1), *sets,
-                            "--node-out", str(tmp_path)], env=env, capture_output=True, text=True, timeout=120)
+    try:
+        plant = subprocess.run([sys.executable, "-m", "mtjsim", "plant", str(EXAMPLE1), *sets,
+                                "--node-out", str(tmp_path)], env=env, capture_output=True, text=True, timeout=500)
+    except BaseException:
+        ctrl.kill()
+        ctrl.wait()
+        raise
     _, ctrl_err = ctrl.communicate(timeout=60)
     assert plant.returncode == 0, plant.stderr
     assert ctrl.returncode == 0, ctrl_err
@@ -206,7 +215,7 @@ ROGUE_SETS = ("timing.duration=10",)
 @pytest.fixture(scope="module")
 def unattacked(tmp_path_factory):
     out = tmp_path_factory.mktemp("unattacked")
-    run_case(out, *ROGUE_SETS)
+    run(load_scenario(EXAMPLE1, ["engine=inproc", *ROGUE_SETS]), out, plots=False)
     return (out / "ticks.csv").read_bytes()
 
 
