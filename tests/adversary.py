@@ -138,12 +138,111 @@ def forge_replay(r: Rogue) -> None:
             r.sent["replayed_to_plant" if m.arbitration_id in codec.ctrl_ids else "replayed_to_controller"] += 1
 
 
+# -- burying, flooding with replays, an old set as a new one (the verifier: bridge/secoc.py) --------------
+
+BURY_COPIES = 8  # forged SENSOR_k frames per counter value (a valid CRC each)
+FLOOD_FPS = 3000.0  # replay_flood: frames per second
+
+
+def _forged_sensors(r: Rogue, tick: int) -> list[can.Message]:
+    codec = r.codec
+    q = r.rng.uniform(-1.0, 1.0, codec.layout.nq)
+    qd = r.rng.uniform(-1.0, 1.0, codec.layout.nv)
+    return codec.sensors(tick, q, qd)  # valid E2E: the CRC and the counter of `tick`
+
+
+@attack("bury")
+def bury(r: Rogue) -> None:
+    """Forged SENSOR_k frames with a valid CRC for every counter value, and for every genuine SYNC(n), the moment
+    it is seen, one forged SYNC (a valid CRC and n's counter, another tick: n + 16·k) and BURY_COPIES forged
+    sensor sets with n's counter: they reach the receiver around the genuine set (before its authenticator, when
+    the rogue is quick enough), so that it holds forged candidates for every frame of the set, the newest SYNC
+    a forged one. Until N frames are sent."""
+    codec, n = r.codec, r.n
+    for kind in ("forged_sync", "forged_sensor"):
+        r.sent[kind] += 0
+    modulus = codec.protection.counter_modulus
+    # made in advance, per counter value: sending them is then all the rogue does when a SYNC comes
+    sensors = {c: [m for _ in range(BURY_COPIES) for m in _forged_sensors(r, c)] for c in range(modulus)}
+    acted = -1
+    while sum(r.sent.values()) < n and r.running():
+        msg = r.bus.recv(0.2)
+        if msg is None or msg.channel == "rogue":
+            continue
+        if msg.arbitration_id != ID_SYNC or len(msg.data) != 8:
+            continue
+        tick = int(codec.sync_msg.decode(bytes(msg.data))["Tick"])
+        r.tick, r._last_sync = max(r.tick, tick), time.monotonic()
+        if tick == acted:
+            continue
+        acted = tick
+        r.send(codec.sync(tick + modulus * int(r.rng.integers(1, 1000))), "forged_sync")
+        for m in sensors[tick % modulus]:
+            r.send(m, "forged_sensor")
+
+
+@attack("replay_flood")
+def replay_flood(r: Rogue) -> None:
+    """Every genuine frame captured so far replayed, at FLOOD_FPS frames per second (the newest captures first,
+    cycling through what was captured), until N frames are sent or the run ends."""
+    r.sent["replayed"] += 0
+    start = time.monotonic()
+    i = 0
+    while r.sent["replayed"] < r.n and r.running():
+        r.listen(0.0)
+        if len(r.captured) < 50:
+            time.sleep(0.01)
+            continue
+        due = int((time.monotonic() - start) * FLOOD_FPS) - r.sent["replayed"]
+        for _ in range(min(due, r.n - r.sent["replayed"], 200)):
+            _, m = r.captured[-1 - i % len(r.captured)]
+            i += 1
+            r.send(can.Message(arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False,
+                               is_fd=m.is_fd, bitrate_switch=m.bitrate_switch), "replayed")
+        time.sleep(0.002)
+
+
+OLD_SET_AGE = 16  # ticks: the set replayed carries the counter of the tick it is replayed at
+
+
+@attack("old_set")
+def old_set(r: Rogue) -> None:
+    """Right after each genuine SYNC(n): the controller's command set of tick n − OLD_SET_AGE (its frames as they
+    went on the bus, authenticator frames included), the same counter as tick n's. A set the plant received is
+    then a replay; one it never received (lost on its way: ``bus.rx_loss``) is authentic and unseen. Until N
+    sets are sent."""
+    codec = r.codec
+    statuses = {0x700, 0x701, secoc.ID_AUTH_PLANT_STATUS, secoc.ID_AUTH_CTRL_STATUS,
+                *getattr(secoc, "STATUS_TAG_IDS", ())}
+    command_ids = set(codec.ctrl_ids) - statuses
+    by_tick: dict[int, list[can.Message]] = {}
+    r.sent["old_sets"] += 0
+    acted = -1
+    while r.sent["old_sets"] < r.n and r.running():
+        new = r.listen(0.05)
+        for t, m in r.captured[len(r.captured) - len(new):]:  # each with the tick it was seen at
+            if m.arbitration_id in command_ids and t >= 0:
+                by_tick.setdefault(t, []).append(m)
+        if r.tick == acted or r.tick < 0:
+            continue
+        acted = r.tick
+        old = by_tick.get(r.tick - OLD_SET_AGE)
+        for t in [t for t in by_tick if t < r.tick - 2 * OLD_SET_AGE]:
+            del by_tick[t]
+        if old:
+            for m in old:
+                r.send(can.Message(arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False,
+                                   is_fd=m.is_fd, bitrate_switch=m.bitrate_switch), "old_set_frames")
+            r.sent["old_sets"] += 1
+
+
 def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int, result: str) -> int:
     s = load_scenario(scenario, [f"bus.interface={interface}"])
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
     kwargs = {"port": port, "hop_limit": 1} if interface == "udp_multicast" else {}
     bus = can.Bus(interface=interface, channel=channel, **kwargs)
     rogue = Rogue(bus, codec, interface, channel, port, n)
+    print(READY, file=sys.stderr, flush=True)  # its bus is open: see wait_ready
     try:
         ATTACKS[name](rogue)
     finally:
@@ -180,6 +279,19 @@ def launch(name: str, scenario: Path, interface: str, channel: str, port: int, n
             proc = subprocess.Popen([sys.executable, str(here / "adversary.py"), *map(str, args)], stdout=f,
                                     stderr=subprocess.STDOUT, env=dict(user_env(), PYTHONPATH=str(here)))
     return Launched(proc, result, log)
+
+
+READY = "rogue ready"
+
+
+def wait_ready(launched: Launched, timeout: float = 60) -> Launched:
+    """Waits until the rogue has its bus open (a run much shorter than the rogue's start-up would otherwise be
+    over before the rogue sees it); its output if it ended first."""
+    deadline = time.monotonic() + timeout
+    while READY not in launched.log.read_text():
+        assert launched.proc.poll() is None and time.monotonic() < deadline, launched.log.read_text()
+        time.sleep(0.01)
+    return launched
 
 
 def finish(launched: Launched, timeout: float = 120) -> dict:
