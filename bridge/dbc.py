@@ -36,6 +36,8 @@ from bridge.secoc import (
     ID_AUTH_CTRL_STATUS,
     ID_AUTH_PLANT,
     ID_AUTH_PLANT_STATUS,
+    TAG_OF,
+    TAG_SIGNALS,
     TRAILER_BYTES,
 )
 
@@ -206,6 +208,12 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
                 lines.extend(_header(receiver, AUTH_SIGNALS))
                 lines.append("")
                 messages.append((frame_id, mname))
+                # the set's tag frame: each frame's keyed tag, Tag_Tags split evenly between its frames
+                tag_id, tag_name = TAG_OF[frame_id], mname.replace("AUTH_", "AUTH_TAG_", 1)
+                lines.append(f"BO_ {tag_id} {tag_name}: 8 {sender}")
+                lines.extend(_header(receiver, TAG_SIGNALS))
+                lines.append("")
+                messages.append((tag_id, tag_name))
     lines.append(f'CM_ "{name}: plant <-> controller frames (nq={layout.nq}, nv={layout.nv}, '
                  f'{"CAN FD" if fd else "classical CAN"}); E2E: AUTOSAR profile 2 (CRC byte 0, counter byte 1 '
                  f'low nibble = tick mod 16), data IDs SYNC 0x10, SENSOR_k 0x20+k, COMMAND_k 0x40+k, '

@@ -91,13 +91,14 @@ class Link:
         self.twin_seen = False
         self._sent_recently: deque[tuple[int, bytes]] = deque(maxlen=256)
 
-    def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False) -> bool:
+    def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False,
+             tick: int | None = None) -> bool:
         """Sends the frames (through the fault injector unless `inject` is False: heartbeats and
         retransmissions, whose originals already met the modelled bus). True if the injector dropped or
-        corrupted one of them."""
+        corrupted one of them. `tick`: the tick the frames belong to (their freshness, bridge.secoc)."""
         damaged = False
         if self.security is not None and not retransmission:
-            messages = self.security.signer.secure(messages)
+            messages = self.security.signer.secure(messages, tick)
         if not retransmission:
             self.last_sent = messages
         if inject:

@@ -60,7 +60,7 @@ import itertools
 import os
 import stat
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -75,8 +75,12 @@ FV_BITS = 16
 MAC_BITS = 40
 TRAILER_BYTES = (FV_BITS + MAC_BITS) // 8  # CAN FD: FV + MAC at the end of each protected frame
 WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
-HOLD_MAX = 32  # protected frames held per (ID, counter) waiting for an authenticator
-TRIES_MAX = 64  # combinations of held frames one authenticator is checked against
+HOLD_MAX = 64  # protected frames held per (ID, counter) waiting for their set's authenticator
+WAITING_MAX = 16  # tag frames, and authenticator frames, held per (stream, counter) waiting for their set
+TRIES_MAX = 4  # sets one tag frame names (frames whose tags collide: 2^-13 per forged frame with sets ≤ 3)
+# the MACs one received frame can cost the verifier (classical): its own tag, and a set's MAC for each tag frame
+# held on its slot that names it (an authenticator frame costs none: it is matched by its bytes)
+MACS_PER_FRAME = 1 + WAITING_MAX * TRIES_MAX
 REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
 MACS = {"aes-cmac": 16, "hmac-sha256": 32}  # algorithm -> key bytes
@@ -87,8 +91,18 @@ ID_AUTH_PLANT = 0x1F0  # authenticates SYNC(n) + SENSOR_k of tick n
 ID_AUTH_CTRL = 0x2F0  # authenticates COMMAND_k of tick n
 ID_AUTH_PLANT_STATUS = 0x702
 ID_AUTH_CTRL_STATUS = 0x703
-AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS)
+# classical CAN: each set's tag frame (one keyed tag per frame of the set), on the ID after its authenticator's
+ID_TAG_PLANT = 0x1F1
+ID_TAG_CTRL = 0x2F1
+ID_TAG_PLANT_STATUS = 0x704
+ID_TAG_CTRL_STATUS = 0x705
+TAG_OF = {ID_AUTH_PLANT: ID_TAG_PLANT, ID_AUTH_CTRL: ID_TAG_CTRL, ID_AUTH_PLANT_STATUS: ID_TAG_PLANT_STATUS,
+          ID_AUTH_CTRL_STATUS: ID_TAG_CTRL_STATUS}
+STATUS_TAG_IDS = (ID_TAG_PLANT_STATUS, ID_TAG_CTRL_STATUS)
+AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS, *TAG_OF.values())
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
+TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Frames", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 40))
+TAG_FIELD_BITS = 40  # the tags of a set's frames share bytes 3–7: 40 // frames bits each
 # byte 0 of an authenticator: the set's counter (the protection's, which must fit these bits) | its frames
 AUTH_COUNTER_BITS = AUTH_SIGNALS[0][2]
 AUTH_COUNTER_MASK = (1 << AUTH_COUNTER_BITS) - 1
@@ -206,6 +220,22 @@ def _mac_input(stream: int, fv: int, head: bytes, frames) -> bytes:
     return b"".join(parts)
 
 
+def _tag_input(stream: int, frame_id: int, payload: bytes) -> bytes:
+    """What a frame's tag is the MAC of (a label first: never the input of a set's MAC)."""
+    return b"mtjsim tag\0" + stream.to_bytes(2, "little") + frame_id.to_bytes(2, "little") + bytes([len(payload)]) \
+        + payload
+
+
+def tag_bits(frames: int) -> int:
+    """The bits of each frame's tag in a tag frame for a set of `frames` frames."""
+    return TAG_FIELD_BITS // max(1, frames)
+
+
+def sync_tick(payload: bytes) -> int:
+    """SYNC's Tick signal (32 bits from bit 16, little endian: bridge.dbc), read without the codec."""
+    return int.from_bytes(payload[2:6], "little")
+
+
 # -- freshness ----------------------------------------------------------------------------------------
 
 
@@ -254,21 +284,29 @@ class Streams:
     fd: bool
     sets: dict  # auth ID -> tuple of frame IDs
     protected: frozenset  # every frame ID that is authenticated
+    # the per-tick streams (their FV is the tick): stream (auth ID; CAN FD: frame ID) -> "plant" (SYNC-led: the
+    # FV is its SYNC's Tick) | "command" (the FV is the tick the set answers)
+    ticked: dict = field(default_factory=dict)
 
     @classmethod
     def of(cls, scope: str, fd: bool, sensor_ids, command_ids) -> Streams:
         from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, ID_SYNC
 
         sets = {ID_AUTH_CTRL: tuple(command_ids), ID_AUTH_CTRL_STATUS: (ID_CTRL_STATUS,)}
+        ticked = {ID_AUTH_CTRL: "command"}
         if scope == "all":
             sets[ID_AUTH_PLANT] = (ID_SYNC, *sensor_ids)
             sets[ID_AUTH_PLANT_STATUS] = (ID_PLANT_STATUS,)
+            ticked[ID_AUTH_PLANT] = "plant"
         protected = frozenset(i for ids in sets.values() for i in ids)
-        return cls(scope, fd, {} if fd else sets, protected)
+        if fd:  # each frame its own stream
+            ticked = {i: kind for a, kind in ticked.items() for i in sets[a]}
+        return cls(scope, fd, {} if fd else sets, protected, ticked)
 
     def auth_ids(self, sender_ids) -> frozenset:
-        """The authenticator IDs a sender of `sender_ids` uses (classical)."""
-        return frozenset(a for a, ids in self.sets.items() if ids and ids[0] in sender_ids)
+        """The authenticator and tag frame IDs a sender of `sender_ids` uses (classical)."""
+        auths = [a for a, ids in self.sets.items() if ids and ids[0] in sender_ids]
+        return frozenset(auths + [TAG_OF[a] for a in auths])
 
     def auth_of(self, frame_id: int) -> int | None:
         for a, ids in self.sets.items():
@@ -288,17 +326,26 @@ class Signer:
         self._fv: Counter[int] = Counter()
         self.signed = 0  # authenticators made (frames or trailers)
 
-    def _next(self, stream: int) -> int:
+    def _next(self, stream: int, tick: int | None) -> int:
+        """The stream's next FV: the tick for a per-tick stream (when the tick is known), else its own count."""
+        if tick is not None and stream in self.streams.ticked:
+            self._fv[stream] = max(self._fv[stream], tick + 1)
+            return tick
         fv = self._fv[stream]
         self._fv[stream] += 1
         return fv
 
-    def secure(self, frames: list[can.Message]) -> list[can.Message]:
-        """The frames as they go on the bus: with their authenticator frames (classical, after the set
-        they cover) or with the trailer filled in (CAN FD). Unprotected frames pass unchanged."""
+    def secure(self, frames: list[can.Message], tick: int | None = None) -> list[can.Message]:
+        """The frames as they go on the bus: with their tag and authenticator frames (classical, after the set
+        they cover) or with the trailer filled in (CAN FD). Unprotected frames pass unchanged. `tick`: the tick
+        the batch belongs to (a per-tick set's FV); a batch with a SYNC is its SYNC's tick."""
+        from bridge.dbc import ID_SYNC
+
         s = self.streams
+        if tick is None:
+            tick = next((sync_tick(bytes(m.data)) for m in frames if m.arbitration_id == ID_SYNC), None)
         if s.fd:
-            return [self._trailer(m) if m.arbitration_id in s.protected else m for m in frames]
+            return [self._trailer(m, tick) if m.arbitration_id in s.protected else m for m in frames]
         out: list[can.Message] = []
         groups: dict[int, list[can.Message]] = {}
         for m in frames:
@@ -307,22 +354,31 @@ class Signer:
             if auth is not None:
                 groups.setdefault(auth, []).append(m)
         for auth, group in groups.items():
-            out.append(self._authenticator(auth, group))
+            out.extend(self._authenticator(auth, group, tick))
         return out
 
-    def _authenticator(self, auth: int, group: list[can.Message]) -> can.Message:
-        fv = self._next(auth)
+    def _authenticator(self, auth: int, group: list[can.Message], tick: int | None) -> list[can.Message]:
+        """The set's tag frame (each frame's keyed tag: which copy of each ID is the set's) and its authenticator
+        frame (the set's MAC)."""
+        fv = self._next(auth, tick)
         counter = self.protection.counter(group[0].data)
         # the set's size, truncated to its field (the MAC covers it all)
         head = bytes([(counter & AUTH_COUNTER_MASK) | ((len(group) & AUTH_FRAMES_MASK) << AUTH_COUNTER_BITS)])
+        fv16 = (fv & 0xFFFF).to_bytes(2, "little")
+        bits = tag_bits(len(group))
+        tags = 0
+        for j, m in enumerate(group):
+            t = int.from_bytes(self.mac.tag(_tag_input(auth, m.arbitration_id, bytes(m.data))), "little")
+            tags |= (t & ((1 << bits) - 1)) << (j * bits)
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
-        data = head + (fv & 0xFFFF).to_bytes(2, "little") + mac
-        return can.Message(arbitration_id=auth, data=data, is_extended_id=False)
+        return [can.Message(arbitration_id=TAG_OF[auth], data=head + fv16 + tags.to_bytes(5, "little"),
+                            is_extended_id=False),
+                can.Message(arbitration_id=auth, data=head + fv16 + mac, is_extended_id=False)]
 
-    def _trailer(self, m: can.Message) -> can.Message:
+    def _trailer(self, m: can.Message, tick: int | None) -> can.Message:
         fid = m.arbitration_id
-        fv = self._next(fid)
+        fv = self._next(fid, tick)
         data = bytearray(m.data)
         data[-TRAILER_BYTES:] = bytes(TRAILER_BYTES)
         counter = self.protection.counter(data)
@@ -337,30 +393,56 @@ class Signer:
 # -- receiving ----------------------------------------------------------------------------------------
 
 
+@dataclass
+class _Waiting:
+    """A tag frame held until the frames it names are held: its FV, the sets of frames already tried."""
+
+    fv: int
+    tried: set = field(default_factory=set)
+    failed: bool = False  # every frame of its set was held, none with the tag it names: another key, or forged
+    named: bool = False  # the frames it names are all held (its set's MAC is computed, waiting for its authenticator)
+
+
 class Verifier:
-    """A node's receiving side: holds protected frames until an authenticator covers them (classical) or
-    checks each frame's trailer (CAN FD); counts every rejection by reason."""
+    """A node's receiving side: holds protected frames until their set's authenticator covers them (classical) or
+    checks each frame's trailer (CAN FD); counts every rejection by reason.
+
+    Classical CAN, by a set's frames (data frames, its tag frame, its authenticator frame, in any order): each
+    data frame is tagged once as it arrives (the MAC of its stream, ID and payload, truncated) and held per (ID,
+    counter); a tag frame names, by tag, the copy of each ID that is the set's, so the frames it names are found
+    without trying combinations (a forged frame carries the tag named with probability 2^-tag_bits); the set's
+    MAC is computed once when they are all held and kept, under its FV, for the authenticator frame to match by
+    its bytes. So the MACs per received frame are bounded (:data:`MACS_PER_FRAME`) whatever else is held, and a
+    genuine set verifies when its frames arrive, whatever was held before them."""
 
     def __init__(self, mac: Mac, streams: Streams, protection, peer_ids):
         self.mac, self.streams, self.protection = mac, streams, protection
         self.peer_sets = {a: ids for a, ids in streams.sets.items() if ids and ids[0] in peer_ids}
+        self.peer_tags = {TAG_OF[a]: a for a in self.peer_sets}
+        self._stream_of = {i: a for a, ids in self.peer_sets.items() for i in ids}
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
         self.verified = 0  # authenticators that verified
-        self.mac_failures = 0  # authenticators checked against a complete set (or trailers) that failed
+        self.mac_failures = 0  # sets (or trailers) that failed against the frames received: another key, forgeries
+        self.macs = 0  # MAC computations (the work the verifier does)
         self._failed: set[bytes] = set()  # held authenticators that failed against a complete set
         self.held_repeats = 0  # copies of a frame already held (a repeat, like Link's)
         self.early = 0  # sets verified when their last frame came after the authenticator (reordered)
         self._windows: dict[int, FreshnessWindow] = {}
-        self._held: dict[tuple[int, int], list[bytes]] = {}  # (frame ID, counter) -> frames, oldest first
-        self._auth_held: dict[int, list[bytes]] = {}  # auth ID -> authenticators waiting for their frames
-        self.recent: dict[int, dict[bytes, int]] = {}  # auth ID -> its last verified authenticators (the
-        # protection's counter_window of them): FV
+        self._held: dict[tuple[int, int], dict[bytes, int]] = {}  # (frame ID, counter) -> payload: its tag
+        self._tags: dict[tuple[int, int], dict[bytes, _Waiting]] = {}  # (stream, counter) -> tag frames held
+        self._auth_held: dict[tuple[int, int], dict[bytes, int]] = {}  # (stream, counter) -> authenticator: FV
+        self._sets: dict[tuple[int, int], dict[tuple[int, bytes], tuple]] = {}  # (stream, counter) ->
+        # (FV, the set's MAC) -> (its frames, its tag frame): complete sets waiting for their authenticator
+        self.recent: dict[int, dict[bytes, tuple]] = {}  # auth ID -> its last verified authenticators (the
+        # protection's counter_window of them): (FV, counter, the frames they covered)
+        self._recent_tags: dict[int, dict[bytes, None]] = {}  # auth ID -> the tag frames of those sets
         self.refused: set[tuple[int, bytes]] = set()  # verified authenticators whose frames E2E refused
         self.released_by: tuple[int, bytes] | None = None  # the authenticator of the last set released
         self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
+        self._now: tuple[int, bool] | None = None  # the receiver's tick, and whether it is lockstep
 
     def is_authenticator(self, frame_id: int) -> bool:
-        return frame_id in self.peer_sets
+        return frame_id in self.peer_sets or frame_id in self.peer_tags
 
     def protects(self, frame_id: int) -> bool:
         return frame_id in self.streams.protected
@@ -370,6 +452,40 @@ class Verifier:
         if w is None:
             w = self._windows[stream] = FreshnessWindow()
         return w
+
+    def expect(self, tick: int, lockstep: bool) -> None:
+        """The receiver is at `tick` (the plant, before it sends tick n's frames): a command set verifies only
+        with freshness n in lockstep, and in realtime with a freshness of the hold span up to n."""
+        self._now = (tick, lockstep)
+
+    def _tag(self, data: bytes) -> bytes:
+        self.macs += 1
+        return self.mac.tag(data)
+
+    def fresh(self, stream: int, fv: int, counter: int) -> str | None:
+        """None if a set (or frame) of `stream` with this FV and counter may still be accepted, else the reason
+        not. Every stream: an FV not seen, within the window. A per-tick stream's FV is its tick: it carries that
+        tick's counter, and is the receiver's tick (the plant in lockstep), or within the hold span (the
+        protection's counter_window) behind it (in realtime) or behind the newest accepted (the controller)."""
+        reason = self.window(stream).verdict(fv)
+        return reason if reason is not None else self._tick_rule(stream, fv, counter)
+
+    def _tick_rule(self, stream: int, fv: int, counter: int) -> str | None:
+        """:meth:`fresh` without the window: also what a retransmission of a verified set must meet."""
+        w = self.window(stream)
+        kind = self.streams.ticked.get(stream)
+        if kind is None:
+            return None
+        p = self.protection
+        if p.counter_for(fv) != counter:
+            return "stale_freshness"
+        if kind == "command" and self._now is not None:
+            now, lockstep = self._now
+            ok = fv == now if lockstep else 0 <= now - fv < p.counter_window
+            return None if ok else "stale_freshness"
+        if w.newest >= 0 and fv <= w.newest - p.counter_window:
+            return "stale_freshness"
+        return None
 
     # CAN FD: each frame on its own
     def check_trailer(self, frame_id: int, data: bytes) -> bool:
@@ -384,12 +500,16 @@ class Verifier:
         zero[-TRAILER_BYTES:] = bytes(TRAILER_BYTES)
         zeroed = self.protection.protect(frame_id, bytes(zero), self.protection.counter(zero))
         # the frame carries all it is judged by: the MAC first (a forgery is bad_mac whatever its FV), then
-        # the freshness of an authentic frame (an old one sent again is a replay, or stale)
-        if not self.mac.verify(_mac_input(frame_id, fv, b"", ((frame_id, bytes(zeroed)),)), data[-5:]):
+        # the freshness of an authentic frame (an old one sent again is a replay, or stale; SYNC's is its tick)
+        mac = self._tag(_mac_input(frame_id, fv, b"", ((frame_id, bytes(zeroed)),)))
+        if not hmac.compare_digest(mac, data[-TRAILER_BYTES + 2:]):
             self.rejected["bad_mac"] += 1
             self.mac_failures += 1
             return False
-        reason = w.verdict(fv)
+        reason = self.fresh(frame_id, fv, self.protection.counter(data))
+        if reason is None and frame_id == _id_sync() and frame_id in self.streams.ticked and \
+                sync_tick(data) != fv:
+            reason = "stale_freshness"
         if reason is not None:
             self.rejected[reason] += 1
             return False
@@ -398,56 +518,55 @@ class Verifier:
         self._trailer_ok[frame_id] = data
         return True
 
-    # classical: sets and their authenticators
+    # classical: sets, their tag frames and their authenticators
     def hold(self, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:
-        """A protected frame arrived: held; returns the frames of a set it completes (with a held
-        authenticator), in set order."""
-        key = (frame_id, self.protection.counter(data))
-        held = self._held.setdefault(key, [])
+        """A protected frame arrived: tagged and held; returns the frames of a set it completes (with its tag
+        frame and authenticator held), in set order."""
+        stream = self._stream_of.get(frame_id)
+        if stream is None:  # (one of ours, not the peer's: never held)
+            return []
+        counter = self.protection.counter(data)
+        held = self._held.setdefault((frame_id, counter), {})
         if data in held:  # the same frame again (a retransmission of one still held): kept once
             self.held_repeats += 1
             return []
-        held.append(data)
+        held[data] = int.from_bytes(self._tag(_tag_input(stream, frame_id, data)), "little")
         if len(held) > HOLD_MAX:
-            held.pop(0)
+            del held[next(iter(held))]
             self.rejected["unauthenticated"] += 1
-        for auth, ids in self.peer_sets.items():
-            if frame_id in ids and self._auth_held.get(auth):
-                for a in list(self._auth_held[auth]):
-                    if a[0] & AUTH_COUNTER_MASK == key[1]:
-                        released = self._try(auth, a)
-                        if released:
-                            self.early += 1  # its authenticator came first: the set arrived out of order
-                            return released
+        for tag_frame in list(self._tags.get((stream, counter), ())):
+            released = self._resolve(stream, counter, tag_frame)
+            if released:
+                return released
         return []
 
-    def is_recent(self, auth: int, data: bytes) -> bool:
-        """`data` is one of the stream's last verified authenticators (counter_window), byte for byte."""
-        return data in self.recent.get(auth, ())
+    def is_recent(self, ident: int, data: bytes) -> bool:
+        """`data` is one of the stream's last verified authenticators (or their tag frames), byte for byte."""
+        if ident in self.peer_tags:
+            return data in self._recent_tags.get(self.peer_tags[ident], ())
+        return data in self.recent.get(ident, ())
 
-    def again(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
+    def again(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
         """A recently verified authenticator once more, byte for byte: a lockstep retransmission (the plant
         resends tick n's frames unchanged; a delayed set may have verified in between), not a replay.
-        If frames it covers are held again (their first copies were refused by E2E's counter check after a
+        If the frames it covered are held again (their first copies were refused by E2E's counter check after a
         gap, so they were never accepted), they are released again, for E2E to judge once more (its rule for
-        the same frame sent again after a gap); otherwise it is a plain repeat (empty)."""
-        if (auth, data) not in self.refused:  # its frames were accepted: a plain repeat
+        the same frame sent again after a gap); otherwise it is a plain repeat (empty). No MAC: the frames are
+        the very ones it verified, byte for byte."""
+        if ident in self.peer_tags or (ident, data) not in self.refused:  # its frames were accepted: a repeat
             return []
-        counter = data[0] & AUTH_COUNTER_MASK
-        ids = self.peer_sets[auth]
-        candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]
-        if not all(candidates):
+        fv, counter, frames = self.recent[ident][data]
+        if self._tick_rule(ident, fv, counter) is not None:  # no longer its tick: never offered again
             return []
-        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
-            if self.mac.verify(_mac_input(auth, self.recent[auth][data], data[:1], zip(ids, combo, strict=True)),
-                               data[3:8]):
-                for i, payload in zip(ids, combo, strict=True):
-                    self._held[(i, counter)].remove(payload)
-                    if not self._held[(i, counter)]:
-                        del self._held[(i, counter)]
-                self.released_by = (auth, data)
-                return list(zip(ids, combo, strict=True))
-        return []
+        if not all(payload in self._held.get((i, counter), ()) for i, payload in frames):
+            return []
+        for i, payload in frames:
+            held = self._held[(i, counter)]
+            del held[payload]
+            if not held:
+                del self._held[(i, counter)]
+        self.released_by = (ident, data)
+        return list(frames)
 
     def judged(self, accepted: bool) -> None:
         """E2E's verdict on the set just released: if it refused any frame, a retransmission of that set (the
@@ -460,31 +579,126 @@ class Verifier:
             self.refused.add(self.released_by)
         self.released_by = None
 
-    def authenticator(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
-        """An authenticator arrived: the frames of its set if it verifies (now or, held, later)."""
+    def _head_ok(self, stream: int, data: bytes) -> bool:
+        return data[0] >> AUTH_COUNTER_BITS == len(self.peer_sets[stream]) & AUTH_FRAMES_MASK
+
+    def authenticator(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
+        """An authenticator (or tag) frame arrived: the frames of its set if it completes one."""
+        stream = self.peer_tags.get(ident, ident)
         if len(data) != 8:
             self.rejected["bad_mac"] += 1
             return []
-        w = self.window(auth)
-        fv = w.reconstruct(int.from_bytes(data[1:3], "little"))
-        reason = w.verdict(fv)
+        fv = self.window(stream).reconstruct(int.from_bytes(data[1:3], "little"))
+        counter = data[0] & AUTH_COUNTER_MASK
+        reason = self.fresh(stream, fv, counter)
         if reason is not None:
             self.rejected[reason] += 1
             return []
-        if data[0] >> AUTH_COUNTER_BITS != len(self.peer_sets[auth]) & AUTH_FRAMES_MASK:
+        if not self._head_ok(stream, data):
             self.rejected["bad_mac"] += 1
             return []
-        released = self._try(auth, data)
-        if released:
-            return released
-        pending = self._auth_held.setdefault(auth, [])
+        slot = (stream, counter)
+        if ident != stream:  # a tag frame: held, and the set it names looked for
+            waiting = self._tags.setdefault(slot, {})
+            if data in waiting:
+                self.held_repeats += 1
+                return []
+            waiting[data] = _Waiting(fv)
+            if len(waiting) > WAITING_MAX:  # the oldest that names no held frames goes first (a forgery does not)
+                del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
+                self.rejected["incomplete"] += 1
+            return self._resolve(stream, counter, data)
+        complete = self._sets.get(slot, {})
+        found = complete.get((fv, data[3:8]))
+        if found is not None:
+            return self._release(stream, counter, data, fv, *found)
+        if any(f == fv for f, _ in complete):
+            self.mac_failures += 1  # its set is here, and the MAC is not its set's
+            self._failed.add(data)
+        elif any(w.failed and w.fv == fv for w in self._tags.get(slot, {}).values()):
+            self._failed.add(data)  # its set's frames are here, none with their tags (counted as the tags failed)
+        pending = self._auth_held.setdefault(slot, {})
         if data in pending:  # the same authenticator again while it waits for its frames: kept once
             self.held_repeats += 1
             return []
-        pending.append(data)
-        if len(pending) > HOLD_MAX:
-            self._give_up(pending.pop(0))
+        pending[data] = fv
+        if len(pending) > WAITING_MAX:
+            self._give_up(next(iter(pending)))
+            del pending[next(iter(pending))]
         return []
+
+    def _resolve(self, stream: int, counter: int, tag_frame: bytes) -> list[tuple[int, bytes]]:
+        """The frames the tag frame names, if all are held: their set's MAC computed (once per set) and kept for
+        its authenticator; the set released if that is held already."""
+        waiting = self._tags[(stream, counter)][tag_frame]
+        ids = self.peer_sets[stream]
+        bits = tag_bits(len(ids))
+        mask = (1 << bits) - 1
+        tags = int.from_bytes(tag_frame[3:8], "little")
+        candidates = []
+        for j, frame_id in enumerate(ids):
+            held = self._held.get((frame_id, counter))
+            if not held:
+                return []
+            want = (tags >> (j * bits)) & mask
+            candidates.append([p for p, t in held.items() if t & mask == want])
+        if not all(candidates):
+            if not waiting.failed:  # every frame of the set is here, and none with its tag
+                waiting.failed = True
+                self.mac_failures += 1
+                for a, fv in self._auth_held.get((stream, counter), {}).items():
+                    if fv == waiting.fv:
+                        self._failed.add(a)
+            return []
+        waiting.named = True
+        kind = self.streams.ticked.get(stream)
+        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
+            if combo in waiting.tried:
+                continue
+            waiting.tried.add(combo)
+            if kind == "plant" and sync_tick(combo[0]) != waiting.fv:
+                continue  # tick n's set verifies with freshness n only
+            frames = tuple(zip(ids, combo, strict=True))
+            mac = self._tag(_mac_input(stream, waiting.fv, tag_frame[:1], frames))
+            self._sets.setdefault((stream, counter), {})[(waiting.fv, mac)] = (frames, tag_frame)
+            for a, fv in self._auth_held.get((stream, counter), {}).items():
+                if fv == waiting.fv and a[3:8] == mac and a[0] == tag_frame[0]:
+                    self.early += 1  # its authenticator came first: the set arrived out of order
+                    return self._release(stream, counter, a, fv, frames, tag_frame)
+        return []
+
+    def _release(self, stream: int, counter: int, auth: bytes, fv: int, frames: tuple,
+                 tag_frame: bytes) -> list[tuple[int, bytes]]:
+        self.window(stream).accept(fv)
+        self.verified += 1
+        self._failed.discard(auth)
+        recent = self.recent.setdefault(stream, {})
+        recent[auth] = (fv, counter, frames)
+        tags = self._recent_tags.setdefault(stream, {})
+        tags[tag_frame] = None
+        window = self.protection.counter_window
+        while len(recent) > window:
+            oldest = next(iter(recent))
+            self.refused.discard((stream, oldest))
+            del recent[oldest]
+        while len(tags) > window:
+            del tags[next(iter(tags))]
+        self.released_by = (stream, auth)
+        slot = (stream, counter)
+        pending = self._auth_held.pop(slot, {})
+        pending.pop(auth, None)
+        for a in pending:  # others for this slot: never authentic
+            self._give_up(a)
+        waiting = self._tags.pop(slot, {})
+        waiting.pop(tag_frame, None)
+        self.rejected["incomplete"] += len(waiting)
+        self._sets.pop(slot, None)
+        for i, payload in frames:
+            held = self._held.pop((i, counter))
+            del held[payload]
+            self.rejected["unauthenticated"] += len(held)  # others of this slot: never authentic
+        self._expire(stream, counter)
+        return list(frames)
 
     def _give_up(self, data: bytes) -> None:
         """A held authenticator that never verified: bad_mac if it failed against a complete set, else
@@ -495,57 +709,26 @@ class Verifier:
         else:
             self.rejected["incomplete"] += 1
 
-    def _try(self, auth: int, data: bytes) -> list[tuple[int, bytes]]:
-        ids = self.peer_sets[auth]
-        counter = data[0] & AUTH_COUNTER_MASK
-        candidates = [list(reversed(self._held.get((i, counter), []))) for i in ids]  # newest first
-        if not all(candidates):
-            return []
-        w = self.window(auth)
-        fv = w.reconstruct(int.from_bytes(data[1:3], "little"))
-        if w.verdict(fv) is not None:
-            return []
-        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
-            if self.mac.verify(_mac_input(auth, fv, data[:1], zip(ids, combo, strict=True)), data[3:8]):
-                w.accept(fv)
-                self.verified += 1
-                self._failed.discard(data)
-                recent = self.recent.setdefault(auth, {})
-                recent[data] = fv
-                if len(recent) > self.protection.counter_window:
-                    self.refused.discard((auth, next(iter(recent))))
-                    del recent[next(iter(recent))]
-                self.released_by = (auth, data)
-                pending = self._auth_held.get(auth, [])
-                if data in pending:
-                    pending.remove(data)
-                for i, payload in zip(ids, combo, strict=True):
-                    held = self._held.pop((i, counter))
-                    held.remove(payload)
-                    self.rejected["unauthenticated"] += len(held)  # others of this slot: never authentic
-                self._expire(auth, counter)
-                return list(zip(ids, combo, strict=True))
-        self.mac_failures += 1
-        self._failed.add(data)
-        return []
-
-    def _expire(self, auth: int, counter: int) -> None:
+    def _expire(self, stream: int, counter: int) -> None:
         """A set with `counter` verified: what is held of that stream for old ticks is given up."""
-        ids = self.peer_sets[auth]
+        ids = self.peer_sets[stream]
         recent = self.protection.counter_recent
         for key in [k for k in self._held if k[0] in ids and not recent(k[1], counter)]:
             self.rejected["unauthenticated"] += len(self._held.pop(key))
-        pending = self._auth_held.get(auth, [])
-        old = [a for a in pending if not recent(c := a[0] & AUTH_COUNTER_MASK, counter) or c == counter]
-        for a in old:
-            pending.remove(a)
-            self._give_up(a)
+        for slot in [k for k in self._auth_held if k[0] == stream and not recent(k[1], counter)]:
+            for a in self._auth_held.pop(slot):
+                self._give_up(a)
+        for slot in [k for k in self._tags if k[0] == stream and not recent(k[1], counter)]:
+            self.rejected["incomplete"] += len(self._tags.pop(slot))
+        for slot in [k for k in self._sets if k[0] == stream and not recent(k[1], counter)]:
+            del self._sets[slot]
 
     def pending(self) -> dict[str, int]:
         held = [a for v in self._auth_held.values() for a in v]
         failed = sum(a in self._failed for a in held)
+        tags = sum(len(v) for v in self._tags.values())
         return {"unauthenticated": sum(len(v) for v in self._held.values()), "bad_mac": failed,
-                "incomplete": len(held) - failed}
+                "incomplete": len(held) - failed + tags}
 
     def figures(self) -> dict:
         """Rejections by reason; what is still held (never verified) is counted as rejected."""
@@ -555,6 +738,12 @@ class Verifier:
         return {"verified": self.verified, "mac_failures": self.mac_failures, "reordered_sets": self.early,
                 "rejected": dict(rejected),
                 "rejected_total": sum(rejected.values())}
+
+
+def _id_sync() -> int:
+    from bridge.dbc import ID_SYNC
+
+    return ID_SYNC
 
 
 @dataclass

@@ -167,7 +167,7 @@ class ControllerNode(NodeShell):
         tau, clipped = self.codec.clamp_commands(command)
         self.cmd_clipped += clipped
         frames = self.codec.commands(n, tau)
-        damaged = self.link.send(frames)
+        damaged = self.link.send(frames, tick=n)  # tick n's set: its freshness is n
         self.answer = self.link.last_sent  # as secured: answered again byte for byte
         if damaged and self.cfg.mode == "lockstep":
             self.answer = None  # the modelled bus lost this tick's command: there is none for tick n

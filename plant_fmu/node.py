@@ -269,6 +269,8 @@ class PlantNode(NodeShell):
                     self.lateness.append(late)
                     self.deadline_misses += late > cfg.dt
                 q, qd = out["q"], out["qd"]
+                if self.link.security is not None:  # tick n's command set verifies with freshness n only
+                    self.link.security.verifier.expect(n, lockstep=clock is None)
                 frames, damaged, (q_meas, qd_meas) = self.publish(n, q, qd)
                 if clock is None:
                     fresh = self.answer_lockstep(n, frames, damaged)

@@ -39,9 +39,10 @@ def test_bursts_of_drops_are_ticks_without_a_set_and_deterministic(tmp_path):
     s = cosim(tmp_path / "udp", *faults)
     plant, ctrl = s["faults_injected"]["plant"], s["faults_injected"]["controller"]
     assert plant["burst"] > 0 and ctrl["burst"] > 0 and not s["partial"]
-    # a burst loses whole sets: SYNC + 2 sensor frames + their authenticator, or a command + its authenticator
-    assert plant["burst_dropped"] == 4 * s["sensor_sets_lost"]
-    assert ctrl["burst_dropped"] == 2 * s["no_command_ticks"]
+    # a burst loses whole sets: SYNC + 2 sensor frames + their tag and authenticator frames, or a command + its
+    # tag and authenticator frames
+    assert plant["burst_dropped"] == 5 * s["sensor_sets_lost"]
+    assert ctrl["burst_dropped"] == 3 * s["no_command_ticks"]
     assert s["no_command_ticks"] + s["sensor_sets_lost"] <= 4 * (plant["burst"] + ctrl["burst"])
     assert s["longest_command_gap_ticks"] >= 4
     assert same_on_virtual(tmp_path, tmp_path / "udp", *faults)
@@ -55,11 +56,15 @@ def test_delayed_sets_arrive_too_late_are_refused_and_counted(tmp_path):
     assert delayed_cmd > 0 and delayed_sensor > 0 and not s["partial"]
     # in lockstep a set that comes delay_ticks late is lost for its tick (the hold policy applies) ...
     assert s["no_command_ticks"] == delayed_cmd and s["sensor_sets_lost"] == delayed_sensor
-    # ... and when it does come, authentic but old, E2E's counter supervision refuses it (the last one may
-    # still have been in the injector when the run ended)
-    assert plant["e2e"]["rejected_total"] >= delayed_cmd - 1
+    # ... and when it does come (the last one may still have been in the injector when the run ended), authentic
+    # but old: a command set's freshness is not the plant's tick, the plant refuses its tag and authenticator
+    # frames (and so its command frame); a sensor set is within the controller's hold span, and E2E's counter
+    # supervision refuses it
+    assert plant["auth"]["rejected"]["stale_freshness"] >= 2 * (delayed_cmd - 1)
+    assert plant["auth"]["rejected"]["unauthenticated"] >= delayed_cmd - 1
     assert ctrl["e2e"]["rejected_total"] >= delayed_sensor - 1
-    assert s["auth_rejected"] == 0  # authentic, and within the freshness window
+    by = s["auth_rejected_by_reason"]
+    assert by["bad_mac"] == 0 and by["replay"] == 0  # authentic, and never seen before
     assert same_on_virtual(tmp_path, tmp_path / "udp", *faults)
 
 

@@ -81,8 +81,8 @@ def test_authentic_frames_pass_and_arrive_unchanged(fd):
             assert codec.command_values(got) == pytest.approx([n * 0.5, -1.0], abs=1e-3)
         fig = plant.figures()["auth"]
         assert fig["rejected_total"] == 0 and fig["verified"] == 40
-        # classical CAN: one authenticator frame per command set; FD: the MAC rides in the frame
-        assert ctrl.tx == (40 if fd else 80)
+        # classical CAN: a tag frame and an authenticator frame per command set; FD: the MAC rides in the frame
+        assert ctrl.tx == (40 if fd else 120)
     finally:
         close(ctrl, plant)
 
@@ -131,8 +131,9 @@ def test_a_replay_fails_freshness_while_a_retransmission_is_a_repeat(fd):
         rejected = plant.figures()["auth"]["rejected"]
         if fd:
             assert rejected["replay"] == 2
-        else:  # the authenticators by their FV; the command frames they covered are never authenticated again
-            assert rejected["replay"] == 2 and plant.figures()["auth"]["rejected_total"] == 4
+        else:  # the tag and authenticator frames by their FV; the command frames they covered are never
+            # authenticated again
+            assert rejected["replay"] == 4 and plant.figures()["auth"]["rejected_total"] == 6
         # a replay from beyond the window: stale
         many = []
         for n in range(30, 30 + secoc.WINDOW + 5):
@@ -142,7 +143,7 @@ def test_a_replay_fails_freshness_while_a_retransmission_is_a_repeat(fd):
         for m in many[0]:
             ctrl.bus.send(m)
         assert receive_all(plant) == []
-        assert plant.figures()["auth"]["rejected"]["stale_freshness"] == 1
+        assert plant.figures()["auth"]["rejected"]["stale_freshness"] == (1 if fd else 2)  # classical: + its tag
     finally:
         close(ctrl, plant)
 
@@ -207,7 +208,7 @@ def test_a_recent_authentic_frame_replayed_twice_never_passes_for_a_retransmissi
             assert receive_all(plant) == []
         assert plant.figures()["e2e"]["rejected_total"] == 0
         assert plant.figures()["auth"]["rejected"]["unauthenticated"] == 1  # the status frame, held once
-        assert plant.figures()["repeats_rx"] == 3  # its second copy, and the authenticator twice
+        assert plant.figures()["repeats_rx"] == 5  # its second copy, and the tag and authenticator frames twice
     finally:
         close(ctrl, plant)
 

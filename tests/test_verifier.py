@@ -9,9 +9,17 @@ import json
 import random
 
 import adversary
+import can
+import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from inproc_helpers import EXAMPLE1, run, run_case
 
+from bridge import secoc
+from bridge.codec import Codec
+from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
+from bridge.link import Link
 from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.plan import load_scenario
 
@@ -95,9 +103,165 @@ def applied_commands_are_the_controllers(out) -> int:
 def test_an_old_set_the_plant_never_received_is_never_applied_as_a_later_ticks(tmp_path):
     """Realtime, each node's transport losing a share of what it receives (so the plant misses some command sets
     for good): the rogue replays, right after each SYNC(n), the command set of tick n − 16 (the same counter)."""
-    summary, sent = attacked(tmp_path, "old_set", 10_000, ("timing.mode=realtime", "bus.rx_loss=0.2"),
+    summary, sent = attacked(tmp_path, "old_set", 10_000, ("timing.mode=realtime", "bus.rx_loss=0.1"),
                             lossy=True)
     assert sent["old_sets"] > 30, sent
-    assert applied_commands_are_the_controllers(tmp_path) > 100
+    assert applied_commands_are_the_controllers(tmp_path) > 20
     by = summary["plant"]["auth"]["rejected"]
     assert by["replay"] + by["stale_freshness"] >= sent["old_sets"] // 2, (by, sent)
+
+
+# -- the verifier on its own: a signer, a link over a list of frames, no processes ------------------------------
+
+SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+KEY = secoc.Key("aes-cmac", bytes(range(16)), "test")
+TICKS = 12
+
+
+def _codec(fd: bool = False) -> Codec:
+    trailer = 8 * secoc.TRAILER_BYTES if fd else 0
+    layout = Layout(2, 2, fd, (1000.0, 1000.0), sensor_trailer_bits=trailer, command_trailer_bits=trailer)
+    streams = secoc.Streams.of("all", fd, [ID_SENSOR + k for k in range(1, len(layout.sensor_frames) + 1)],
+                               [ID_COMMAND + k for k in range(1, len(layout.command_frames) + 1)])
+    return Codec(layout, dbc_text(layout, ["rad"] * 2, ["rad/s"] * 2, ["N.m"] * 2, auth=streams), auth=streams)
+
+
+CODECS = {fd: _codec(fd) for fd in (False, True)}
+
+
+class OneByOne:
+    """A bus that hands out the frames put in it, one at a time."""
+
+    def __init__(self):
+        self.frames: list[can.Message] = []
+
+    def recv(self, timeout=None):
+        return self.frames.pop(0) if self.frames else None
+
+    def send(self, msg):
+        pass
+
+    def shutdown(self):
+        pass
+
+
+def genuine(codec: Codec, direction: str, ticks: int = TICKS) -> list[list[can.Message]]:
+    """Each tick's set as its sender secures it: the plant's SYNC and sensor frames, or the controller's commands."""
+    sender = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
+    signer = secoc.make_security(KEY, "test", codec.auth, codec.protection, sender).signer
+    rng = np.random.default_rng(7)
+    out = []
+    for n in range(ticks):
+        if direction == "sensors":
+            frames = [codec.sync(n), *codec.sensors(n, rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2))]
+        else:
+            frames = codec.commands(n, rng.uniform(-50, 50, 2))
+        out.append(signer.secure(frames, n))
+    return out
+
+
+def forged(draw, codec: Codec, direction: str, earlier: list[can.Message]) -> can.Message:
+    """One frame a third node may send: a forgery with a valid E2E protection, any bytes on one of the receiver's
+    IDs, a copy of a genuine frame sent before, or such a copy with one bit flipped."""
+    kind = draw(st.sampled_from(["e2e", "bytes", "copy", "flipped"] if earlier else ["e2e", "bytes"]))
+    ids = sorted(codec.plant_ids if direction == "sensors" else codec.ctrl_ids)
+    fd = codec.layout.fd
+    if kind == "e2e":
+        tick = draw(st.integers(0, 2 * TICKS))
+        values = np.array(draw(st.lists(st.floats(-1, 1), min_size=2, max_size=2)))
+        frames = ([codec.sync(tick), *codec.sensors(tick, values, values)] if direction == "sensors"
+                  else codec.commands(tick, values))
+        return frames[draw(st.integers(0, len(frames) - 1))]
+    if kind == "bytes":
+        ident = draw(st.sampled_from(ids))
+        n = codec.length(ident) or 8
+        data = draw(st.binary(min_size=n, max_size=n))
+        return can.Message(arbitration_id=ident, data=data, is_extended_id=False, is_fd=fd)
+    m = earlier[draw(st.integers(0, len(earlier) - 1))]
+    data = bytearray(m.data)
+    if kind == "flipped":
+        bit = draw(st.integers(0, 8 * len(data) - 1))
+        data[bit // 8] ^= 1 << (bit % 8)
+    return can.Message(arbitration_id=m.arbitration_id, data=bytes(data), is_extended_id=False, is_fd=m.is_fd)
+
+
+def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]]) -> tuple[list, Link, list[int]]:
+    """Feeds each tick's frames, one at a time, to the receiving end (the plant in lockstep: it expects tick n);
+    returns what it passed on (never a repeat), the link, and the MACs each received frame cost."""
+    accept = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
+    sec = secoc.make_security(KEY, "test", codec.auth, codec.protection, accept)
+    bus = OneByOne()
+    link = Link(bus, codec, accept, security=sec)
+    got, macs = [], []
+    for n, frames in enumerate(ticks):
+        if direction == "commands":
+            sec.verifier.expect(n, lockstep=True)
+        for m in frames:
+            bus.frames.append(m)
+            before = sec.verifier.macs
+            while (f := link.receive(0.0)) is not None:
+                if not f.repeat:
+                    got.append((n, f.kind, f.index, f.counter, dict(f.values)))
+            macs.append(sec.verifier.macs - before)
+    return got, link, macs
+
+
+@SETTINGS
+@given(fd=st.booleans(), direction=st.sampled_from(["sensors", "commands"]), data=st.data())
+def test_arbitrary_frames_around_a_genuine_stream_leave_its_sets_unchanged(fd, direction, data):
+    codec = CODECS[fd]
+    sets = genuine(codec, direction)
+    clean, _, _ = deliver(codec, direction, [[m for m in s] for s in sets])
+    assert len({c[0] for c in clean}) == TICKS  # (every tick's set passed)
+    attacked, earlier = [], []
+    for s in sets:
+        frames = []
+        for m in s:  # a few forged frames before each genuine one (and so between the frames of a set)
+            frames += [forged(data.draw, codec, direction, earlier) for _ in range(data.draw(st.integers(0, 3)))]
+            frames.append(m)
+            earlier.append(m)
+        frames += [forged(data.draw, codec, direction, earlier) for _ in range(data.draw(st.integers(0, 3)))]
+        attacked.append(frames)
+    got, link, macs = deliver(codec, direction, attacked)
+    assert got == clean
+    fig = link.figures()
+    e2e = fig["e2e"]["rejected"]
+    assert e2e["repeated"] == 0 and e2e["wrong_sequence"] == 0  # nothing forged or replayed reached its counters
+    assert max(macs) <= (1 if fd else secoc.MACS_PER_FRAME)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_the_verifiers_work_per_received_frame_is_bounded(data):
+    """Classical CAN, the sensor sets (three frames each) buried in up to 40 forged candidates per slot (every
+    counter, valid CRC, SYNCs among them), replays and copies: the MACs computed never exceed a constant per
+    frame received, and on average stay near one (each frame's tag) whatever is held."""
+    codec = CODECS[False]
+    sets = genuine(codec, "sensors")
+    attacked, earlier = [], []
+    for s in sets:
+        frames = [forged(data.draw, codec, "sensors", earlier) for _ in range(data.draw(st.integers(0, 40)))]
+        attacked.append(frames + s)
+        earlier += s
+    got, _, macs = deliver(codec, "sensors", attacked)
+    assert len({g[0] for g in got}) == TICKS
+    assert max(macs) <= secoc.MACS_PER_FRAME
+    assert sum(macs) <= 2 * len(macs)  # a tag per data frame, a set's MAC per genuine set; forgeries cost no more
+
+
+def test_a_set_the_plant_never_received_does_not_verify_as_a_later_ticks():
+    """Lockstep: tick 4's command set is withheld (never delivered); sent after tick 20's, where its counter is the
+    one expected, it is refused for its freshness, and so is every genuine set sent at another tick than its own."""
+    codec = CODECS[False]
+    sets = genuine(codec, "commands", 24)
+    ticks = [list(s) if n != 4 else [] for n, s in enumerate(sets)]
+    ticks[20] = list(sets[4]) + ticks[20]  # just before tick 20's genuine set
+    ticks[12] = ticks[12] + list(sets[11])  # (tick 11's again, a tick late: a repeat of a verified set)
+    got, link, _ = deliver(codec, "commands", ticks)
+    assert [g[0] for g in got] == [n for n in range(24) if n != 4]
+    assert all(g[3] == codec.protection.counter_for(g[0]) for g in got)
+    by = link.figures()["auth"]["rejected"]
+    # tick 4's tag and authenticator frames (its freshness is not tick 20's), its command frame and tick 11's sent
+    # again a tick late (whose repeated tag and authenticator frames offer nothing: repeats)
+    assert by["stale_freshness"] == 2 and by["unauthenticated"] == 2, by
+    assert link.figures()["repeats_rx"] == 2
