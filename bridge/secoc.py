@@ -12,16 +12,30 @@ would have the genuine controller compute a command from lies).
 
 Layout, by frame format:
 
-- **Classical CAN** (8 bytes, full already): one *authenticator frame* per set a node sends at once
-  (a tick's SYNC + sensor frames, a tick's command frames, one heartbeat), on an ID of its own
-  (:data:`AUTH_IDS`): byte 0 = the set's counter (the protection's, which must fit the low nibble,
-  ``Auth_Counter``) and its number of frames (high nibble, ``Auth_Frames``), bytes 1–2 = FV low 16
-  bits (little endian), bytes 3–7 = the 40-bit MAC over
-  (authenticator ID, full FV, byte 0, then each frame's ID, length and payload, in set order). The
-  receiver holds a protected frame until an authenticator covers it.
+- **Classical CAN** (8 bytes, full already): per set a node sends at once (a tick's SYNC + sensor frames, a
+  tick's command frames, one heartbeat), after the set's frames, two frames on IDs of its own:
+  a *tag frame* (:data:`TAG_OF`: the ID after its authenticator's) — byte 0 as the authenticator's, bytes 1–2
+  FV low 16 bits, bytes 3–7 each frame's *tag* (40 // frames bits each, in set order: the truncated MAC of
+  (label, authenticator ID, the frame's ID, length and payload), so a third party cannot make a frame with the
+  tag of a genuine one); and the *authenticator frame* (:data:`AUTH_IDS`): byte 0 = the set's counter (the
+  protection's, which must fit the low nibble, ``Auth_Counter``) and its number of frames (high nibble,
+  ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little endian), bytes 3–7 = the 40-bit MAC over
+  (authenticator ID, full FV, byte 0, then each frame's ID, length and payload, in set order). The receiver
+  tags each protected frame once as it arrives and holds it per (ID, counter); the tag frame names which copy
+  of each ID is the set's — a lookup, never a search over combinations of held frames — and the set's MAC is
+  computed once when they are all held and matched against the authenticator by its bytes
+  (:class:`Verifier`). The tags only choose; the 40-bit MAC authenticates.
 - **CAN FD**: the authenticator rides in the frame, a 7-byte trailer (FV low 16 bits, 40-bit MAC) at
   the end of each protected frame; the stream is the frame's ID; the MAC is over (ID, full FV, the
   payload with a zero trailer and its E2E CRC), and the E2E CRC is then computed over the whole frame.
+
+**Freshness bound to the tick.** A per-tick set's FV is its tick (:attr:`Streams.ticked`): the plant's set of
+tick n (SYNC(n) + sensors) carries FV n — its SYNC's Tick, which the receiver checks — and the command set
+answering tick n carries FV n. Tick n's set carries n's counter; the plant says its tick to its verifier
+(:meth:`Verifier.expect`): in lockstep a command set verifies only with freshness n, in realtime only within
+the hold span (the protection's ``counter_window``) behind n; the controller takes a sensor set only within
+the hold span behind the newest it verified. So a set the receiver never saw is never applied later as
+another tick's: its MAC binds its own tick. Heartbeat streams keep their own freshness (a count per stream).
 
 The receiver, in this order (:class:`bridge.link.Link`): a frame byte-identical to the last one it
 accepted on its ID, or an authenticator byte-identical to one of the last that verified on its stream
@@ -34,16 +48,17 @@ frames were accepted re-offers nothing); then E2E's stateless CRC check (``crc``
 whose rejections are counted by reason (:data:`REASONS`):
 
 - ``replay``          — an FV accepted already: a copy of an earlier authentic frame (CAN FD: its MAC
-                        verifies; classical: an authenticator is judged by its FV first, as the frames
-                        it covered are long gone);
+                        verifies; classical: a tag or authenticator frame is judged by its FV first, as the
+                        frames it covered are long gone);
 - ``stale_freshness`` — an FV older than the acceptance window (:data:`WINDOW` values behind the
-                        newest accepted);
+                        newest accepted), or a per-tick set's that is not its tick's (not the plant's tick in
+                        lockstep, beyond the hold span, not its counter's);
 - ``bad_mac``         — the MAC does not verify against the frames received (forged, corrupted, another
                         key);
 - ``unauthenticated`` — (classical) a protected frame no valid authenticator covered: a forgery, a
                         replayed old frame, or a genuine frame whose authenticator was lost;
-- ``incomplete``      — (classical) an authenticator whose frames never all arrived (lost on the way, or
-                        a forgery for a slot nobody sent frames in);
+- ``incomplete``      — (classical) a tag or authenticator frame whose set never all arrived (lost on
+                        the way, or a forgery for a slot nobody sent frames in);
 
 and only the frames of a verified set go on to E2E's counter supervision, so a forged frame with a
 valid CRC and the expected counter never disturbs it. The window accepts an FV not yet seen up to

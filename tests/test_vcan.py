@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from inproc_helpers import EXAMPLE1, resent, run, user_env
 
+from bridge import secoc
 from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
 from bridge.e2e import protect
@@ -114,7 +115,8 @@ def test_lockstep_over_vcan0_found_by_auto_is_identical_to_inproc_and_candump_se
     # the same frames, byte for byte, and each node's in the order it sent them (the log is merged from
     # the nodes' own records: two senders' frames close in time may interleave differently)
     assert sorted(frames) == sorted(logged)
-    plant_ids = {0x080, 0x700, 0x1F0, 0x702} | {0x100 + k for k in range(1, 32)}  # with its authenticators
+    plant_ids = {0x080, 0x700, 0x1F0, 0x1F1, 0x702, 0x704} | {0x100 + k for k in range(1, 32)}  # with its
+    # authenticator and tag frames
     for ids in (plant_ids, None):
         def mine(seq, ids=ids):
             return [f for f in seq if (f[0] in plant_ids) == (ids is not None)]
@@ -179,7 +181,7 @@ def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, 
     assert len(frames) == summary["frames_logged"]
     assert "##" in (tmp_path / "candump.log").read_text()  # candump saw CAN FD frames
     assert summary["security"]["layout"] == "in-frame trailer (CAN FD)" and summary["auth_rejected"] == 0
-    assert not any(fid in (0x1F0, 0x2F0, 0x702, 0x703) for fid, _ in frames)  # no authenticator frames
+    assert not any(fid in secoc.AUTH_IDS for fid, _ in frames)  # no authenticator (nor tag) frames
     assert summary["auth_verified"] >= 3 * 200  # SYNC, one sensor frame, one command frame a tick, each verified
     assert all(len(data) > 8 for _, data in frames)  # the 7-byte trailer makes every frame longer than 8 bytes
 
