@@ -35,7 +35,8 @@ answering tick n carries FV n. Tick n's set carries n's counter; the plant says 
 (:meth:`Verifier.expect`): in lockstep a command set verifies only with freshness n, in realtime only within
 the hold span (the protection's ``counter_window``) behind n; the controller takes a sensor set only within
 the hold span behind the newest it verified. So a set the receiver never saw is never applied later as
-another tick's: its MAC binds its own tick. Heartbeat streams keep their own freshness (a count per stream).
+another tick's: its MAC binds its own tick. Heartbeat streams keep their own freshness (a count per stream,
+which their E2E counter carries too): a heartbeat is taken only if newer than the newest taken.
 
 The receiver, in this order (:class:`bridge.link.Link`): a frame byte-identical to the last one it
 accepted on its ID, or an authenticator byte-identical to one of the last that verified on its stream
@@ -486,14 +487,16 @@ class Verifier:
         return reason if reason is not None else self._tick_rule(stream, fv, counter)
 
     def _tick_rule(self, stream: int, fv: int, counter: int) -> str | None:
-        """:meth:`fresh` without the window: also what a retransmission of a verified set must meet."""
+        """:meth:`fresh` without the window: also what a retransmission of a verified set must meet. A heartbeat
+        stream keeps its own freshness (a count): a heartbeat is taken only if newer than the newest taken (one the
+        receiver never got stays old)."""
         w = self.window(stream)
         kind = self.streams.ticked.get(stream)
-        if kind is None:
-            return None
         p = self.protection
-        if p.counter_for(fv) != counter:
+        if p.counter_for(fv) != counter:  # (a heartbeat's counter is its count too: one FV per heartbeat)
             return "stale_freshness"
+        if kind is None:  # a heartbeat (never sent again, nor delayed): newer than the newest, or it is old
+            return "stale_freshness" if fv <= w.newest else None
         if kind == "command" and self._now is not None:
             now, lockstep = self._now
             ok = fv == now if lockstep else 0 <= now - fv < p.counter_window
@@ -645,7 +648,16 @@ class Verifier:
     def _resolve(self, stream: int, counter: int, tag_frame: bytes) -> list[tuple[int, bytes]]:
         """The frames the tag frame names, if all are held: their set's MAC computed (once per set) and kept for
         its authenticator; the set released if that is held already."""
-        waiting = self._tags[(stream, counter)][tag_frame]
+        slot = (stream, counter)
+        waiting = self._tags[slot][tag_frame]
+        reason = self.fresh(stream, waiting.fv, counter)
+        if reason is not None:  # fresh when it came, no longer (the receiver's tick moved on): never completed
+            del self._tags[slot][tag_frame]
+            self.rejected[reason] += 1
+            for a in [a for a, fv in self._auth_held.get(slot, {}).items() if fv == waiting.fv]:
+                del self._auth_held[slot][a]
+                self.rejected[reason] += 1
+            return []
         ids = self.peer_sets[stream]
         bits = tag_bits(len(ids))
         mask = (1 << bits) - 1
@@ -708,9 +720,9 @@ class Verifier:
         waiting.pop(tag_frame, None)
         self.rejected["incomplete"] += len(waiting)
         self._sets.pop(slot, None)
-        for i, payload in frames:
-            held = self._held.pop((i, counter))
-            del held[payload]
+        for i, payload in frames:  # (a frame evicted since its set's MAC was computed is released all the same)
+            held = self._held.pop((i, counter), {})
+            held.pop(payload, None)
             self.rejected["unauthenticated"] += len(held)  # others of this slot: never authentic
         self._expire(stream, counter)
         return list(frames)

@@ -332,7 +332,8 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: i
     if summary["lockstep_resends"] == 0 and dropped == 0:
         assert excess == {"plant": 0, "controller": 0}, (excess, by)
     assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by, dropped)
-    assert by["unauthenticated"] >= sent["forged"] + sent["replayed_frames"]
+    # (less the rogue frames byte-identical to a frame held: repeats, as above)
+    assert by["unauthenticated"] + plant["repeats_rx"] + ctrl["repeats_rx"] >= sent["forged"] + sent["replayed_frames"]
     judged = by["replay"] + by["stale_freshness"]  # replayed authenticators fail freshness, or are repeats of one
     assert judged <= sent["replayed_authenticators"] <= judged + plant["repeats_rx"] + ctrl["repeats_rx"], by
     assert by["bad_mac"] == 0

@@ -185,9 +185,10 @@ def forged(draw, codec: Codec, direction: str, earlier: list[can.Message]) -> ca
     return can.Message(arbitration_id=m.arbitration_id, data=bytes(data), is_extended_id=False, is_fd=m.is_fd)
 
 
-def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]]) -> tuple[list, Link, list[int]]:
-    """Feeds each tick's frames, one at a time, to the receiving end (the plant in lockstep: it expects tick n);
-    returns what it passed on (never a repeat), the link, and the MACs each received frame cost."""
+def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]],
+            lockstep: bool = True) -> tuple[list, Link, list[int]]:
+    """Feeds each tick's frames, one at a time, to the receiving end (the plant: at tick n); returns what it
+    passed on (never a repeat), the link, and the MACs each received frame cost."""
     accept = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
     sec = secoc.make_security(KEY, "test", codec.auth, codec.protection, accept)
     bus = OneByOne()
@@ -195,7 +196,7 @@ def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]]) 
     got, macs = [], []
     for n, frames in enumerate(ticks):
         if direction == "commands":
-            sec.verifier.expect(n, lockstep=True)
+            sec.verifier.expect(n, lockstep=lockstep)
         for m in frames:
             bus.frames.append(m)
             before = sec.verifier.macs
@@ -259,9 +260,26 @@ def test_a_set_the_plant_never_received_does_not_verify_as_a_later_ticks():
     ticks[12] = ticks[12] + list(sets[11])  # (tick 11's again, a tick late: a repeat of a verified set)
     got, link, _ = deliver(codec, "commands", ticks)
     assert [g[0] for g in got] == [n for n in range(24) if n != 4]
-    assert all(g[3] == codec.protection.counter_for(g[0]) for g in got)
+    assert all(g[4] == codec.decode(sets[g[0]][0]).values for g in got)  # each tick's own command
     by = link.figures()["auth"]["rejected"]
     # tick 4's tag and authenticator frames (its freshness is not tick 20's), its command frame and tick 11's sent
     # again a tick late (whose repeated tag and authenticator frames offer nothing: repeats)
     assert by["stale_freshness"] == 2 and by["unauthenticated"] == 2, by
     assert link.figures()["repeats_rx"] == 2
+
+
+def test_a_set_completed_late_is_still_refused_as_old():
+    """Realtime: tick 4's command frame is lost while its tag and authenticator frames arrive (held, waiting),
+    and nothing more arrives until tick 20 (so nothing verified in between gives them up); the command frame
+    replayed at tick 20, where its counter is the one expected, completes the set long after its tick: refused
+    for its freshness, never applied as tick 20's."""
+    codec = CODECS[False]
+    sets = genuine(codec, "commands", 24)
+    ticks = [list(s) if not 5 <= n < 20 else [] for n, s in enumerate(sets)]
+    command = ticks[4].pop(0)
+    ticks[20] = [command, *ticks[20]]
+    got, link, _ = deliver(codec, "commands", ticks, lockstep=False)
+    assert [g[0] for g in got] == [0, 1, 2, 3, 20, 21, 22, 23]
+    assert all(g[4] == codec.decode(sets[g[0]][0]).values for g in got)  # each tick's own command
+    by = link.figures()["auth"]["rejected"]
+    assert by["stale_freshness"] == 2 and by["unauthenticated"] == 1, by  # its tag and authenticator; the frame
