@@ -63,8 +63,13 @@ def test_bury_a_genuine_set_among_forged_candidates(tmp_path, reference):
     summary, sent = attacked(tmp_path, "bury", 6000)
     assert sent["forged_sync"] > 50 and sent["forged_sensor"] > 256, sent
     assert (tmp_path / "ticks.csv").read_bytes() == reference
-    ctrl = summary["controller"]["auth"]["rejected"]
-    assert ctrl["unauthenticated"] >= sent["forged_sync"] + sent["forged_sensor"] - 64, (ctrl, sent)
+    ctrl = summary["controller"]
+    # every forged frame refused as unauthenticated, or a copy of a forged frame held already (the rogue sends
+    # the same forged sensor sets again each time their counter comes round): a repeat; less what the kernel
+    # dropped (a full receive buffer on a loaded host)
+    refused = ctrl["auth"]["rejected"]["unauthenticated"] + ctrl["repeats_rx"] + (ctrl["kernel_dropped_rx"] or 0)
+    assert refused >= sent["forged_sync"] + sent["forged_sensor"], (ctrl["auth"], sent)
+    assert ctrl["auth"]["rejected"]["bad_mac"] == 0
     assert summary["e2e_rejected"] == 0 and not summary["partial"]
 
 
