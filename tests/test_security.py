@@ -331,7 +331,10 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: i
     dropped = sum(node.get("kernel_dropped_rx") or 0 for node in (plant, ctrl))
     if summary["lockstep_resends"] == 0 and dropped == 0:
         assert excess == {"plant": 0, "controller": 0}, (excess, by)
-    assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"], (excess, by, dropped)
+    # (classical CAN: a set whose frame was lost leaves its tag and its authenticator frame waiting: one count
+    # more than its retransmitted frames, per resend)
+    assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"] + \
+        summary["lockstep_resends"], (excess, by, dropped)
     # (less the rogue frames byte-identical to a frame held: repeats, as above)
     assert by["unauthenticated"] + plant["repeats_rx"] + ctrl["repeats_rx"] >= sent["forged"] + sent["replayed_frames"]
     judged = by["replay"] + by["stale_freshness"]  # replayed authenticators fail freshness, or are repeats of one
