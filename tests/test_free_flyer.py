@@ -340,8 +340,8 @@ def test_dbc_of_the_free_flyer():
         return sum(line.startswith("BO_ ") for line in dbc.splitlines())
 
     # SYNC, 15 sensor frames, 7 command frames, 2 heartbeats, and (authentication on by default) the
-    # authenticator frames: one per sender's data and one per heartbeat (bridge.secoc)
-    assert messages(text) == 1 + 15 + 7 + 2 + 4
+    # authenticator and tag frames: one of each per sender's data and per heartbeat (bridge.secoc)
+    assert messages(text) == 1 + 15 + 7 + 2 + 4 + 4
     plain = mtjsim("dbc", "free_flyer", "--set", "security.auth=none")
     assert messages(plain.stdout) == 1 + 15 + 7 + 2
     fd = mtjsim("dbc", "example2", "--set", "bus.fd=true")
