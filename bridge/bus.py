@@ -80,14 +80,17 @@ def resolve(config: BusConfig, fresh: bool = True) -> BusConfig:
 
 def open_bus(config: BusConfig, receive_ids: frozenset[int] | set[int] | None = None) -> can.BusABC:
     """Opens the configured (resolved) bus. `receive_ids` becomes a kernel filter on SocketCAN (frames
-    of other IDs are never delivered); elsewhere the receiver skips them itself (see bridge.link)."""
+    of other IDs are never delivered; a node takes all of ours, its own included, to count a third party's frames
+    on them); elsewhere the receiver skips them itself (see bridge.link)."""
     filters = None
     if receive_ids is not None and config.interface == "socketcan":
         filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(receive_ids)]
     kind = config.interface
     try:
         if kind == "udp_multicast":
-            bus = can.Bus(interface=kind, channel=config.channel, port=config.port, fd=config.fd, hop_limit=1)
+            # opened for CAN FD whatever bus.fd says: python-can would otherwise drop an FD frame on a classical
+            # bus unseen, and the receiver counts it (bridge.link: every frame of ours has the bus's format)
+            bus = can.Bus(interface=kind, channel=config.channel, port=config.port, fd=True, hop_limit=1)
             drop_own(bus)  # its own frames no longer come back to it (bridge.loopback)
             return bus
         if kind == "virtual":

@@ -11,9 +11,17 @@ repeated counter) and is counted apart (``repeats``); the node still sees it, fl
 repeated SYNC is the plant asking again (lockstep recovery, see plant_fmu.node). Every frame sent and
 every frame of the peer's IDs received is recorded (:class:`~bridge.framelog.FrameRecords`).
 
+Nothing the bus brings makes a receive raise (:mod:`bridge.rxguard`): what is no frame of ours in the form
+ours take (undecodable datagrams, bad fields; on one of our IDs an extended, remote, error or wrong-format
+frame, a wrong length, a heartbeat State or Fault outside its enum) is counted by reason (``malformed_rx``) and
+skipped. A frame on one of this node's own IDs that it did not send is counted (``foreign_frames``, by ID)
+and skipped; at start-up (``watch_twins``) one that verifies under our key as a heartbeat we never sent is a
+twin (:mod:`bridge.twins`). On a stream that is not authenticated, two different frames with one (ID,
+counter) close together are a second sender (``sender_conflicts``: :class:`bridge.rxguard.SecondSender`).
+
 With authentication (:mod:`bridge.secoc`, ``security``) the order is: repeat (of the last accepted frame,
 or of the last verified authenticator) → length → E2E CRC → authentication (a protected frame is held
-until its authenticator verifies) → E2E counter supervision → the node. What the node sends is secured
+until its authenticator verifies) → enum values → E2E counter supervision → the node. What the node sends is secured
 once, before the modelled bus (:attr:`last_sent` keeps the secured frames: a retransmission sends them
 again byte for byte, so that the receiver recognises it as a repeat and not as a replay).
 """
@@ -21,17 +29,24 @@ again byte for byte, so that the receiver recognises it as a repeat and not as a
 from __future__ import annotations
 
 import os
+import sys
 import time
-from collections import deque
+from collections import Counter, deque
 
 import can
 import numpy as np
 
+from bridge import rxguard
 from bridge.codec import Codec, Decoded
+from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, NodeFault, NodeState
 from bridge.framelog import FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
-from bridge.loopback import kernel_drops
+from bridge.loopback import echoes_own, kernel_drops
 from bridge.poll import PollGovernor
+from bridge.twins import TwinWatch
+
+_STATES = frozenset(map(int, NodeState))
+_FAULTS = frozenset(map(int, NodeFault))
 
 
 class NodeStop(KeyboardInterrupt):
@@ -85,11 +100,30 @@ class Link:
         self.retransmitted = 0
         self.last_rx_time = 0.0
         self._last_accepted: dict[int, bytes] = {}
-        # while watch_twins is set (the start-up handshake): frames of our own IDs that we did not send
-        # mean another node of our role is on this bus (udp_multicast loops our own back: those we sent)
+        self._fd = codec.layout.fd  # every frame of ours has the bus's format
+        ours = codec.plant_ids | codec.ctrl_ids
+        self._ours = ours
+        self.own_ids = ours - accept_ids  # what this node sends
+        self.malformed = rxguard.new_counts()  # by reason (bridge.rxguard)
+        self.foreign: Counter[int] = Counter()  # frames on our own IDs that we did not send, by ID
+        self._status_ids = accept_ids & {ID_PLANT_STATUS, ID_CTRL_STATUS}
+        # the peer's frames that carry no MAC: watched for a second sender
+        unauthenticated = accept_ids if security is None else frozenset(
+            i for i in accept_ids if not security.verifier.protects(i) and not security.verifier.is_authenticator(i))
+        self._unauthenticated = frozenset(i for i in unauthenticated if codec.kind(i) is not None)
+        self.second_sender = rxguard.SecondSender(codec.protection)
+        self._warned_conflict = False
+        # while watch_twins is set (the start-up handshake): a heartbeat on our own status stream that verifies
+        # under our key and that we never sent means another node of our role is on this bus (bridge.twins)
         self.watch_twins = False
         self.twin_seen = False
-        self._sent_recently: deque[tuple[int, bytes]] = deque(maxlen=256)
+        own_status = next((i for i in (ID_PLANT_STATUS, ID_CTRL_STATUS) if i in self.own_ids), None)
+        self.twins = TwinWatch(security, codec, own_status)
+        # a udp_multicast bus whose own frames could not be filtered out (bridge.loopback) hands them back: those
+        # are told from foreign ones by what was sent recently
+        self._echoes = echoes_own(bus)
+        self._sent_recently: deque[tuple[int, bytes]] = deque(maxlen=512)
+        self._sent_counts: Counter[tuple[int, bytes]] = Counter()
 
     def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False) -> bool:
         """Sends the frames (through the fault injector unless `inject` is False: heartbeats and
@@ -111,7 +145,9 @@ class Link:
             t = time.perf_counter()
             self.records.add(m, tx=True, timestamp=time.time())
             if self.watch_twins:
-                self._sent_recently.append((m.arbitration_id, bytes(m.data)))
+                self.twins.sending(m.arbitration_id, bytes(m.data))
+            if self._echoes:
+                self._remember(m.arbitration_id, bytes(m.data))
             t = costs.add("record", t)
             self.bus.send(m)
             costs.add("send", t)
@@ -134,10 +170,9 @@ class Link:
                 return None
             ident = msg.arbitration_id
             # the DBC's IDs are standard ones: an extended frame with the same number is someone else's
-            if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
-                if self.watch_twins and not msg.is_extended_id and ident in self.codec.kinds_of_ids() and \
-                        (ident, bytes(msg.data)) not in self._sent_recently:
-                    self.twin_seen = True
+            if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or \
+                    msg.is_fd is not self._fd:
+                self._unwanted(msg)
                 continue
             self.rx += 1
             self.last_rx_time = time.perf_counter()
@@ -153,7 +188,14 @@ class Link:
             released = self._admit(ident, data)
             accepted = True
             for fid, payload in released:
+                if fid in self._status_ids and not self._valid(fid, payload):
+                    accepted = False
+                    continue
                 ok = self.monitor.check(fid, payload)
+                if fid in self._unauthenticated and (ok or self._intact(fid, payload)) and \
+                        self.second_sender.conflicts_with(fid, payload):
+                    self._warn_conflict(fid)
+                    ok = False  # the first of the two stays: this one is refused (counted as a conflict)
                 t = costs.add("protection", t)
                 if ok:
                     self._last_accepted[fid] = payload
@@ -172,32 +214,99 @@ class Link:
         time (bridge.poll: none while other tasks wait for a CPU; the CPU yielded between polls), then waited
         for. An answer that comes within the poll costs no wake-up of a sleeping process, which on a VM costs
         more than the answer."""
-        bus = self.bus
-        msg = bus.recv(timeout=0.0)
-        now = time.perf_counter()
+        bus, counts, clock = self.bus, self.malformed, time.perf_counter
+        recv = rxguard.receive  # what the bus brings never raises: counted, skipped (bridge.rxguard)
+        msg = recv(bus, 0.0, counts, clock)
+        now = clock()
         until = min(deadline, now + self.poll.poll_s())
         while msg is None and now < until:
             os.sched_yield()
-            msg = bus.recv(timeout=0.0)
-            now = time.perf_counter()
+            msg = recv(bus, 0.0, counts, clock)
+            now = clock()
         if msg is None and now < deadline:
-            msg = bus.recv(timeout=deadline - now)
+            msg = recv(bus, deadline - now, counts, clock)
         return msg
+
+    def _unwanted(self, msg: can.Message) -> None:
+        """A frame that is not one of the peer's in the form the peer sends them: counted if it is on one of our IDs
+        (a malformation, by reason, or a foreign frame on our own IDs), else (another node's traffic) skipped."""
+        counts = self.malformed
+        if msg.is_error_frame:
+            counts["error_frame"] += 1
+            return
+        ident = msg.arbitration_id
+        if ident not in self._ours:
+            return
+        if msg.is_extended_id:
+            counts["extended_id"] += 1
+        elif msg.is_remote_frame:
+            counts["remote_frame"] += 1
+        elif msg.is_fd is not self._fd:
+            counts["fd_on_classical" if msg.is_fd else "classical_on_fd"] += 1
+        else:  # a frame on one of our own IDs
+            data = bytes(msg.data)
+            if self._echoes and self._forget((ident, data)):
+                return  # our own, handed back
+            self.foreign[ident] += 1
+            if self.watch_twins and self.twins.is_twin(ident, data):
+                self.twin_seen = True
+
+    def _remember(self, ident: int, data: bytes) -> None:
+        key = (ident, data)
+        if len(self._sent_recently) == self._sent_recently.maxlen:
+            old = self._sent_recently[0]
+            self._sent_counts[old] -= 1
+            if self._sent_counts[old] <= 0:
+                del self._sent_counts[old]
+        self._sent_recently.append(key)
+        self._sent_counts[key] += 1
+
+    def _forget(self, key: tuple[int, bytes]) -> bool:
+        """True if `key` is a frame this node sent recently (and one copy of it is then taken as its echo)."""
+        if self._sent_counts.get(key, 0) <= 0:
+            return False
+        self._sent_counts[key] -= 1
+        return True
+
+    def _valid(self, fid: int, payload: bytes) -> bool:
+        """A heartbeat's State and Fault are values of their enums (counted as malformed if not)."""
+        decoded = self.codec.decode_payload(fid, payload, 0.0)
+        if decoded is None or (int(decoded.values["State"]) in _STATES and int(decoded.values["Fault"]) in _FAULTS):
+            return True
+        self.malformed["bad_enum"] += 1
+        return False
+
+    def _intact(self, fid: int, payload: bytes) -> bool:
+        """The frame's protection (CRC) is right, without counting (its counter check refused it already)."""
+        p = self.codec.protection
+        return len(payload) >= 2 and p.protect(fid, payload, p.counter(payload)) == payload
+
+    def _warn_conflict(self, fid: int) -> None:
+        if not self._warned_conflict:
+            self._warned_conflict = True
+            print(f"mtjsim: warning: a second sender on ID {fid:#x}: two different frames with one counter, on a "
+                  "stream that carries no MAC (security.scope / security.auth); the run is marked under attack",
+                  file=sys.stderr, flush=True)
+
+    def authenticated(self, frame_id: int) -> bool:
+        """Frames on `frame_id` verify under the key (a third party cannot forge them)."""
+        return self.security is not None and self.security.verifier.protects(frame_id)
 
     def _admit(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
         """The frames (ID, payload) this one lets through to E2E's counter supervision: itself, a set it
         completes (authentication), or none (rejected and counted, or held)."""
         sec = self.security
-        if sec is not None and sec.verifier.is_authenticator(ident):
+        authenticator = sec is not None and sec.verifier.is_authenticator(ident)
+        if len(data) != self.codec.length(ident):  # the DBC's length, authenticators too: checked before all else
+            self.malformed["authenticator_length" if authenticator else "length"] += 1
+            return []
+        if authenticator:
             if sec.verifier.is_recent(ident, data):  # an authenticator sent again unchanged
                 again = sec.verifier.again(ident, data)
                 if not again:
                     self.repeats += 1
                 return again
             return sec.verifier.authenticator(ident, data)
-        if len(data) != self.codec.length(ident):
-            self.monitor.reject("invalid")
-            return []
         if sec is None or not sec.verifier.protects(ident):
             return [(ident, data)]
         if not self.monitor.intact(ident, data):
@@ -215,4 +324,7 @@ class Link:
                 "retransmitted_tx": self.retransmitted,
                 "transport_discarded": getattr(self.bus, "discarded", 0), "poll": self.poll.figures(),
                 "kernel_dropped_rx": kernel_drops(getattr(self.bus, "inner", self.bus)),
-                "faults_injected": dict(self.faults.injected)}
+                "faults_injected": dict(self.faults.injected),
+                "malformed_rx": dict(self.malformed), "malformed_rx_total": sum(self.malformed.values()),
+                "foreign_frames": {f"{i:#x}": n for i, n in sorted(self.foreign.items())},
+                "sender_conflicts": {f"{i:#x}": n for i, n in sorted(self.second_sender.conflicts.items())}}

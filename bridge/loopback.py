@@ -94,6 +94,14 @@ def drop_own(bus: can.BusABC) -> bool:
     return True
 
 
+def echoes_own(bus: object) -> bool:
+    """True if `bus` (or the bus it wraps) hands a node its own frames back: udp_multicast where :func:`drop_own`
+    could not be applied. (SocketCAN and the virtual bus never do: python-can's receive_own_messages is off.)"""
+    inner = getattr(bus, "inner", bus)
+    multicast = getattr(inner, "_multicast", None)
+    return multicast is not None and not hasattr(multicast, "own_filtered")
+
+
 def kernel_drops(bus: object) -> int | None:
     """Datagrams the kernel dropped for the udp_multicast `bus`'s receiving socket other than the node's own
     (its receive buffer full: a flood, or a node that could not read in time), from /proc/net/udp6 (udp),

@@ -7,18 +7,30 @@ valid frame to :meth:`NodeShell.handle`, a per-tick column log and its frame rec
 its output folder, and one way to end: :meth:`NodeShell.run` calls :meth:`NodeShell.main` and turns a
 stop (SIGTERM → :class:`~bridge.link.NodeStop`, Ctrl-C) or a start-up timeout into an ending, says
 the end on the bus, flushes the logs and writes its figures. The ending is ``done`` or the reason.
+
+A node ends only by its own decision or its own fault, never because of what a third party put on the bus:
+
+- at start-up it stops for another node of its role only on a heartbeat that verifies under its key and
+  that it never sent (:mod:`bridge.twins`), and for a key mismatch only when its start-up time is up
+  (frames that fail authentication may be anyone's: a warning says so meanwhile);
+- the peer's word that it has ended (its heartbeat's State) is believed at once only where the peer's
+  heartbeats are authenticated (:attr:`NodeShell.peer_trusted`); elsewhere (``security.auth = "none"``, and the
+  plant's heartbeats under ``security.scope = "commands"``) only once the peer has then sent nothing for
+  CLAIM_SILENCE_S (:meth:`NodeShell.peer_over`; the controller also believes a "done" after it has answered the
+  run's last tick).
 """
 
 from __future__ import annotations
 
 import contextlib
 import resource
+import sys
 import time
 from abc import ABC, abstractmethod
 from pathlib import Path
 
 from bridge.codec import Codec, Decoded
-from bridge.dbc import NodeFault, NodeState
+from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, NodeFault, NodeState
 from bridge.errors import RunFailed
 from bridge.framelog import FrameRecords
 from bridge.link import Link, NodeStop
@@ -29,6 +41,7 @@ from bridge.secoc import ENV_KEY_FILE, KEY_MISMATCH_FAILURES, KeyMismatch
 HEARTBEAT_TICKS = 10  # a heartbeat every 10 ticks while running
 HEARTBEAT_S = 0.1  # and every 100 ms while waiting for the peer
 END_REPEATS = 3  # the end of the run is said this often: a frame can be lost
+CLAIM_SILENCE_S = 1.0  # an unauthenticated "I have ended" is believed once the peer has then been silent this long
 
 
 def peak_rss_kb() -> int:
@@ -61,6 +74,10 @@ class NodeShell(ABC):
         self.peer_fault = NodeFault.NONE
         self.peer_tick = -1
         self.peer_seen = False
+        # the peer's heartbeats verify under the key: what they say is the peer's (else anyone's: see peer_over)
+        self.peer_trusted = link.authenticated(ID_CTRL_STATUS if self.role == "plant" else ID_PLANT_STATUS)
+        self._claim_at: float | None = None  # when the peer's heartbeats started to say it has ended
+        self._key_warned = False
         self.status_count = 0
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
@@ -86,11 +103,35 @@ class NodeShell(ABC):
                 if not frame.repeat:
                     self.peer_state, self.peer_fault, self.peer_tick = frame.state, frame.fault, frame.tick
                     self.peer_seen = True
+                    if not frame.state.over:
+                        self._claim_at = None
+                    elif self._claim_at is None:
+                        self._claim_at = time.perf_counter()
                     self.on_status(frame)
             else:
                 self.handle(frame)
             frame = self.link.receive(0.0)
         return got
+
+    def peer_over(self) -> bool:
+        """The peer has ended, as far as this node may believe it: its heartbeat says so and either its heartbeats
+        are authenticated, or (anyone could have sent that one) it has sent nothing since for CLAIM_SILENCE_S — a
+        forged claim beside a live peer is never believed."""
+        if not self.peer_state.over:
+            return False
+        return self.peer_trusted or self._claim_silence() >= CLAIM_SILENCE_S
+
+    def _claim_silence(self) -> float:
+        """Seconds since the peer's heartbeats said it has ended, and since its last frame of any kind."""
+        if self._claim_at is None:
+            return 0.0
+        return time.perf_counter() - max(self._claim_at, self.link.last_rx_time)
+
+    def claim_wait(self) -> float:
+        """How long a wait may last before :meth:`peer_over` should be asked again (inf: no claim pending)."""
+        if self.peer_trusted or not self.peer_state.over:
+            return float("inf")
+        return max(CLAIM_SILENCE_S - self._claim_silence(), 0.0) + 0.01
 
     def on_status(self, frame: Decoded) -> None:  # noqa: B027 (a hook; most nodes need nothing more)
         """A heartbeat of the peer arrived (its state is in peer_state already)."""
@@ -100,41 +141,51 @@ class NodeShell(ABC):
         """A valid data frame of the peer arrived."""
 
     def await_peer(self, done, timeout: float, what: str) -> None:
-        """Until `done()`: a heartbeat every HEARTBEAT_S and the frames in between;
-        StartupTimeout naming `what` after `timeout` seconds."""
+        """Until `done()`: a heartbeat every HEARTBEAT_S and the frames in between; StartupTimeout naming `what`
+        after `timeout` seconds (KeyMismatch if the peer's frames came but failed authentication), or as soon as a
+        twin proves itself (:mod:`bridge.twins`). Frames on our own IDs are otherwise only counted."""
         deadline = time.perf_counter() + timeout
         next_beat = 0.0
         self.link.watch_twins = True
         try:
             while not done():
                 now = time.perf_counter()
-                self.check_key()
+                mismatch = self.key_mismatch()
                 if now > deadline:
+                    if mismatch:
+                        raise KeyMismatch(f"key mismatch: {mismatch} (none within the start-up time, {timeout:g} s)")
                     raise StartupTimeout(f"no {what} within {timeout:g} s")
+                if mismatch and not self._key_warned:
+                    self._key_warned = True
+                    print(f"mtjsim: warning: {self.name}: {mismatch} (or a third party sends forgeries); waiting "
+                          f"for the {self.peer_name} up to {timeout:g} s", file=sys.stderr, flush=True)
                 if now >= next_beat:
                     self.heartbeat(0)
                     next_beat = now + HEARTBEAT_S
                 self.drain(0.02)
                 if self.link.twin_seen:
-                    raise StartupTimeout(f"another {self.name} is on this bus: two pairs of nodes on one bus would mix "
-                                         "their frames; give each pair its own bus.channel (and bus.port)")
+                    raise StartupTimeout(f"another {self.name} is on this bus (a heartbeat on this node's status ID "
+                                         "verified under its key, which it never sent): two pairs of nodes on one "
+                                         "bus would mix their frames; give each pair its own bus.channel (and "
+                                         "bus.port), or its own key")
         finally:
             self.link.watch_twins = False
         self.link.costs.reset()  # the ticks' costs from here: the wait for the peer to start is none of them
 
-    def check_key(self) -> None:
-        """Start-up: the peer's frames arrive but none verifies, while several fail authentication — the two
-        nodes do not share a key (KeyMismatch, naming this node's key by its id, never the key)."""
+    def key_mismatch(self) -> str:
+        """Start-up: the peer's frames arrive but none verifies, while several fail authentication — what two nodes
+        without a shared key see (naming this node's key by its id, never the key); "" if not so. Frames that fail
+        authentication may be anyone's, so this never stops a node before its start-up time is up."""
         sec = self.link.security
         if sec is None or self.peer_seen:
-            return
+            return ""
         v = sec.verifier
         if v.verified == 0 and v.mac_failures >= KEY_MISMATCH_FAILURES:
-            raise KeyMismatch(
-                f"key mismatch: {v.mac_failures} frames of the {self.peer_name} failed authentication and none "
-                f"verified: the two nodes do not share a key (this node's key id {sec.key.key_id}, "
-                f"{sec.key_origin}{' ' + sec.key.source if sec.key.source else ''}); give both nodes the same "
-                f"security.key_file (or {ENV_KEY_FILE})")
+            return (f"{v.mac_failures} frames of the {self.peer_name} failed authentication and none verified: the "
+                    f"two nodes do not share a key (this node's key id {sec.key.key_id}, "
+                    f"{sec.key_origin}{' ' + sec.key.source if sec.key.source else ''}); give both nodes the same "
+                    f"security.key_file (or {ENV_KEY_FILE})")
+        return ""
 
     # -- logs -------------------------------------------------------------------------------------
 
@@ -157,7 +208,8 @@ class NodeShell(ABC):
         return self.log.rows
 
     def figures(self) -> dict:
-        return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
+        return {**self.link.figures(), "peer_status_authenticated": self.peer_trusted,
+                "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
                 "cost_us_per_tick": self.link.costs.per_tick_us(self.log.rows),
                 "max_rss_kb": peak_rss_kb()}
 

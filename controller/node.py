@@ -13,9 +13,14 @@ node waits for the plant as long as ``timing.cmd_timeout`` allows: a slow plant 
 plant's ticks (aligned on the first SYNC it sees); at each deadline it takes the newest complete
 sensor set, runs the law and sends the command. It counts deadline misses, measures its wake-up
 jitter and the age of the sample it used, skips (without commanding) a tick with no new set, and stops
-when the sensors go stale (nothing for ``stale_timeout`` s).
+when the sensors go stale (no new set for ``stale_timeout`` s).
 
-Either way it ends when the plant reports it is done or faulted.
+Either way it ends when the plant reports it is done or faulted (believed at once where the plant's heartbeats
+are authenticated; where a third party could have sent them — ``security.scope = "commands"``, ``security.auth =
+"none"`` — a "done" once this node has answered the run's last tick, any ending once the plant has then been
+silent for a while: :meth:`~bridge.node.NodeShell.peer_over`), or by itself once it has answered the last tick
+and the plant asks nothing more. A SYNC for a tick the run does not have is refused (counted in
+``malformed_rx``): a third party's frames never keep it going past the run.
 """
 
 from __future__ import annotations
@@ -101,12 +106,16 @@ class ControllerNode(NodeShell):
         self.stuck_ticks = 0
         self.bus_off_ticks = 0
         self.stuck_detected_at: int | None = None
+        self.active_at = time.perf_counter()  # the last set run or answer resent: the plant's last sign of going on
 
     def handle(self, frame: Decoded) -> None:
         """Collects SYNC and sensor frames into sets by counter. A repeated SYNC of the tick last answered
         is the plant asking again; other repeats are the same data again, kept where a frame is missing."""
         if frame.repeat and frame.kind == "sync" and frame.tick <= self.last_tick:
             self.asked_again = self.asked_again or frame.tick == self.last_tick
+            return
+        if frame.kind == "sync" and not 0 <= frame.tick < self.cfg.ticks:
+            self.link.malformed["tick_beyond_run"] += 1  # never the plant's: its ticks are the run's
             return
         self.seq += 1
         s = self.sets.setdefault(frame.counter, SensorSet())
@@ -137,7 +146,7 @@ class ControllerNode(NodeShell):
 
     def step(self, sensors: SensorSet) -> None:
         """Runs the law on one sensor set and sends the command (or says there is none)."""
-        t0 = time.perf_counter()
+        t0 = self.active_at = time.perf_counter()
         n = sensors.tick
         if self.off_bus(n):
             return
@@ -205,18 +214,26 @@ class ControllerNode(NodeShell):
     def answer_again(self) -> None:
         """The plant sent SYNC(last_tick) again: its answer was lost below the codec."""
         self.asked_again = False
+        self.active_at = time.perf_counter()
         self.answers_resent += 1
         if self.answer is None:
             self.heartbeat(self.last_tick, fault=NodeFault.NO_COMMAND)
         else:
             self.link.send(self.answer, inject=False, retransmission=True)
 
-    def plant_finished(self) -> str | None:
-        """How the run ends if the plant has said it is over: "done" for a normal end."""
-        if self.peer_state == NodeState.DONE:
+    def plant_finished(self, sets_stopped: bool = False) -> str | None:
+        """How the run ends if the plant has said it is over: "done" for a normal end. Where the plant's heartbeats
+        are not authenticated, what they say is believed as far as the plant's behaviour bears it out: a "done"
+        once this node has answered the run's last tick, any ending once the plant has been silent since
+        (peer_over) or its sets have stopped coming (`sets_stopped`: none for the stale time)."""
+        state = self.peer_state
+        if not state.over:
+            return None
+        believed = self.peer_trusted or sets_stopped or self.peer_over()
+        if state == NodeState.DONE and (believed or self.last_tick >= self.cfg.ticks - 1):
             return "done"
-        if self.peer_state in (NodeState.FAULT, NodeState.STOPPED):
-            return f"plant {self.peer_state.name.lower()} after tick {self.last_tick}"
+        if believed:
+            return f"plant {state.name.lower()} after tick {self.last_tick}"
         return None
 
     @property
@@ -230,8 +247,11 @@ class ControllerNode(NodeShell):
         return self.run_lockstep() if self.cfg.mode == "lockstep" else self.run_realtime()
 
     def run_lockstep(self) -> str:
+        self.active_at = time.perf_counter()
         while True:
-            if self.newest is not None and self.newest.tick > self.last_tick:
+            if self.newest is not None and self.newest.tick <= self.last_tick:
+                self.newest = None  # an older set completing late: nothing to run
+            if self.newest is not None:
                 sensors, self.newest = self.newest, None
                 self.step(sensors)
                 if sensors.tick % HEARTBEAT_TICKS == 0 and not self.link.faults.silenced():
@@ -241,12 +261,19 @@ class ControllerNode(NodeShell):
             ending = self.plant_finished()
             if ending:
                 return ending
+            # the plant goes on only through sets to run and answers to send again: frames besides them (anyone's)
+            # never keep this node waiting
             answered_all = self.last_tick >= self.cfg.ticks - 1
-            if not self.drain(AFTER_LAST_S if answered_all else self.cfg.cmd_timeout) and self.newest is None:
+            limit = AFTER_LAST_S if answered_all else self.cfg.cmd_timeout
+            idle = time.perf_counter() - self.active_at
+            if idle >= limit and self.newest is None and not self.asked_again:
                 if answered_all:  # the plant's end was lost, and it has not asked again: it has them all
                     return "done"
+                if ending := self.plant_finished(sets_stopped=True):
+                    return ending
                 self.fault = NodeFault.SENSORS_STALE
                 return f"sensors stale: nothing for {self.cfg.cmd_timeout:g} s after tick {self.last_tick}"
+            self.drain(max(min(limit - idle, self.claim_wait()), 0.0))
 
     def run_realtime(self) -> str:
         first = self.newest
@@ -254,6 +281,7 @@ class ControllerNode(NodeShell):
         arrived = first.arrived - (time.time() - time.perf_counter())  # on the perf_counter clock
         clock = WallClock(self.cfg.dt, start=arrived + (self.cfg.rt_phase - first.tick) * self.cfg.dt)
         k = first.tick
+        self.active_at = time.perf_counter()
         while True:
             late = clock.wait(k)
             self.lateness.append(late)
@@ -269,7 +297,12 @@ class ControllerNode(NodeShell):
                 return ending
             else:
                 self.skipped += 1
-                if time.perf_counter() - self.link.last_rx_time > self.cfg.stale_timeout:
+                # stale: no new set for stale_timeout (frames besides sets, anyone's, never keep it going)
+                if time.perf_counter() - self.active_at > self.cfg.stale_timeout:
+                    if self.last_tick >= self.cfg.ticks - 1:
+                        return "done"  # it answered the last tick; the plant's end was lost
+                    if ending := self.plant_finished(sets_stopped=True):
+                        return ending  # the plant said it ended, and its sets stopped
                     self.fault = NodeFault.SENSORS_STALE
                     return f"sensors stale: nothing for {self.cfg.stale_timeout:g} s after tick {self.last_tick}"
             if k % HEARTBEAT_TICKS == 0:

@@ -209,7 +209,7 @@ class PlantNode(NodeShell):
             if self.no_command_tick == n:
                 self.no_command_ticks += 1
                 return None
-            if self.peer_state.over:
+            if self.peer_over():
                 raise LivenessError(f"the controller ended ({self.peer_state.name}) before answering tick {n}")
             now = time.perf_counter()
             if now - start > self.cfg.cmd_timeout:
@@ -229,7 +229,7 @@ class PlantNode(NodeShell):
         if self.cfg.rt_wait > 0:
             while self.newest_cmd_tick < n:
                 remaining = deadline - time.perf_counter()
-                if remaining <= 0 or self.peer_state.over:
+                if remaining <= 0 or self.peer_over():
                     late = True
                     break
                 self.drain(remaining)

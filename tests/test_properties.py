@@ -125,8 +125,15 @@ def test_any_bytes_into_a_node_are_rejected_and_counted_never_raised(key, data, 
         returned.append(f)
     fig = link.figures()
     ours = sum(1 for i, _ in frames if i in accept)
-    assert fig["frames_rx"] == ours
-    counted = fig["e2e"]["rejected_total"] + fig["repeats_rx"] + fig.get("auth", {}).get("rejected_total", 0)
+    # (bridge.rxguard) a frame of one of our IDs not in the bus's format (FD on a classical bus) is refused before
+    # it is received, counted as malformed: those of the peer's IDs are among `ours`, those of the node's own not
+    wrong_format = [i for i, d in frames if i in codec.plant_ids | codec.ctrl_ids and (len(d) > 8) != codec.layout.fd]
+    wrong_own = sum(1 for i in wrong_format if i not in accept)
+    malformed = fig["malformed_rx"]
+    assert malformed["fd_on_classical"] + malformed["classical_on_fd"] == len(wrong_format)
+    assert fig["frames_rx"] == ours - (len(wrong_format) - wrong_own)
+    counted = fig["e2e"]["rejected_total"] + fig["repeats_rx"] + fig.get("auth", {}).get("rejected_total", 0) + \
+        fig["malformed_rx_total"] - wrong_own
     fresh = [f for f in returned if not f.repeat]
     if security is not None:
         assert fresh == []  # nothing made up is authentic

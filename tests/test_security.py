@@ -362,10 +362,10 @@ def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_re
 # -- keys for nodes started by hand ----------------------------------------------------------------------
 
 
-def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5"):
+def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5", startup="20"):
     channel, port = _group()
     sets = ["--set", "bus.interface=udp_multicast", "--set", f"bus.channel={channel}", "--set", f"bus.port={port}",
-            "--set", f"timing.duration={duration}", "--set", "timing.startup_timeout=20"]
+            "--set", f"timing.duration={duration}", "--set", f"timing.startup_timeout={startup}"]
 
     def key_sets(k):
         return ["--set", f'security.key_file="{k}"'] if k else []
@@ -384,12 +384,16 @@ def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, dura
 
 
 def test_a_wrong_key_on_one_node_fails_both_at_start_up_naming_the_mismatch(tmp_path):
+    """Frames that fail authentication may be anyone's (tests/test_hostile_rx.py: a third party's forged
+    authenticators at start-up), so a node names the mismatch when its start-up time is up, not before; it says
+    so on stderr as soon as it sees it."""
     a = secoc.new_key_file(tmp_path / "a.key")
     b = secoc.new_key_file(tmp_path / "b.key")
-    plant, ctrl_rc, ctrl_err = _split(tmp_path, str(a), str(b))
+    plant, ctrl_rc, ctrl_err = _split(tmp_path, str(a), str(b), startup="6")
     for rc, err in ((plant.returncode, plant.stderr), (ctrl_rc, ctrl_err)):
         assert rc == 1, err
         assert "key mismatch" in err and "do not share a key" in err, err
+        assert "warning" in err and "waiting for the" in err, err
     ka, kb = secoc.read_key_file(a, "aes-cmac"), secoc.read_key_file(b, "aes-cmac")
     assert kb.key_id in plant.stderr and ka.key_id in ctrl_err  # each names its own key by id
     assert ka.secret.hex() not in plant.stderr + ctrl_err and kb.secret.hex() not in plant.stderr + ctrl_err

@@ -252,7 +252,28 @@ def collect(plan: RunPlan, nodes_dir: Path, log_path: Path, config: busmod.BusCo
     log, figures = _join(plan, nodes_dir)
     figures.update(_bus_figures(plan, figures, log, config, nodes_dir, log_path, wall))
     figures.update(_security_figures(plan, figures, ephemeral_key))
+    figures.update(hostile_figures(figures))
     return log, figures
+
+
+def _by_key(nodes: list[dict], name: str) -> dict:
+    total: dict = {}
+    for fig in nodes:
+        for key, n in fig.get(name, {}).items():
+            total[key] = total.get(key, 0) + n
+    return total
+
+
+def hostile_figures(figures: dict) -> dict:
+    """What the nodes refused of what the bus brought, over both (bridge.rxguard, bridge.link): malformations by
+    reason, frames of a third party on a node's own IDs and, on the streams that carry no MAC, a second sender
+    (``under_attack``: frames of the run may be a third party's; with ``--strict`` the run fails)."""
+    nodes = [figures[name] for name in ("plant", "controller") if name in figures]
+    malformed = _by_key(nodes, "malformed_rx")
+    conflicts = _by_key(nodes, "sender_conflicts")
+    return {"malformed_rx": malformed, "malformed_rx_total": sum(malformed.values()),
+            "foreign_frames": _by_key(nodes, "foreign_frames"), "sender_conflicts": conflicts,
+            "under_attack": sum(conflicts.values()) > 0}
 
 
 def ephemeral_key(plan: RunPlan, node_s: dict) -> Path | None:

@@ -23,7 +23,8 @@ from mtjsim.engine.results import RunResult, column_units, fill_task_columns, su
 DEGRADED_DEADLINE_MISSES = 0.01  # more than 1 % missed a deadline (plant and controller together),
 DEGRADED_LATE_COMMANDS = 0.05  # more than 5 % had no answer by the plant's wait limit,
 DEGRADED_SKIPPED = 0.05  # the controller skipped more than 5 % (no new sensor set at its tick),
-# or the watchdog tripped at all, or (any mode) the bus log is incomplete.
+# or the watchdog tripped at all, or (any mode) the bus log is incomplete or the run was under attack (a second
+# sender on a stream that carries no MAC: bridge.rxguard.SecondSender).
 
 
 def degradation(summary: dict, mode: str) -> list[str]:
@@ -32,6 +33,11 @@ def degradation(summary: dict, mode: str) -> list[str]:
     ticks = max(summary.get("ticks") or 0, 1)
     if summary.get("log_complete") is False:
         reasons.append(f"the CAN log is incomplete: {summary.get('log_incomplete_reason', '')}")
+    if summary.get("under_attack"):
+        conflicts = summary.get("sender_conflicts", {})
+        reasons.append(f"under attack: a second sender on {', '.join(sorted(conflicts))} "
+                       f"({sum(conflicts.values())} conflicting frames on streams that carry no MAC: some of what the "
+                       "nodes took may be a third party's)")
     if mode != "realtime":
         return reasons
     misses = summary.get("deadline_misses", 0)

@@ -30,7 +30,8 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
         config = busmod.resolve(plan.bus, fresh=False)
     receive = codec.ctrl_ids if role == "plant" else codec.plant_ids
     security = node_security(plan.scenario, codec, role)  # before the bus opens: a missing key is bad input (exit 2)
-    opened = busmod.open_bus(config, receive)
+    opened = busmod.open_bus(config, codec.plant_ids | codec.ctrl_ids)  # its own too: a third party's frames on
+    # them are counted (bridge.link's foreign_frames), and at start-up they tell a twin (bridge.twins)
     loss = plan.scenario.bus.rx_loss
     bus = LossyBus(opened, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant")) if loss > 0 else opened
     poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
