@@ -25,7 +25,7 @@ import can
 import numpy as np
 
 from bridge import secoc
-from bridge.dbc import ID_SYNC
+from bridge.dbc import ID_SYNC, NodeFault, NodeState
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.fork import Forked, can_fork, fork_call
 from mtjsim.engine.plan import load_scenario
@@ -136,6 +136,240 @@ def forge_replay(r: Rogue) -> None:
                                is_fd=m.is_fd, bitrate_switch=m.bitrate_switch), "replayed")
             r.sent["replayed_authenticators" if m.arbitration_id in auth_ids else "replayed_frames"] += 1
             r.sent["replayed_to_plant" if m.arbitration_id in codec.ctrl_ids else "replayed_to_controller"] += 1
+
+
+# -- the hostile receive path (issue 22: items 1, 3, 4) ---------------------------------------------------
+# Each attack says "ready" on stderr once its bus is open (launch_ready waits for it), and keeps the counts
+# of what it sent by kind (every kind present, 0 if none went out) so that a test can name what each node
+# must have refused.
+
+def say_ready() -> None:
+    print("ready", file=sys.stderr, flush=True)
+
+
+def launch_ready(name: str, scenario: Path, interface: str, channel: str, port: int, n: int,
+                 timeout: float = 120) -> Launched:
+    """:func:`launch`, returning once the rogue's bus is open (it says "ready" in its output)."""
+    launched = launch(name, scenario, interface, channel, port, n)
+    deadline = time.monotonic() + timeout
+    while "ready" not in launched.log.read_text():
+        if launched.proc.poll() is not None or time.monotonic() > deadline:  # it failed before: its output, whole
+            launched.kill()
+            raise AssertionError(f"rogue {name} did not start: {launched.log.read_text()}")
+        time.sleep(0.02)
+    return launched
+
+
+def _per_tick(r: Rogue, kinds: tuple[str, ...], act: Callable[[int], None], start_after: int = 5,
+              until: Callable[[], bool] | None = None) -> None:
+    """Calls act(tick) once for each new tick the run shows (from `start_after` on) until each kind was sent
+    `n` times (or `until()`), or the run ended."""
+    for kind in kinds:
+        r.sent[kind] += 0
+    acted = -1
+    while r.running() and not (until() if until is not None else all(r.sent[k] >= r.n for k in kinds)):
+        r.listen(0.05)
+        if r.tick < start_after or r.tick == acted:
+            continue
+        acted = r.tick
+        act(r.tick)
+
+
+def _datagrams(r: Rogue | None) -> list[tuple[str, bytes]]:
+    """Datagrams that are no python-can message, or a message with a field python-can or a node must refuse (one
+    batch: what a test may find missing when it came as the nodes ended)."""
+    import msgpack
+
+    rng = r.rng if r is not None else np.random.default_rng(0)
+
+    def packed(**fields) -> bytes:
+        base = {"timestamp": 0.0, "arbitration_id": ID_SYNC, "is_extended_id": False, "is_remote_frame": False,
+                "is_error_frame": False, "channel": "rogue", "dlc": 8, "data": bytes(8), "is_fd": False,
+                "bitrate_switch": False, "error_state_indicator": False}
+        base.update(fields)
+        return msgpack.packb(base, use_bin_type=True)
+
+    return [("garbage", b"\x01\x02"),
+            ("garbage", b""),
+            ("garbage", bytes(rng.integers(0, 256, int(rng.integers(1, 200)), dtype=np.uint8))),
+            ("not_a_message", msgpack.packb([1, 2, 3])),
+            ("not_a_message", msgpack.packb({1: 2})),
+            ("bad_field", packed(dlc=99)),  # python-can refuses it (dlc > 8): CanOperationError before the fix
+            ("bad_field", packed(arbitration_id="0x80")),
+            ("bad_field", packed(data="text")),
+            ("bad_field", packed(unknown_field=1)),
+            ("bad_field", packed(arbitration_id=float(ID_SYNC))),  # passes python-can's check: a float ID
+            ("bad_field", packed(data=[300])),
+            ("bad_field", packed(arbitration_id=0x7FF + 1)),
+            ("bad_field", packed(is_remote_frame=True, is_error_frame=True, data=b""))]
+
+
+class _Deaf:
+    """The rogue's own bus, skipping the datagrams it sends itself (python-can's recv raises on each)."""
+
+    def __init__(self, bus: can.BusABC):
+        self.inner, self.skipped = bus, Counter()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        from bridge import rxguard
+
+        return rxguard.receive(self.inner, timeout or 0.0, self.skipped, time.monotonic)
+
+    def send(self, msg: can.Message) -> None:
+        self.inner.send(msg)
+
+
+@attack("malformed_datagrams")
+def malformed_datagrams(r: Rogue) -> None:
+    """UDP datagrams to the run's group and port that are no CAN frame (garbage bytes, msgpack that is no
+    message, a message with a bad field), each kind once per tick the run shows, until N datagrams of each
+    kind."""
+    import socket
+    import struct
+
+    assert r.udp, "malformed datagrams are udp_multicast's"
+    r.bus = _Deaf(r.bus)
+    sock = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, struct.pack("@I", 1))
+    say_ready()
+
+    def act(_tick: int) -> None:
+        for kind, data in _datagrams(r):
+            if r.sent[kind] < r.n:
+                sock.sendto(data, (r.channel, r.port))
+                r.sent[kind] += 1
+                r.sent["datagrams"] += 1
+
+    try:
+        _per_tick(r, ("garbage", "not_a_message", "bad_field"), act)
+    finally:
+        sock.close()
+
+
+MALFORMED_FRAMES = ("bad_length", "short_authenticator", "extended_id", "remote_frame", "error_frame", "fd_frame")
+
+
+@attack("malformed_frames")
+def malformed_frames(r: Rogue) -> None:
+    """Frames on the run's own IDs that no node may take: a wrong length (the DBC's DLC), a short authenticator,
+    an extended ID equal to one of ours, a remote frame, an error frame, an FD frame on the classical bus; one of
+    each kind per tick the run shows, until N of each. Each kind's targets: a frame of the plant's and one of
+    the controller's (``*_to_plant``: the controller's IDs, which the plant receives)."""
+    codec = r.codec
+    fd_bus = can.Bus(interface="udp_multicast", channel=r.channel, port=r.port, fd=True, hop_limit=1) if r.udp \
+        else None
+    say_ready()
+    ids = sorted(i for i in codec.plant_ids | codec.ctrl_ids if codec.length(i) is not None)
+    auth_ids = [i for i in ids if i in secoc.AUTH_IDS]
+    data_ids = [i for i in ids if i not in secoc.AUTH_IDS]
+    def std(ident: int, data: bytes, **kw) -> can.Message:
+        return can.Message(arbitration_id=ident, data=data, is_extended_id=False, **kw)
+
+    def act(tick: int) -> None:
+        ident = data_ids[tick % len(data_ids)]
+        length = codec.length(ident)
+        frames = [("bad_length", std(ident, bytes(max(length - 3, 1)))),
+                  ("extended_id", can.Message(arbitration_id=ident, data=bytes(length), is_extended_id=True)),
+                  ("remote_frame", std(ident, b"", is_remote_frame=True, dlc=length)),
+                  ("error_frame", can.Message(arbitration_id=ident, is_error_frame=True, is_extended_id=False))]
+        if auth_ids:
+            frames.append(("short_authenticator", std(auth_ids[tick % len(auth_ids)], bytes(5))))
+        for kind, msg in frames:
+            if r.sent[kind] < r.n:
+                try:
+                    r.send(msg, kind)
+                except (can.CanError, OSError):  # SocketCAN may refuse an error frame from user space
+                    r.sent[f"{kind}_refused"] += 1
+                    continue
+                r.sent[f"{kind}_to_plant" if ident in codec.ctrl_ids else f"{kind}_to_controller"] += 1
+        if fd_bus is not None and r.sent["fd_frame"] < r.n:
+            msg = can.Message(arbitration_id=ident, data=bytes(12), is_extended_id=False, is_fd=True,
+                              channel="rogue")
+            fd_bus.send(msg)
+            r.sent["fd_frame"] += 1
+
+    kinds = MALFORMED_FRAMES if r.udp else tuple(k for k in MALFORMED_FRAMES if k != "fd_frame")
+    try:
+        _per_tick(r, kinds, act)
+    finally:
+        if fd_bus is not None:
+            fd_bus.shutdown()
+
+
+STARTUP_UNTIL_TICK = 30  # the start-up frames go on until the run shows this tick
+
+
+@attack("startup_frames")
+def startup_frames(r: Rogue) -> None:
+    """From before the nodes start until the run is under way: every 10 ms, a frame on each of the nodes' own
+    IDs, as a second plant and a second controller would send them without the key (heartbeats READY with
+    valid E2E, SYNC(0), tick 0's sensors and commands) and forged authenticators (a random MAC: a node that
+    took failed authenticators as a key mismatch would stop). N bursts at most."""
+    codec = r.codec
+    say_ready()
+    r.sent["before_first_sync"] += 0
+    counter = 0
+    while r.running() and r.sent["bursts"] < r.n and r.tick < STARTUP_UNTIL_TICK:
+        frames = [codec.status("plant", NodeState.READY, NodeFault.NONE, 0, counter),
+                  codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, counter),
+                  codec.sync(0), *codec.sensors(0, np.zeros(codec.layout.nq), np.zeros(codec.layout.nv)),
+                  *codec.commands(0, np.zeros(codec.layout.nv))]
+        for ident in secoc.AUTH_IDS if codec.auth is not None and not codec.auth.fd else ():
+            if ident in codec.plant_ids | codec.ctrl_ids:
+                head = bytes([counter & 0xF | (1 << 4)])
+                frames.append(can.Message(arbitration_id=ident, data=head + bytes(r.rng.integers(0, 256, 7,
+                                                                                                   dtype=np.uint8)),
+                                          is_extended_id=False))
+        for msg in frames:
+            r.send(msg, "to_plant_ids" if msg.arbitration_id in codec.plant_ids else "to_controller_ids")
+            if r.tick < 0:
+                r.sent["before_first_sync"] += 1
+        r.sent["bursts"] += 1
+        counter += 1
+        r.listen(0.01)
+
+
+@attack("status_spoof")
+def status_spoof(r: Rogue) -> None:
+    """PLANT_STATUS heartbeats as the plant would send them but without the key: State DONE (a controller that
+    believed it would end the run), and a State outside the enum (9: a controller that decoded it as a NodeState
+    would crash); each with every counter value (one of them is the one the controller expects), once per tick
+    the run shows, until N of each."""
+    codec = r.codec
+    say_ready()
+
+    def act(tick: int) -> None:
+        for kind, state, fault in (("done", NodeState.DONE, NodeFault.NONE), ("bad_enum", 9, 15)):
+            for counter in range(codec.protection.counter_modulus):
+                if r.sent[kind] < r.n:
+                    r.send(codec.status("plant", state, fault, tick, counter), kind)
+
+    _per_tick(r, ("done", "bad_enum"), act, start_after=START_AFTER)
+
+
+SPOOF_OFFSET = 0.5  # rad (or m) added to every genuine reading: a forged set that steers the arm
+
+
+@attack("sensor_spoof")
+def sensor_spoof(r: Rogue) -> None:
+    """A second sender on the plant's sensor IDs (security.scope = "commands", where they carry no MAC): for each
+    SYNC(n) seen, tick n's and tick n+1's sensor frames with valid E2E (CRC, counter) and readings SPOOF_OFFSET
+    off what the plant last sent, so that a controller taking them computes commands from lies."""
+    codec = r.codec
+    say_ready()
+    nq, nv = codec.layout.nq, codec.layout.nv
+
+    def act(tick: int) -> None:
+        sensors = [m for _, m in r.captured[-40:] if codec.kind(m.arbitration_id) is not None
+                   and codec.kind(m.arbitration_id)[0] == "sensor" and len(m.data) == codec.length(m.arbitration_id)]
+        q, qd = np.zeros(nq), np.zeros(nv)
+        if sensors:
+            q, qd = codec.sensor_values([d for m in sensors if (d := codec.decode(m)) is not None])
+        for n in (tick, tick + 1):
+            for msg in codec.sensors(n, np.clip(q + SPOOF_OFFSET, -100, 100), qd)[: r.n - r.sent["forged"]]:
+                r.send(msg, "forged")
+
+    _per_tick(r, ("forged",), act, start_after=START_AFTER)
 
 
 def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int, result: str) -> int:

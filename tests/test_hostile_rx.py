@@ -1,0 +1,413 @@
+"""A third node on the bus that sends what no genuine node would (issue 22: items 1, 3 and 4): malformed
+datagrams and frames, frames on the nodes' own IDs at start-up, spoofed plant heartbeats, and (with
+security.scope = "commands") spoofed sensor frames. Each attack class of tests/adversary.py runs beside a short
+lockstep run over udp_multicast: the run completes with the unattacked ticks.csv (byte for byte the in-process
+run's), no node dies, and the counters name what was refused; the sensor spoof, which scope "commands" cannot
+refuse, marks the run as under attack (and fails it with --strict). Then the layer on its own (links on
+python-can's virtual bus, a udp socket), and one class on SocketCAN (vcan0: the VM stage)."""
+
+from __future__ import annotations
+
+import json
+import random
+import socket
+import struct
+import time
+from collections import Counter
+from pathlib import Path
+
+import adversary
+import can
+import msgpack
+import numpy as np
+import pytest
+from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
+
+from bridge import rxguard, secoc
+from bridge.dbc import NodeFault, NodeState
+from bridge.link import Link
+from bridge.node import NodeShell
+from mtjsim.engine.plan import load_scenario
+
+DURATION = "timing.duration=2"
+TICKS = 200
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> bytes:
+    out = tmp_path_factory.mktemp("unattacked")
+    run_case(out, DURATION)
+    return (out / "ticks.csv").read_bytes()
+
+
+def _group() -> tuple[str, int]:
+    rng = random.SystemRandom()
+    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
+
+
+def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
+    """The run's resolved scenario (udp_multicast on a group of its own, 2 s) as a file the rogue reads too, so
+    that its codec is the run's (security.scope, bus.fd)."""
+    channel, port = _group()
+    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
+                                 DURATION, "timing.startup_timeout=20", *sets])
+    path = tmp_path / "attacked.json"
+    path.write_text(json.dumps(s.to_dict(), indent=2))
+    return path, channel, port
+
+
+def attacked(tmp_path: Path, name: str, *sets: str, n: int = 10_000) -> tuple[dict, dict, bytes]:
+    """A run with the rogue `name` beside it: (summary, what the rogue sent, ticks.csv)."""
+    path, channel, port = scenario_file(tmp_path, *sets)
+    rogue = adversary.launch_ready(name, path, "udp_multicast", channel, port, n)
+    try:
+        summary = run(load_scenario(path), tmp_path / "run", plots=False)
+    except BaseException:
+        rogue.kill()
+        raise
+    sent = adversary.finish(rogue)
+    return summary, sent, (tmp_path / "run" / "ticks.csv").read_bytes()
+
+
+def healthy(summary: dict) -> None:
+    """The run completed and each node ended by its own decision: done."""
+    assert summary["ticks"] == TICKS and not summary["partial"], summary.get("failure")
+    assert summary["plant"]["ending"] == "done" and summary["controller"]["ending"] == "done"
+
+
+def dropped(summary: dict) -> int:
+    """Datagrams the kernel dropped for the nodes (their socket buffers full on a loaded host)."""
+    return sum(summary[node].get("kernel_dropped_rx") or 0 for node in ("plant", "controller"))
+
+
+LATE_BATCHES = 3  # the rogue acts on the newest tick it has seen, a few behind the run: its last batches come as
+# (or after) the nodes end
+
+
+def counted(summary: dict, reason: str, expected: int, batch: int) -> None:
+    """`expected` refusals for `reason` over both nodes: exactly, but for datagrams the kernel dropped and the
+    rogue's last batches (`batch` of them each) that came as the nodes ended."""
+    got = summary["malformed_rx"][reason]
+    lost = dropped(summary) + LATE_BATCHES * batch
+    assert expected - lost <= got <= expected, (reason, got, expected, lost, summary["malformed_rx"])
+    assert got > 0
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_malformed_datagrams_are_counted_and_skipped(tmp_path, reference, mode):
+    """Before: the first 2-byte datagram made both nodes exit (python-can's CanOperationError). In realtime (whose
+    ticks.csv is the wall clock's, not the in-process run's) the controller polls at each deadline: a skipped
+    datagram must not hide the frames queued behind it."""
+    summary, sent, ticks = attacked(tmp_path, "malformed_datagrams", f"timing.mode={mode}", n=500)
+    healthy(summary)
+    assert mode == "realtime" or ticks == reference
+    assert sent["garbage"] > 0 and sent["not_a_message"] > 0 and sent["bad_field"] > 0, sent
+    # every datagram reaches both nodes (each is a member of the group): each counts it once
+    batch = Counter(kind for kind, _ in adversary._datagrams(None))
+    counted(summary, "undecodable", 2 * (sent["garbage"] + sent["not_a_message"]),
+            2 * (batch["garbage"] + batch["not_a_message"]))
+    counted(summary, "bad_field", 2 * sent["bad_field"], 2 * batch["bad_field"])
+    assert summary["under_attack"] is False  # nothing the rogue sent was taken
+
+
+def test_malformed_frames_are_counted_by_reason_and_skipped(tmp_path, reference):
+    summary, sent, ticks = attacked(tmp_path, "malformed_frames", n=500)
+    healthy(summary)
+    assert ticks == reference
+    by = summary["malformed_rx"]
+    # extended IDs equal to ours, remote and error frames, FD frames on the classical bus: refused by both nodes
+    # (one receives the ID, the other sends on it); a wrong length by the node that receives the ID, while the
+    # one that sends on it counts a foreign frame on its own ID
+    for kind, reason in (("extended_id", "extended_id"), ("remote_frame", "remote_frame"),
+                         ("error_frame", "error_frame"), ("fd_frame", "fd_on_classical")):
+        counted(summary, reason, 2 * sent[kind], 2)
+    counted(summary, "length", sent["bad_length"], 1)
+    counted(summary, "authenticator_length", sent["short_authenticator"], 1)
+    foreign = sum(summary["foreign_frames"].values())
+    assert sent["bad_length"] + sent["short_authenticator"] - dropped(summary) - 2 * LATE_BATCHES <= foreign, \
+        (foreign, sent)
+    assert summary["auth_rejected_by_reason"]["bad_mac"] == 0  # each refused before authentication
+    assert summary["e2e_rejected"] == 0 and summary["under_attack"] is False, by
+
+
+def test_frames_on_the_nodes_own_ids_at_start_up_never_stop_them(tmp_path, reference):
+    """Before: one frame on a node's own ID during the handshake (no CRC, no MAC needed) stopped both nodes with
+    "another plant/controller is on this bus", and forged authenticators could stop them as a key mismatch."""
+    summary, sent, ticks = attacked(tmp_path, "startup_frames", n=2000)
+    healthy(summary)
+    assert ticks == reference
+    assert sent["before_first_sync"] > 0, sent  # the rogue was on the bus before the run's first tick
+    foreign = {node: summary[node]["foreign_frames"] for node in ("plant", "controller")}
+    assert 0 < sum(foreign["plant"].values()) <= sent["to_plant_ids"], foreign
+    assert 0 < sum(foreign["controller"].values()) <= sent["to_controller_ids"], foreign
+    assert "0x700" in foreign["plant"] and "0x701" in foreign["controller"]
+    assert summary["foreign_frames"]["0x700"] == foreign["plant"]["0x700"]
+    assert summary["auth_rejected"] > 0 and summary["under_attack"] is False
+
+
+def test_spoofed_plant_heartbeats_under_scope_commands_neither_end_the_run_nor_crash_the_controller(
+        tmp_path, reference):
+    """Before: a forged PLANT_STATUS "DONE" ended the run; a State of 9 crashed the controller."""
+    summary, sent, ticks = attacked(tmp_path, "status_spoof", "security.scope=commands", n=2000)
+    healthy(summary)
+    assert ticks == reference
+    assert sent["done"] > 0 and sent["bad_enum"] > 0, sent
+    ctrl = summary["controller"]
+    assert ctrl["malformed_rx"]["bad_enum"] > 0, ctrl["malformed_rx"]
+    # the spoofed heartbeats on the plant's status ID beside the genuine ones: a second sender there
+    assert summary["under_attack"] is True and summary["sender_conflicts"].get("0x700", 0) > 0
+
+
+def test_spoofed_sensor_frames_under_scope_commands_mark_the_run_under_attack(tmp_path):
+    """scope = "commands" leaves the plant's frames unauthenticated, so forged sensor frames can steer the arm;
+    what it can do is notice a second sender on the plant's IDs. Before: the arm was steered with exit 0 and
+    nothing flagged."""
+    path, channel, port = scenario_file(tmp_path, "security.scope=commands")
+    rogue = adversary.launch_ready("sensor_spoof", path, "udp_multicast", channel, port, 10_000)
+    try:
+        r = mtjsim("run", str(path), "--out", str(tmp_path / "run"), "--no-plots", "--strict", timeout=300)
+    finally:
+        rogue.kill()
+    assert r.returncode == 1, r.stderr
+    assert "under attack" in r.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    healthy(summary)
+    assert summary["under_attack"] is True and summary["degraded"] is True
+    sensor_ids = {f"{0x100 + k:#x}" for k in range(1, 8)}
+    conflicts = summary["sender_conflicts"]
+    assert sum(n for ident, n in conflicts.items() if ident in sensor_ids) > 0, conflicts
+    assert any("under attack" in reason for reason in summary["degraded_reasons"])
+
+
+# -- the layer on its own: links on python-can's virtual bus (a transport of its own: what an in-process sender
+# puts on it arrives as it is) -------------------------------------------------------------------------------
+
+
+def _links(roles=("ctrl", "plant"), fd=False, scope="all", auth=True, keys=None):
+    """Links of these roles on one virtual bus (the same key by default), and the channel."""
+    from test_security import key, make_codec
+
+    codec = make_codec(fd, scope)
+    channel = f"hostile-{random.getrandbits(40)}"
+    links = []
+    for i, role in enumerate(roles):
+        accept = codec.ctrl_ids if role == "plant" else codec.plant_ids
+        sec = secoc.make_security((keys or {}).get(i, key()), "test", codec.auth, codec.protection, accept) \
+            if auth else None
+        links.append(Link(can.Bus(interface="virtual", channel=channel, receive_own_messages=False), codec, accept,
+                          security=sec))
+    return codec, links, channel
+
+
+def _drain(link: Link) -> list:
+    out = []
+    while (f := link.receive(0.05)) is not None:
+        out.append(f)
+    return out
+
+
+def _rogue(channel: str) -> can.BusABC:
+    return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_on_the_virtual_bus_nothing_a_sender_puts_there_raises_and_each_is_counted(fd):
+    codec, (ctrl, plant), channel = _links(fd=fd)
+    rogue = _rogue(channel)
+    try:
+        cmd = codec.commands(0, np.array([1.0, 2.0]))[0]
+        bad = []
+        for field, value in (("arbitration_id", float(cmd.arbitration_id)), ("data", bytearray(100))):
+            m = can.Message(arbitration_id=cmd.arbitration_id, data=bytes(cmd.data), is_extended_id=False, is_fd=fd)
+            setattr(m, field, value)  # past python-can's checks: the virtual bus carries it as it is
+            bad.append(m)
+        bad += [can.Message(arbitration_id=cmd.arbitration_id, data=bytes(cmd.data), is_extended_id=True, is_fd=fd),
+                can.Message(arbitration_id=cmd.arbitration_id, is_remote_frame=True, is_extended_id=False, dlc=8),
+                can.Message(arbitration_id=0x20000080, is_error_frame=True),
+                can.Message(arbitration_id=cmd.arbitration_id, data=bytes(cmd.data)[:8], is_extended_id=False,
+                            is_fd=not fd),
+                can.Message(arbitration_id=cmd.arbitration_id, data=bytes(3), is_extended_id=False, is_fd=fd)]
+        if not fd:
+            bad.append(can.Message(arbitration_id=secoc.ID_AUTH_CTRL, data=bytes(5), is_extended_id=False))
+        for m in bad:
+            rogue.send(m)
+        assert _drain(plant) == []
+        by = plant.figures()["malformed_rx"]
+        assert by["bad_field"] == 2, by
+        assert by["extended_id"] == 1 and by["remote_frame"] == 1 and by["error_frame"] == 1, by
+        assert by["classical_on_fd" if fd else "fd_on_classical"] == 1 and by["length"] == 1, by
+        assert by["authenticator_length"] == (0 if fd else 1), by
+        ctrl.send(codec.commands(0, np.array([1.0, 2.0])))  # the genuine set, after all that
+        assert codec.command_values(_drain(plant)) == pytest.approx([1.0, 2.0], abs=1e-3)
+        assert plant.figures()["auth"]["rejected_total"] == 0 and plant.figures()["e2e"]["rejected_total"] == 0
+    finally:
+        for bus in (ctrl.bus, plant.bus, rogue):
+            bus.shutdown()
+
+
+def test_a_udp_datagram_that_is_no_message_is_counted_by_the_receive_and_the_next_one_arrives():
+    from bridge import bus as busmod
+
+    channel, port = _group()
+    config = busmod.BusConfig(interface="udp_multicast", channel=channel, port=port)
+    rx = busmod.open_bus(config)
+    tx = busmod.open_bus(config)
+    sock = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, struct.pack("@I", 1))
+    try:
+        counts = rxguard.new_counts()
+        for data in (b"\x01\x02", msgpack.packb({"dlc": 99}), msgpack.packb([1])):
+            sock.sendto(data, (channel, port))
+        tx.send(can.Message(arbitration_id=0x80, data=bytes(8), is_extended_id=False))
+        assert rxguard.receive(rx, 5.0, counts, time.perf_counter) is not None  # all queued by now (in order)
+        for data in (b"\x01\x02", msgpack.packb({"dlc": 99}), msgpack.packb([1])):
+            sock.sendto(data, (channel, port))
+        tx.send(can.Message(arbitration_id=0x81, data=bytes(8), is_extended_id=False))
+        time.sleep(0.3)
+        got = rxguard.receive(rx, 0.0, counts, time.perf_counter)  # a poll: the frame behind the bad ones
+        assert got is not None and got.arbitration_id == 0x81
+        assert counts["undecodable"] == 4 and counts["bad_field"] == 2, counts
+        with pytest.raises(can.CanOperationError):  # not the datagram's content: raised as before
+            rxguard.receive(_Broken(), 0.0, counts, time.perf_counter)
+    finally:
+        sock.close()
+        rx.shutdown()
+        tx.shutdown()
+
+
+class _Broken:
+    def recv(self, timeout=None):
+        raise can.CanOperationError("Failed to wait for IP/UDP socket: [Errno 9] Bad file descriptor")
+
+
+def test_a_twin_is_told_only_from_a_heartbeat_that_verifies_under_our_key_and_that_we_never_sent():
+    from test_security import key
+
+    codec, (a, b, other_key), channel = _links(("ctrl", "ctrl", "ctrl"), keys={2: key(b"Z" * 16)})
+    rogue = _rogue(channel)
+    try:
+        for link in (a, b, other_key):
+            link.watch_twins = True
+        beat = codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, 0)
+        a.send([beat], inject=False)  # a's heartbeat: b's first; b has sent nothing yet
+        mine = list(a.last_sent)
+        _drain(b)
+        assert b.twin_seen  # verified under b's key, bytes b never sent
+        # a sees nothing of itself: a forged heartbeat (no MAC), a forged authenticator, its own frames replayed,
+        # another key's heartbeat: foreign frames, counted, never a twin
+        rogue.send(codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, 5))
+        rogue.send(can.Message(arbitration_id=secoc.ID_AUTH_CTRL_STATUS, data=bytes([0x15]) + bytes(7),
+                               is_extended_id=False))
+        for m in mine:
+            rogue.send(m)
+        other_key.send([codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, 1)], inject=False)
+        _drain(a)
+        assert not a.twin_seen
+        assert a.figures()["foreign_frames"] == {"0x701": 3, "0x703": 3}, a.figures()["foreign_frames"]
+    finally:
+        for bus in (a.bus, b.bus, other_key.bus, rogue):
+            bus.shutdown()
+
+
+def test_without_authentication_frames_on_our_ids_are_only_counted():
+    codec, (a, b), _ = _links(("ctrl", "ctrl"), auth=False)
+    try:
+        a.watch_twins = b.watch_twins = True
+        a.send([codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, 0)], inject=False)
+        _drain(b)
+        assert not b.twin_seen and b.figures()["foreign_frames"] == {"0x701": 1}
+    finally:
+        a.bus.shutdown()
+        b.bus.shutdown()
+
+
+def test_a_second_sender_on_an_unauthenticated_stream_is_told_and_a_retransmitting_genuine_one_never():
+    codec, (ctrl, plant), channel = _links(scope="commands")
+    rogue = _rogue(channel)
+    try:
+        q, qd = np.array([0.1, 0.2]), np.array([0.0, 0.0])
+        for n in range(40):  # the genuine plant, every frame twice (a lockstep retransmission): no alarm
+            frames = [codec.sync(n), *codec.sensors(n, q + n * 1e-3, qd)]
+            plant.send(frames)
+            plant.send(plant.last_sent, inject=False, retransmission=True)
+            _drain(ctrl)
+        assert ctrl.figures()["sender_conflicts"] == {}
+        plant.send([codec.sync(40), *codec.sensors(40, q, qd)])
+        rogue.send(codec.sensors(40, q + 0.5, qd)[0])  # the same ID and counter, other readings: a second sender
+        _drain(ctrl)
+        assert ctrl.figures()["sender_conflicts"] == {f"{codec.sensor_msgs[0].frame_id:#x}": 1}
+    finally:
+        for bus in (ctrl.bus, plant.bus, rogue):
+            bus.shutdown()
+
+
+class _Shell(NodeShell):
+    role, peer_name = "ctrl", "plant"
+
+    def handle(self, frame):
+        pass
+
+    def main(self):
+        return "done"
+
+
+@pytest.mark.parametrize("scope", ["all", "commands"])
+def test_an_unauthenticated_end_is_believed_only_once_the_peer_is_silent(scope, monkeypatch):
+    from bridge import node as nodemod
+    from bridge.nodelog import ColumnLog
+
+    monkeypatch.setattr(nodemod, "CLAIM_SILENCE_S", 0.2)
+    codec, (ctrl, plant), _ = _links(scope=scope)
+    try:
+        shell = _Shell(codec, ctrl, ColumnLog(1, {"x": 0}), None, "controller")
+        assert shell.peer_trusted == (scope == "all")
+        plant.send([codec.status("plant", NodeState.FAULT, NodeFault.PLANT_ERROR, 5, 0)], inject=False)
+        shell.drain(0.05)
+        assert shell.peer_state == NodeState.FAULT
+        if scope == "all":
+            assert shell.peer_over()  # authenticated: the plant's own word
+            return
+        assert not shell.peer_over()
+        plant.send([codec.sync(6)])  # the plant goes on: anyone could have said FAULT
+        shell.drain(0.05)
+        assert not shell.peer_over()
+        time.sleep(0.25)
+        assert shell.peer_over()  # silent since: it has ended
+    finally:
+        ctrl.bus.shutdown()
+        plant.bus.shutdown()
+
+
+# -- on SocketCAN (the VM stage; skipped where there is no vcan0) ------------------------------------------------
+
+
+@pytest.fixture
+def vcan0():
+    from test_vcan import _require
+
+    _require("vcan0")  # skipped (before the reference run) where there is none; a failure in the VM stage
+
+
+@pytest.mark.vcan
+def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, reference):
+    """The class that differs on SocketCAN: the kernel's filters (a node takes the standard frames of our IDs)
+    never deliver an extended frame or an error frame to a node (nothing to count: at most what was sent), but a
+    remote frame and a wrong length on one of our IDs arrive, and are counted. One short run (2 s)."""
+    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION,
+                                 "timing.startup_timeout=20"])
+    path = tmp_path / "attacked.json"
+    path.write_text(json.dumps(s.to_dict(), indent=2))
+    rogue = adversary.launch_ready("malformed_frames", path, "socketcan", "vcan0", 0, 200)
+    try:
+        summary = run(load_scenario(path), tmp_path / "run", plots=False)
+    except BaseException:
+        rogue.kill()
+        raise
+    sent = adversary.finish(rogue)
+    healthy(summary)
+    assert (tmp_path / "run" / "ticks.csv").read_bytes() == reference
+    by = summary["malformed_rx"]
+    assert 0 < by["remote_frame"] <= 2 * sent["remote_frame"], (by, sent)
+    assert 0 < by["length"] <= sent["bad_length"] and 0 < by["authenticator_length"] <= sent["short_authenticator"]
+    assert by["extended_id"] <= 2 * sent["extended_id"] and by["error_frame"] <= 2 * sent["error_frame"]
+    assert summary["e2e_rejected"] == 0 and summary["under_attack"] is False
