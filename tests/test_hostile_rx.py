@@ -21,7 +21,7 @@ import can
 import msgpack
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
+from inproc_helpers import EXAMPLE1, mtjsim, run
 
 from bridge import rxguard, secoc
 from bridge.dbc import NodeFault, NodeState
@@ -36,7 +36,7 @@ TICKS = 200
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> bytes:
     out = tmp_path_factory.mktemp("unattacked")
-    run_case(out, DURATION)
+    run(load_scenario(EXAMPLE1, ["engine=inproc", DURATION]), out, plots=False)  # (in the VM: no time for plots)
     return (out / "ticks.csv").read_bytes()
 
 
@@ -393,8 +393,7 @@ def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, refe
     """The class that differs on SocketCAN: the kernel's filters (a node takes the standard frames of our IDs)
     never deliver an extended frame or an error frame to a node (nothing to count: at most what was sent), but a
     remote frame and a wrong length on one of our IDs arrive, and are counted. One short run (2 s)."""
-    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION,
-                                 "timing.startup_timeout=20"])
+    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION])
     path = tmp_path / "attacked.json"
     path.write_text(json.dumps(s.to_dict(), indent=2))
     rogue = adversary.launch_ready("malformed_frames", path, "socketcan", "vcan0", 0, 200)
