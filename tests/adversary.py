@@ -136,6 +136,164 @@ def forge_replay(r: Rogue) -> None:
             r.sent["replayed_to_plant" if m.arbitration_id in codec.ctrl_ids else "replayed_to_controller"] += 1
 
 
+# -- floods: the bus's full rate, for bounded resources (issue 22, item 5) --------------------------------
+
+FLOOD_POOL = 4096  # distinct frames, sent in turn
+FLOOD_LOOK_EVERY = 1024  # frames between two looks at the bus (is the run still going?)
+TRICKLE_PER_TICK = 5
+
+
+def flood_frames(r: Rogue) -> list[tuple[str, can.Message]]:
+    """FLOOD_POOL frames, (kind, frame), half of each kind: ``outside_dbc`` — standard IDs the DBC does not
+    have, extended IDs (some with the numbers of the run's own), remote frames; ``on_run_ids`` — every ID of
+    the run in turn (both nodes', authenticators included) at its DBC length and with a random payload that
+    fails the E2E CRC, and authenticators one byte short. (What verification makes of frames that pass the
+    CRC is the burying attacks' business: a flood is about what the nodes and the runner keep of it.)"""
+    codec, rng = r.codec, r.rng
+    run_ids = sorted(codec.plant_ids | codec.ctrl_ids)
+    outside = [i for i in range(0x800) if i not in set(run_ids) and codec.length(i) is None]
+    check = codec.protection.supervisor()
+    fd = codec.layout.fd
+    pool: list[tuple[str, can.Message]] = []
+    for k in range(FLOOD_POOL):
+        if k % 2:
+            ident = run_ids[(k // 2) % len(run_ids)]
+            n = codec.length(ident) or 8
+            if ident in secoc.AUTH_IDS:
+                data = rng.bytes(n - 1)
+            else:
+                data = rng.bytes(n)
+                while check.intact(ident, data):  # one in 256 passes the CRC by chance
+                    data = rng.bytes(n)
+            pool.append(("on_run_ids", can.Message(arbitration_id=ident, data=data, is_extended_id=False, is_fd=fd,
+                                                   bitrate_switch=fd)))
+        elif k % 8 == 2:  # an extended ID, now and then one with a number of ours
+            ident = run_ids[k % len(run_ids)] if k % 16 == 2 else int(rng.integers(0x800, 1 << 29))
+            pool.append(("outside_dbc", can.Message(arbitration_id=ident, data=rng.bytes(int(rng.integers(0, 9))),
+                                                    is_extended_id=True)))
+        elif k % 8 == 4:
+            pool.append(("outside_dbc", can.Message(arbitration_id=outside[int(rng.integers(len(outside)))],
+                                                    is_remote_frame=True, dlc=int(rng.integers(0, 9)),
+                                                    is_extended_id=False)))
+        else:
+            pool.append(("outside_dbc", can.Message(arbitration_id=outside[int(rng.integers(len(outside)))],
+                                                    data=rng.bytes(int(rng.integers(0, 9))), is_extended_id=False)))
+    return pool
+
+
+def _sender(r: Rogue, frames: list[can.Message]) -> Callable[[int], None]:
+    """send(i): frames[i] on the bus, as fast as the transport takes it: on udp_multicast the datagrams packed
+    once (python-can's format) and sent from a port of their own that the rogue's socket filters out
+    (bridge.loopback: no echoes to read back); elsewhere the bus's own send."""
+    if r.udp:
+        from can.interfaces.udp_multicast.utils import pack_message
+
+        from bridge.loopback import drop_own
+
+        for m in frames:
+            m.channel = "rogue"
+        packed = [pack_message(m) for m in frames]
+        drop_own(r.bus)  # (if the kernel refuses the filter, listen() skips the echoes by their channel)
+        send_datagram = r.bus._multicast.send  # type: ignore[attr-defined]
+        return lambda i: send_datagram(packed[i])
+    bus_send = r.bus.send
+    return lambda i: bus_send(frames[i])
+
+
+def _plant_ended(r: Rogue, frames: list[can.Message]) -> bool:
+    """One of `frames` is the plant's heartbeat saying it ended (done, failed or stopped): the run is over
+    (without waiting RUN_OVER_S for SYNCs that no longer come: a flooded lockstep can pause longer than a
+    second while the nodes' sockets overflow, and pick up again)."""
+    import contextlib
+
+    from bridge.dbc import NodeState
+
+    status = r.codec.status_msgs["plant"]
+    for m in frames:
+        if m.arbitration_id == status.frame_id and len(m.data) == status.length:
+            with contextlib.suppress(Exception):  # (a frame of someone else's on that ID)
+                if int(status.decode(bytes(m.data))["State"]) >= NodeState.DONE:
+                    return True
+    return False
+
+
+def _ready() -> None:
+    """Says on stderr that the rogue is on the bus, listening: a test can start a short run after it
+    (:func:`wait_ready`) without the run being over before the rogue has seen it."""
+    print("ready", file=sys.stderr, flush=True)
+
+
+def wait_ready(proc: subprocess.Popen) -> None:
+    """Waits for a rogue of :func:`flood` or :func:`trickle` to say it is ready (its stderr's first line)."""
+    line = proc.stderr.readline() if proc.stderr is not None else ""
+    assert line.strip() == "ready", line + (proc.stderr.read() if proc.stderr is not None else "")
+
+
+def _count(r: Rogue, kinds: list[str], sent: int) -> None:
+    cycles, rest = divmod(sent, len(kinds))
+    for kind, n in Counter(kinds).items():
+        r.sent[kind] += cycles * n
+    for kind in kinds[:rest]:
+        r.sent[kind] += 1
+    r.sent["flood"] += sent
+
+
+@attack("flood")
+def flood(r: Rogue) -> None:
+    """From START_AFTER ticks into the run, the frames of :func:`flood_frames` one after the other at the full rate
+    the transport carries (one process, nothing between two sends; a look at the bus every FLOOD_LOOK_EVERY
+    frames), until N are sent or the run is over. Counts: ``flood`` (all), by kind (``outside_dbc``,
+    ``on_run_ids``), ``send_failed`` (a send the transport refused: its buffers full), ``flood_s`` and
+    ``rate_per_s``."""
+    pool = flood_frames(r)
+    kinds = [kind for kind, _ in pool]
+    send = _sender(r, [m for _, m in pool])
+    for kind in ("flood", "outside_dbc", "on_run_ids", "send_failed"):
+        r.sent[kind] += 0
+    _ready()
+    while r.tick < START_AFTER and r.running():
+        r.listen()
+    t0 = time.monotonic()
+    i, failed = 0, 0
+    while i < r.n and r.running():
+        for _ in range(min(FLOOD_LOOK_EVERY, r.n - i)):
+            try:
+                send(i % FLOOD_POOL)
+            except can.CanError:
+                failed += 1
+            i += 1
+        if _plant_ended(r, r.listen(0.0)):
+            break
+    elapsed = time.monotonic() - t0
+    _count(r, kinds, i - failed)  # (a refused send is counted apart, its kind not told: few, if any)
+    r.sent["send_failed"] += failed
+    r.sent["flood_s"] = round(elapsed, 3)  # type: ignore[assignment]
+    r.sent["rate_per_s"] = int(i / elapsed) if elapsed > 0 else 0
+
+
+@attack("trickle")
+def trickle(r: Rogue) -> None:
+    """The frames of :func:`flood_frames` at TRICKLE_PER_TICK per tick of the run (a third party that sends now and
+    then: a ``cansend``, another tool on the bus), until N are sent: few enough that the nodes read every one."""
+    pool = flood_frames(r)
+    kinds = [kind for kind, _ in pool]
+    send = _sender(r, [m for _, m in pool])
+    for kind in ("flood", "outside_dbc", "on_run_ids", "send_failed"):
+        r.sent[kind] += 0
+    _ready()
+    acted, i = -1, 0
+    while i < r.n and r.running():
+        if _plant_ended(r, r.listen()):
+            break
+        if r.tick < START_AFTER or r.tick == acted:
+            continue
+        acted = r.tick
+        for _ in range(min(TRICKLE_PER_TICK, r.n - i)):
+            send(i % FLOOD_POOL)
+            i += 1
+    _count(r, kinds, i)
+
+
 def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int) -> None:
     s = load_scenario(scenario, [f"bus.interface={interface}"])
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
