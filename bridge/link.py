@@ -135,6 +135,7 @@ class Link:
             ident = msg.arbitration_id
             # the DBC's IDs are standard ones: an extended frame with the same number is someone else's
             if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                self.records.skipped(msg)  # a third party's if on no ID of the run (recorded by one node, capped)
                 if self.watch_twins and not msg.is_extended_id and ident in self.codec.kinds_of_ids() and \
                         (ident, bytes(msg.data)) not in self._sent_recently:
                     self.twin_seen = True
@@ -143,7 +144,7 @@ class Link:
             self.last_rx_time = time.perf_counter()
             data = bytes(msg.data)
             stamp = msg.timestamp or time.time()
-            self.records.add(msg, tx=False, timestamp=stamp)
+            self.records.received(msg, stamp)  # pending until it verifies (then vouched for), else capped
             t = costs.add("record", t)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
@@ -156,12 +157,15 @@ class Link:
                 ok = self.monitor.check(fid, payload)
                 t = costs.add("protection", t)
                 if ok:
+                    self.records.vouch(fid, payload)
                     self._last_accepted[fid] = payload
                     decoded = self.codec.decode_payload(fid, payload, stamp)
                     if decoded is not None:
                         self._ready.append(decoded)
                 else:
                     accepted = False
+            if released:
+                self.records.vouch(ident, data)  # the frame that completed a verified set: its authenticator
             if released and self.security is not None:
                 self.security.verifier.judged(accepted)
             if self._ready:

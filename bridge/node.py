@@ -20,7 +20,6 @@ from pathlib import Path
 from bridge.codec import Codec, Decoded
 from bridge.dbc import NodeFault, NodeState
 from bridge.errors import RunFailed
-from bridge.framelog import FrameRecords
 from bridge.link import Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
 from bridge.progress import ProgressBoard
@@ -65,7 +64,7 @@ class NodeShell(ABC):
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             self.log.stream(out / f"{name}_ticks.csv")
-            self.link.records = FrameRecords(out / f"{name}_frames.bin")
+            self.link.records.open(out / f"{name}_frames.bin")
         self.board = ProgressBoard(None if out is None else out / f"{name}.progress")  # for the supervisor
 
     # -- frames -----------------------------------------------------------------------------------
@@ -159,7 +158,7 @@ class NodeShell(ABC):
     def figures(self) -> dict:
         return {**self.link.figures(), "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
                 "cost_us_per_tick": self.link.costs.per_tick_us(self.log.rows),
-                "max_rss_kb": peak_rss_kb()}
+                "max_rss_kb": peak_rss_kb(), "frame_records": self.link.records.figures()}
 
     def run(self) -> tuple[str, dict]:
         """Runs the node to its end (or until stopped) and writes its logs; returns (ending, figures)."""

@@ -36,7 +36,7 @@ import numpy as np
 from bridge import bus as busmod
 from bridge import secoc
 from bridge.dbc import NodeFault, NodeState
-from bridge.framelog import merge, read_records, write_log
+from bridge.framelog import NOT_LOGGED_KINDS, merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.progress import BoardReader
 from bridge.recorder import wire_bits
@@ -388,7 +388,9 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
     merged = merge(records)
     logged = write_log(log_path, merged.frames)
     frames_tx = plant.get("frames_tx", merged.sent_by["plant"]) + ctrl.get("frames_tx", merged.sent_by["controller"])
-    complete = merged.sent == frames_tx and all(name in figures for name in ("plant", "controller"))
+    not_logged = frames_not_logged(plant, ctrl)
+    accounted = merged.sent == frames_tx and all(name in figures for name in ("plant", "controller"))
+    complete = accounted and not any(not_logged.values())
     bits = sum(wire_bits(r.arbitration_id, r.data, fd=r.is_fd) for r in merged.frames if r.tx)  # base IDs, as logged
     sim_s = max(log.rows, 1) * s.timing.dt
     rejected: dict = {}
@@ -401,6 +403,9 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
         "frames_logged": logged,
         "frames_foreign": merged.foreign,
         "log_complete": complete,
+        "frames_not_logged": not_logged,
+        "frames_not_logged_total": sum(not_logged.values()),
+        "foreign_log_max": s.bus.foreign_log_max,
         "e2e_rejected": sum(rejected.values()),
         "e2e_rejected_by_reason": rejected,
         "frames_lost": plant.get("e2e", {}).get("lost", 0) + ctrl.get("e2e", {}).get("lost", 0),
@@ -435,8 +440,36 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
     }
     if not complete:
         missing = [name for name in ("plant", "controller") if name not in figures]
-        out["log_incomplete_reason"] = (
-            f"{' and '.join(missing)} left no account of what it sent (crashed): its last frames may be missing"
-            if missing else f"the nodes sent {frames_tx} frames, their records hold {merged.sent}")
+        if missing:
+            reason = (f"{' and '.join(missing)} left no account of what it sent (crashed): its last frames may be "
+                      "missing")
+        elif not accounted:
+            reason = f"the nodes sent {frames_tx} frames, their records hold {merged.sent}"
+        else:
+            reason = not_logged_reason(not_logged, s.bus.foreign_log_max)
+        out["log_incomplete_reason"] = reason
     return out
+
+
+def frames_not_logged(plant: dict, ctrl: dict) -> dict[str, int]:
+    """What is on the bus but not in the log, by kind: third-party frames beyond the nodes' cap (``outside_dbc``:
+    on IDs outside the DBC, or extended, remote or error frames; ``unverified``: on the run's IDs, never
+    verified), and datagrams the kernel dropped unread at a node's socket (``dropped_by_kernel``: its receive
+    buffer full, a flood; a genuine frame among them is in the log from its sender, a third party's is not)."""
+    out = dict.fromkeys((*NOT_LOGGED_KINDS, "dropped_by_kernel"), 0)
+    for fig in (plant, ctrl):
+        for kind, n in fig.get("frame_records", {}).get("not_logged", {}).items():
+            out[kind] = out.get(kind, 0) + n
+        out["dropped_by_kernel"] += fig.get("kernel_dropped_rx") or 0
+    return out
+
+
+def not_logged_reason(not_logged: dict[str, int], cap: int) -> str:
+    words = {"outside_dbc": "third-party frames on IDs outside the DBC", "unverified":
+             "frames on the run's IDs that never verified", "dropped_by_kernel": "datagrams the nodes' sockets "
+             "dropped unread (their receive buffers full)"}
+    parts = [f"{n} {words.get(kind, kind)}" for kind, n in not_logged.items() if n]
+    capped = not_logged.get("outside_dbc") or not_logged.get("unverified")
+    beyond = f" (beyond bus.foreign_log_max = {cap} a node)" if capped else ""
+    return "not logged: " + ", ".join(parts) + beyond
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from bridge.node import peak_rss_kb
 from mtjsim.engine.outdir import staged
 from mtjsim.engine.plan import RunPlan, check_bus_here
 from mtjsim.engine.progress import Progress
@@ -75,7 +76,8 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
     interrupted = bool(figures.pop("interrupted", False))
     wall = figures.pop("wall_s")
     extra = {**figures, "engine": plan.engine, "real_time_factor": log.rows * log.dt / wall if wall > 0 else None,
-             "scenario": s.source, "overrides": s.overrides}
+             "scenario": s.source, "overrides": s.overrides,
+             "runner_max_rss_kb": peak_rss_kb()}  # this process's peak memory so far: the run, before its report
     if failure:
         extra["failure"] = failure
     if interrupted:

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bridge import bus as busmod
+from bridge.framelog import FrameRecords
 from bridge.impairments import FrameFaults
 from bridge.link import Link, LossyBus
 from bridge.poll import PollGovernor
@@ -35,7 +36,11 @@ def open_link(plan: RunPlan, role: str, config: busmod.BusConfig | None = None) 
     bus = LossyBus(opened, loss, seed=plan.scenario.noise.seed * 7 + (role == "plant")) if loss > 0 else opened
     poll = PollGovernor(0.0 if config.interface == "virtual" else plan.scenario.bus.poll_us * 1e-6)
     rates, seed = plan.fault_rates[role]
-    return Link(bus, codec, receive, FrameFaults(rates, seed), security=security, poll=poll)
+    # what it records of third parties: the frames on its peer's IDs that never verify, and (the plant alone, as
+    # both see them) the frames on IDs of no node's, up to bus.foreign_log_max (bridge.framelog)
+    records = FrameRecords(run_ids=codec.plant_ids | codec.ctrl_ids, others=role == "plant",
+                           foreign_max=plan.scenario.bus.foreign_log_max)
+    return Link(bus, codec, receive, FrameFaults(rates, seed), records=records, security=security, poll=poll)
 
 
 def run_node(plan: RunPlan, role: str, out: Path | None, config: busmod.BusConfig | None = None,

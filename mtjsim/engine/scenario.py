@@ -26,6 +26,7 @@ import numpy as np
 
 from bridge.actuation import BASE_FRAMES
 from bridge.errors import BadInput
+from bridge.framelog import FOREIGN_LOG_LIMIT, FOREIGN_MAX
 from bridge.params import param, params_of
 from bridge.protection import DEFAULT as DEFAULT_PROTECTION
 from bridge.protection import PROTECTIONS
@@ -187,6 +188,11 @@ class Bus:
                               "waiting for a frame: an answer within it costs no wake-up; never while other tasks "
                               "wait for a CPU (Linux CPU pressure; nor where the kernel does not report it). 0: "
                               "always sleep; the virtual bus never polls, its nodes are threads of one process")
+    foreign_log_max: int = _key(FOREIGN_MAX, "int", low=0.0, high=FOREIGN_LOG_LIMIT, unit="frames",
+                                doc="third-party frames each node writes to the CAN log at most (frames on IDs outside "
+                                    "the DBC, frames on the run's IDs that never verified); beyond it they are "
+                                    "counted (summary frames_not_logged) and the log is marked incomplete: a flood "
+                                    "grows neither memory nor the output folder past it (docs/security.md)")
     rx_loss: float = _key(0.0, "float", low=0.0, high=0.9,
                           doc="testing: share of received datagrams each node's transport discards below the codec "
                               "(a lossy transport; lockstep recovers them)")

@@ -1,0 +1,125 @@
+"""A third node that floods the bus at the full rate the transport carries (tests/adversary.py ``flood``): frames on
+IDs outside the DBC and on the run's own IDs. Over udp_multicast the lockstep run completes with the unattacked
+``ticks.csv``, and what a flood could grow stays bounded (docs/security.md, "Floods"): the nodes' and the
+runner's peak memory and the output folder; the log holds every frame on the bus, or the summary says what it
+left out (``log_complete`` false, ``frames_not_logged`` by kind)."""
+
+from __future__ import annotations
+
+import json
+import random
+from pathlib import Path
+
+import adversary
+import can
+import pytest
+from inproc_helpers import EXAMPLE1, mtjsim, run_case
+
+from bridge.framelog import RECORD_BYTES
+from mtjsim.engine import plan as assembly
+from mtjsim.engine.plan import load_scenario
+
+DURATION = "10"  # s of Example 1: 1000 ticks
+CAP = 1000  # bus.foreign_log_max for the flooded run: a small cap, exceeded within the first tenth of a second
+FLOOD_FRAMES = 100_000  # some 2-3 s at the rate one Python process sends on udp_multicast
+TRICKLE_FRAMES = 400
+# the documented bounds (docs/security.md, "Floods")
+LOG_BYTES_PER_FRAME = 64  # a classical frame in bus.blf, at most (the writer's CAN_MESSAGE object; compressed)
+NODE_RSS_FLOOD_KB = 8 * 1024  # a flood adds at most this to a node's peak memory
+RUNNER_RSS_FLOOD_KB = 16 * 1024  # and this, plus RUNNER_BYTES_PER_FOREIGN per third-party frame logged, to the runner's
+RUNNER_BYTES_PER_FOREIGN = 512
+
+
+def _group() -> tuple[str, int]:
+    rng = random.SystemRandom()
+    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
+
+
+def folder_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def attacked(out: Path, attack: str, n: int, *sets: str) -> tuple[dict, dict]:
+    """`mtjsim run` (the installed CLI: a process of its own, whose peak memory the summary gives) of Example 1 over
+    udp_multicast with the rogue `attack` on the same bus; (summary, what the rogue sent)."""
+    channel, port = _group()
+    rogue = adversary.launch(attack, EXAMPLE1, "udp_multicast", channel, port, n)
+    try:
+        adversary.wait_ready(rogue)  # on the bus before the run starts: a short run could be over before it
+        r = mtjsim("run", str(EXAMPLE1), "--out", str(out), "--no-plots", "--set", "bus.interface=udp_multicast",
+                   "--set", f"bus.channel={channel}", "--set", f"bus.port={port}", "--set",
+                   f"timing.duration={DURATION}", *[a for s in sets for a in ("--set", s)], timeout=300)
+    except BaseException:
+        rogue.kill()
+        rogue.wait()
+        raise
+    sent = adversary.finish(rogue)
+    assert r.returncode == 0, r.stderr
+    return json.loads((out / "summary.json").read_text()), sent
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> bytes:
+    out = tmp_path_factory.mktemp("unattacked")
+    run_case(out, f"timing.duration={DURATION}")
+    return (out / "ticks.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def trickled(tmp_path_factory, reference) -> tuple[Path, dict, dict]:
+    out = tmp_path_factory.mktemp("trickle") / "run"
+    summary, sent = attacked(out, "trickle", TRICKLE_FRAMES)
+    return out, summary, sent
+
+
+def test_a_third_party_s_frames_are_all_in_the_log_whatever_their_id(trickled, reference):
+    """A few hundred frames of a third party (on IDs outside the DBC, extended and remote frames, and frames on
+    the run's IDs that never verify), read by the nodes without loss: every one is in bus.blf and the log is
+    complete; the run is the unattacked one."""
+    out, summary, sent = trickled
+    assert (out / "ticks.csv").read_bytes() == reference
+    assert sent["flood"] == TRICKLE_FRAMES and sent["outside_dbc"] > 100 and sent["on_run_ids"] > 100, sent
+    logged = list(can.BLFReader(str(out / "bus.blf")))
+    s = load_scenario(EXAMPLE1)
+    codec = assembly.codec(s, assembly.plant_spec(s, build=False))
+    run_ids = codec.plant_ids | codec.ctrl_ids
+    outside = [m for m in logged if m.is_extended_id or m.is_remote_frame or m.arbitration_id not in run_ids]
+    assert len(outside) == sent["outside_dbc"]  # frames bus.blf never had before (issue 22, item 5)
+    assert any(m.is_extended_id for m in outside) and any(m.is_remote_frame for m in outside)
+    assert summary["frames_foreign"] == TRICKLE_FRAMES
+    assert len(logged) == summary["frames_logged"] == summary["frames_tx"] + TRICKLE_FRAMES
+    assert summary["frames_not_logged"] == {"outside_dbc": 0, "unverified": 0, "dropped_by_kernel": 0}
+    assert summary["log_complete"] and not summary["degraded"], summary.get("log_incomplete_reason")
+
+
+def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bounded(tmp_path, trickled, reference):
+    base_out, base, _ = trickled
+    out = tmp_path / "run"
+    summary, sent = attacked(out, "flood", FLOOD_FRAMES, f"bus.foreign_log_max={CAP}")
+    print("flood sent", sent, "not logged", summary["frames_not_logged"], "wall", summary["run_wall_s"])
+    assert sent["flood"] > 50_000 and sent["rate_per_s"] > 10_000, sent
+    # the run is the unattacked one, slower (the nodes' sockets overflow: lockstep resends what they lost)
+    assert (out / "ticks.csv").read_bytes() == reference
+    assert not summary["partial"] and summary["ticks"] == 1000
+    # every frame of the flood is in the log, or counted as left out: beyond the cap, or dropped by the kernel
+    # (a node's receive buffer full) before the node could read it
+    plant, ctrl = summary["plant"], summary["controller"]
+    left = summary["frames_not_logged"]
+    assert plant["frame_records"]["foreign_logged"] == CAP and ctrl["frame_records"]["foreign_logged"] <= CAP
+    assert summary["frames_foreign"] <= 2 * CAP
+    assert summary["frames_foreign"] + left["outside_dbc"] + left["unverified"] + left["dropped_by_kernel"] >= \
+        sent["flood"]
+    assert left["outside_dbc"] > 0 and summary["frames_not_logged_total"] == sum(left.values())
+    assert not summary["log_complete"] and summary["log_incomplete_reason"].startswith("not logged: ")
+    assert "bus.foreign_log_max = 1000" in summary["log_incomplete_reason"] and summary["degraded"]
+    # bounded: the output folder grows by the capped third-party records (each in its node's record and in
+    # bus.blf) and by the genuine frames the flood made the nodes send again, no more
+    extra_genuine = (summary["frames_logged"] - summary["frames_foreign"]) - (base["frames_logged"] -
+                                                                            base["frames_foreign"])
+    bound = (2 * CAP + max(extra_genuine, 0) * 2) * (RECORD_BYTES + LOG_BYTES_PER_FRAME) + 64 * 1024
+    assert folder_bytes(out) <= folder_bytes(base_out) + bound, (folder_bytes(out), folder_bytes(base_out), bound)
+    # and memory: the nodes' and the runner's peak RSS
+    for node in ("plant", "controller"):
+        assert summary[node]["max_rss_kb"] <= base[node]["max_rss_kb"] + NODE_RSS_FLOOD_KB, node
+    assert summary["runner_max_rss_kb"] <= base["runner_max_rss_kb"] + RUNNER_RSS_FLOOD_KB + \
+        2 * CAP * RUNNER_BYTES_PER_FOREIGN // 1024
