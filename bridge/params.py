@@ -20,17 +20,19 @@ SIZES = ("", "nq", "nv", "ntask")
 
 
 def param(default: Any, kind: str, *, choices: Sequence[str] | Mapping = (), size: str = "", low: float | None = None,
-          low_open: bool = False, high: float | None = None, unit: str = "", doc: str = "") -> Any:
+          low_open: bool = False, high: float | None = None, unit: str = "", doc: str = "", inf: bool = False) -> Any:
     """A configuration key. `kind` is one of :data:`KINDS`; `size` (vectors) is ``nq``, ``nv`` or
     ``ntask``: the vector has one value per coordinate, velocity or task axis (or one for all).
-    `choices` may be a registry (a mapping by name): then its names are the choices, as registered now."""
+    `choices` may be a registry (a mapping by name): then its names are the choices, as registered now.
+    A number is finite unless `inf` says that +inf is a value of the key (its doc says what it means: no
+    limit); NaN never is."""
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}; valid: {', '.join(KINDS)}")
     if size not in SIZES:
         raise ValueError(f"unknown size rule {size!r}; valid: {', '.join(SIZES[1:])}")
     live = choices if isinstance(choices, Mapping) else tuple(choices)
     meta = {"kind": kind, "choices": live, "size": size, "low": low, "low_open": low_open, "high": high,
-            "unit": unit, "doc": doc}
+            "unit": unit, "doc": doc, "inf": inf}
     if isinstance(default, list | dict):
         return dataclasses.field(default_factory=lambda: type(default)(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)

@@ -90,6 +90,8 @@ class ControllerNode(NodeShell):
         self.answers_resent = 0
         self.cmd_clipped = 0
         self.nonfinite = 0
+        self.nonfinite_first: int | None = None  # the tick of the first non-finite command
+        self.nonfinite_since: int | None = None  # the first tick of the streak of them that goes on now (None: none)
         self.no_command_ticks = 0
         self.lateness: list[float] = []
         self.sample_age: list[float] = []
@@ -161,9 +163,12 @@ class ControllerNode(NodeShell):
             self.fault = NodeFault.NONE  # the reading moves again: commands resume
         if not np.isfinite(command).all():
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
+            self.nonfinite_first = n if self.nonfinite_first is None else self.nonfinite_first
+            self.nonfinite_since = n if self.nonfinite_since is None else self.nonfinite_since
             self.answer = None
             self.say_no_command(n)
             return
+        self.nonfinite_since = None
         tau, clipped = self.codec.clamp_commands(command)
         self.cmd_clipped += clipped
         frames = self.codec.commands(n, tau)
@@ -282,7 +287,8 @@ class ControllerNode(NodeShell):
             "deadline_misses": self.deadline_misses,
             "skipped_ticks": self.skipped,
             "cmd_clipped_ticks": self.cmd_clipped,
-            "nonfinite_commands": self.nonfinite,
+            "nonfinite_commands": self.nonfinite, "nonfinite_first_tick": self.nonfinite_first,
+            "nonfinite_since_tick": self.nonfinite_since,
             "no_command_ticks": self.no_command_ticks,
             "answers_resent": self.answers_resent,
             "stuck_sensor_ticks": self.stuck_ticks,

@@ -74,8 +74,12 @@ class RobotModel:
             raise ConfigError("controller.model_error",
                               f"mass_error must be > -1 (a body cannot have negative mass), got {mass_error}")
         self.mass_error = float(mass_error)
-        m.body_mass[1:] *= 1.0 + mass_error
-        m.body_inertia[1:] *= 1.0 + mass_error
+        with np.errstate(over="ignore"):
+            m.body_mass[1:] *= 1.0 + mass_error
+            m.body_inertia[1:] *= 1.0 + mass_error
+        if not (np.isfinite(m.body_mass).all() and np.isfinite(m.body_inertia).all()):
+            raise ConfigError("controller.model_error", f"{mass_error:g}: the bodies' masses and inertias times "
+                                                        f"(1 + {mass_error:g}) are beyond the largest number")
         self.data = mujoco.MjData(m)
         self.nq, self.nv, self.ntask = m.nq, m.nv, self.task.dim
         self._H = np.zeros((m.nv, m.nv))

@@ -431,6 +431,8 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
         "cmd_clipped_ticks": ctrl.get("cmd_clipped_ticks", 0),
         "sensor_clipped_ticks": plant.get("sensor_clipped_ticks", 0),
         "nonfinite_commands": ctrl.get("nonfinite_commands", 0),
+        "nonfinite_first_tick": ctrl.get("nonfinite_first_tick"),
+        "nonfinite_since_tick": ctrl.get("nonfinite_since_tick"),
         # the faults of the modelled bus and the rig, and what the nodes detected of them
         "faults_injected": {"plant": plant.get("faults_injected", {}), "controller": ctrl.get("faults_injected", {})},
         "controller_bus_off_ticks": plant.get("controller_bus_off_ticks", 0),

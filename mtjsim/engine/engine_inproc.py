@@ -57,7 +57,7 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     per_tick, step = timing.per_tick, timing.step
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
-                     "nonfinite_commands": 0}
+                     "nonfinite_commands": 0, "nonfinite_first_tick": None, "nonfinite_since_tick": None}
     hold = CommandHold(spec.nv, s.timing.watchdog_ticks * per_tick)  # the same watchdog time at any step
     in_transit: deque = deque()  # timing.delay_ticks: commands on their way to the plant
     delay_steps = s.timing.delay_ticks * per_tick
@@ -85,8 +85,12 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                     fresh: np.ndarray | None = computed
                     if not np.isfinite(computed).all():  # dropped, as the controller node drops it
                         figures["nonfinite_commands"] += 1
+                        for key in ("nonfinite_first_tick", "nonfinite_since_tick"):  # the first; this streak's
+                            figures[key] = n if figures[key] is None else figures[key]
                         fresh = None
-                    elif codec is not None:
+                    else:
+                        figures["nonfinite_since_tick"] = None
+                    if fresh is not None and codec is not None:
                         computed, clipped = codec.clamp_commands(computed)
                         figures["cmd_clipped_ticks"] += clipped
                         fresh = codec.quantise_commands(computed)

@@ -33,6 +33,10 @@ def degradation(summary: dict, mode: str) -> list[str]:
     ticks = max(summary.get("ticks") or 0, 1)
     if summary.get("log_complete") is False:
         reasons.append(f"the CAN log is incomplete: {summary.get('log_incomplete_reason', '')}")
+    if summary.get("nonfinite_commands"):
+        reasons.append(f"the law gave {summary['nonfinite_commands']} non-finite command(s), the first at tick "
+                       f"{summary.get('nonfinite_first_tick')}: none was sent, the plant held the last command, then "
+                       "applied zero torque (the watchdog)")
     if mode != "realtime":
         return reasons
     misses = summary.get("deadline_misses", 0)
@@ -47,6 +51,21 @@ def degradation(summary: dict, mode: str) -> list[str]:
     if summary.get("watchdog_trips", 0):
         reasons.append(f"the watchdog tripped {summary['watchdog_trips']} time(s): zero torque was applied")
     return reasons
+
+
+def law_failure(plan: RunPlan, log, figures: dict) -> str | None:
+    """A run that ends in the watchdog's zero torque because the law's commands are not finite (it overflows:
+    a gain such as controller.kp = 1e308, whatever it multiplies) failed: its figures are the watchdog's, not the
+    law's. A law that recovers (non-finite now and then) only degrades the run (:func:`degradation`)."""
+    since = figures.get("nonfinite_since_tick")
+    if since is None or not log.rows or log.data["cmd_age"][log.rows - 1] < plan.scenario.timing.watchdog_ticks:
+        return None
+    c = plan.scenario.controller
+    return (f"the law's commands were not finite from tick {since} to the end of the run "
+            f"({figures.get('nonfinite_commands')} non-finite in all, the first at tick "
+            f"{figures.get('nonfinite_first_tick')}): none was sent, and the run ended in the watchdog's zero torque; "
+            f"the law overflows with these values (controller.kp = {c.kp}, controller.kd = {c.kd}, "
+            f"controller.model_error = {c.model_error:g})")
 
 
 def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False) -> RunResult:
@@ -72,7 +91,7 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
 
         log, figures = run_can(plan, out, bar)
     fill_task_columns(log, plan.truth, plan.reference)
-    failure = figures.pop("failure", None)
+    failure = figures.pop("failure", None) or law_failure(plan, log, figures)
     interrupted = bool(figures.pop("interrupted", False))
     wall = figures.pop("wall_s")
     extra = {**figures, "engine": plan.engine, "real_time_factor": log.rows * log.dt / wall if wall > 0 else None,

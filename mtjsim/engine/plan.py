@@ -23,8 +23,10 @@ from bridge.bus import BusConfig
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.impairments import FrameFaultRates
+from bridge.params import params_of
 from bridge.protection import make_protection
 from controller.errors import ConfigError
+from controller.law import DT as DEFAULT_DT
 from controller.law import ControlLaw, LawConfig
 from controller.laws import law_class
 from controller.node import ControllerNodeConfig
@@ -39,6 +41,14 @@ from plant_fmu.node import PlantNodeConfig
 
 MAX_SANE_DT = 0.1  # s: a control period above this is warned about
 DEFAULT_TAU_RANGE = 1000.0  # N·m or N: the command frames' range when the actuators have no limit
+# The most ticks a run can have (timing.duration / timing.dt): its logs are held in memory, the tick log and, over
+# CAN, the bus log the runner merges from the nodes' records: the runner's peak grew by ≈ 2.6 kB a tick for the
+# two-link arm over udp_multicast (155 MB at 15 000 ticks, 121 MB at 2 000), so 10^6 ticks (2.8 h at the paper's
+# 10 ms) are ≈ 3 GB, more for the 14-DOF free flyer. Beyond it a run cannot be held (docs/architecture.md, "Limits").
+MAX_TICKS = 1_000_000
+# The most steps one tick (or one continuous-control step) can be split into: the law's evaluations per tick
+# (timing.substep) and the FMU's RK4 steps per step it is given (plant.h), whose count the FMU keeps in a C long.
+MAX_STEPS_PER_TICK = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -145,6 +155,14 @@ def check_scenario(s: scn.Scenario) -> scn.Scenario:
     t = s.timing
     if t.duration < t.dt:
         raise scenario_error(s, "timing.duration", f"shorter than one tick (dt = {t.dt})")
+    ticks = t.duration / t.dt  # (inf when it overflows)
+    if not ticks <= MAX_TICKS + 0.5:
+        if t.duration <= MAX_TICKS * DEFAULT_DT:  # the duration would do at the default dt: dt is the one that is off
+            key, what = "timing.dt", f"{t.dt:g} s over timing.duration = {t.duration:g} s"
+        else:
+            key, what = "timing.duration", f"{t.duration:g} s at timing.dt = {t.dt:g} s"
+        raise scenario_error(s, key, f"{what} is {ticks:.3g} ticks: more than the {MAX_TICKS:,} a run can hold (its "
+                                     "logs are kept in memory); give a shorter timing.duration or a longer timing.dt")
     if abs(t.duration / t.dt - s.ticks) > 1e-6:
         s.warnings.append(f"timing.duration = {t.duration:g} s is not a whole number of ticks of timing.dt = "
                           f"{t.dt:g} s: the run is {s.ticks} ticks ({s.ticks * t.dt:g} s)")
@@ -202,9 +220,29 @@ def make_reference(s: scn.Scenario, spec: PlantSpec | None = None, truth: RobotM
             spec = spec or plant_spec(s, build=False)
             q0 = initial_q(s, spec)
             start = (truth or truth_model(s, spec)).evaluate(q0, np.zeros(spec.nv)).x
-        return make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=task_dim(s), start=start)
+        reference = make_trajectory(t.kind, s.trajectory_options(kind.Options), ntask=task_dim(s), start=start)
     except ConfigError as exc:
         raise _config_error(s, exc) from None
+    check_reference(s, reference)
+    return reference
+
+
+def check_reference(s: scn.Scenario, reference: Trajectory) -> None:
+    """The reference is a number at the run's first ticks and its last (ScenarioError naming the trajectory's keys
+    if not: a value that makes it overflow, e.g. trajectory.omega = 1e308, would fail the run inside the law)."""
+    dt = s.timing.dt
+    for t in (0.0, dt, (s.ticks - 1) * dt, s.ticks * dt):
+        try:
+            r = reference.sample(t)
+            finite = all(np.isfinite(v).all() for v in (r.x, r.xd, r.xdd))
+        except (ValueError, ArithmeticError):
+            finite = False
+        if not finite:
+            keys = [f"trajectory.{f.name}" for f in params_of(TRAJECTORIES[s.trajectory.kind].Options)]
+            values = ", ".join(f"{k} = {getattr(s.trajectory, k.split('.', 1)[1])!r}" for k in keys)
+            key = keys[0] if len(keys) == 1 else "trajectory.kind"
+            raise scenario_error(s, key, f"the reference ({s.trajectory.kind}{': ' + values if values else ''}) is not "
+                                         f"a finite number at t = {t:g} s")
 
 
 def truth_model(s: scn.Scenario, spec: PlantSpec) -> RobotModel:
@@ -257,6 +295,10 @@ def codec(s: scn.Scenario, spec: PlantSpec) -> Codec:
             tau_range.append(2.0 * limit)
         else:
             tau_range.append(DEFAULT_TAU_RANGE)
+        if not math.isfinite(tau_range[-1]):  # twice a finite limit beyond 9e307
+            raise scenario_error(s, "actuators.tau_max", f"{limit:g}: twice it, the command frames' range of "
+                                                         f"tau{i + 1}, is beyond the largest number; give "
+                                                         "bus.tau_range (or a smaller limit)")
         if math.isfinite(s.actuators.tau_max[i]) and tau_range[-1] < s.actuators.tau_max[i]:
             raise scenario_error(s, "bus.tau_range", f"range {tau_range[-1]:g} of tau{i + 1} is below its "
                                                      f"actuator limit {s.actuators.tau_max[i]:g}")
@@ -401,6 +443,8 @@ def memory_delay(s: scn.Scenario) -> float:
 
 
 def _whole(ratio: float) -> int | None:
+    if not math.isfinite(ratio):
+        return None
     n = round(ratio)
     return n if n >= 1 and abs(ratio - n) <= STEP_TOLERANCE * max(1.0, ratio) else None
 
@@ -410,7 +454,11 @@ def law_timing(s: scn.Scenario) -> LawTiming:
     t = s.timing
     if t.control == "continuous":
         step, key = (t.substep, "timing.substep") if t.substep else (s.plant.h, "plant.h")
-        per_tick = _whole(t.dt / step)
+        ratio = t.dt / step
+        if ratio > MAX_STEPS_PER_TICK + 0.5:
+            raise scenario_error(s, key, f"{step:g} s is more than {MAX_STEPS_PER_TICK:,} of the law's steps a tick "
+                                         f"(timing.dt = {t.dt:g} s), the most a tick can be split into")
+        per_tick = _whole(ratio)
         if per_tick is None:
             what = "timing.substep" if t.substep else "timing.substep = 0 takes plant.h, whose"
             raise scenario_error(s, key, f"{what} {step:g} s does not divide timing.dt = {t.dt:g} s "
@@ -418,10 +466,18 @@ def law_timing(s: scn.Scenario) -> LawTiming:
     else:
         step, per_tick = t.dt, 1
     delay = memory_delay(s)
-    steps = _whole(delay / step)
+    ratio = delay / step
+    if ratio > MAX_TICKS + 0.5:  # the law's memories of that span are held, one per step
+        raise scenario_error(s, "timing.memory_delay", f"{delay:g} s is more than {MAX_TICKS:,} of the law's steps "
+                                                       f"({step:g} s), a memory held for each")
+    steps = _whole(ratio)
     if steps is None:
         raise scenario_error(s, "timing.memory_delay", f"{delay:g} s is not a whole number (≥ 1) of the law's step "
                                                        f"{step:g} s ({t.control})")
+    fmu_steps = step / s.plant.h
+    if fmu_steps > MAX_STEPS_PER_TICK + 0.5:
+        raise scenario_error(s, "plant.h", f"{s.plant.h:g} s is more than {MAX_STEPS_PER_TICK:,} of the FMU's RK4 "
+                                           f"steps a step of {step:g} s, the most a step can be split into")
     return LawTiming(t.control, step, per_tick, steps, delay)
 
 

@@ -16,6 +16,8 @@ import dataclasses
 import json
 import math
 import re
+import sys
+import threading
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -51,6 +53,8 @@ class ScenarioError(BadInput, ValueError):
 
 _key = param  # the scenario's own keys are declared like every component's (bridge.params)
 INF = math.inf
+MAX_WAIT_S = threading.TIMEOUT_MAX  # a wait in wall seconds (the timeouts) at most: the longest the platform can
+# give a wait (≈ 292 years; beyond it a node's first wait raises OverflowError)
 
 
 @dataclass
@@ -136,25 +140,25 @@ class Timing:
     duration: float = _key(10.0, "float", low=0.0, low_open=True, unit="s", doc="simulated time")
     mode: str = _key("lockstep", "str", choices=("lockstep", "realtime"))
     watchdog_ticks: int = _key(5, "int", low=1.0, doc="ticks without a valid command before zero torque")
-    cmd_timeout: float = _key(20.0, "float", low=0.0, low_open=True, unit="s",
+    cmd_timeout: float = _key(20.0, "float", low=0.0, low_open=True, high=MAX_WAIT_S, unit="s",
                               doc="lockstep: wall seconds either node waits for its peer's answer to one tick "
                                   "before the run fails (a slow peer costs time, never a stale step)")
-    resend_after: float = _key(0.05, "float", low=0.0, low_open=True, unit="s",
+    resend_after: float = _key(0.05, "float", low=0.0, low_open=True, high=MAX_WAIT_S, unit="s",
                                doc="lockstep: wall seconds before the plant sends an unanswered tick again "
                                    "(doubling up to 0.5 s): recovers frames the transport lost")
-    stale_timeout: float = _key(1.0, "float", low=0.0, low_open=True,
+    stale_timeout: float = _key(1.0, "float", low=0.0, low_open=True, high=MAX_WAIT_S,
                                 doc="wall seconds without sensor frames before the controller stops")
-    startup_timeout: float = _key(60.0, "float", low=0.0, low_open=True,
+    startup_timeout: float = _key(60.0, "float", low=0.0, low_open=True, high=MAX_WAIT_S,
                                   doc="wall seconds for both nodes to report ready")
-    rt_wait: float = _key(0.5, "float", low=0.0, doc="realtime: fraction of dt the plant waits for the "
+    rt_wait: float = _key(0.5, "float", low=0.0, high=1.0, doc="realtime: fraction of dt the plant waits for the "
                                                       "answer to its tick (0: apply the newest, one tick late)")
     delay_ticks: int = _key(0, "int", low=0.0, unit="ticks",
                             doc="engine = inproc: the command computed at tick n is applied from tick n + delay_ticks "
                                 "(transport delay, as a realtime rig with rt_wait = 0 has one tick of it)")
     strict: bool = _key(False, "bool", doc="a degraded run (realtime: deadline misses, late commands, a watchdog "
                                            "trip; any: an incomplete CAN log) fails (exit 1) instead of a warning")
-    rt_phase: float = _key(0.25, "float", low=0.0, doc="realtime: the controller's ticks, as a fraction of dt "
-                                                        "after the plant's")
+    rt_phase: float = _key(0.25, "float", low=0.0, high=1.0,
+                           doc="realtime: the controller's ticks, as a fraction of dt after the plant's")
     control: str = _key("sampled", "str", choices=CONTROL_READINGS,
                         doc="sampled: the law runs once per dt, its command held over the tick (a digital "
                             "controller, the rig); continuous (engine = inproc only): the law is evaluated every "
@@ -172,7 +176,7 @@ class Timing:
 class Bus:
     interface: str = _key("auto", "str", doc="auto | virtual | udp_multicast | socketcan | <any python-can interface>")
     channel: str = _key("", "str", doc="vcan0, an ff11:: group, … (default: chosen per run)")
-    port: int = _key(0, "int", low=0.0, doc="udp_multicast port (0: chosen per run)")
+    port: int = _key(0, "int", low=0.0, high=65535.0, doc="udp_multicast port (0: chosen per run)")
     bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True, doc="nominal bitrate, bit/s (for bus load)")
     fd: bool = _key(False, "bool", doc="CAN FD frames (more per frame)")
     tau_range: list = _key([0.0], "floats", size="nv", low=0.0,
@@ -207,7 +211,8 @@ class Noise:
 
 @dataclass
 class Actuators:
-    tau_max: list = _key([INF], "floats", size="nv", low=0.0, low_open=True, doc="saturation, N·m or N")
+    tau_max: list = _key([INF], "floats", size="nv", low=0.0, low_open=True, inf=True,
+                         doc="saturation, N·m or N (inf: none)")
     base_frame: str = _key("world", "str", choices=BASE_FRAMES,
                            doc="a free joint's force commands tau1..3: world (the FMU's generalised force) or body "
                                "(thrusters fixed to the base: saturated per body axis, rotated by the attitude)")
@@ -257,7 +262,7 @@ class Faults:
     stuck_ticks: int = _key(0, "int", low=0.0, doc="ticks it stays frozen (0: to the end)")
     pause_controller_at: int = _key(-1, "int", low=-1.0,
                                     doc="tick at which the controller process is paused (SIGSTOP)")
-    pause_s: float = _key(1.0, "float", low=0.0, low_open=True, unit="s",
+    pause_s: float = _key(1.0, "float", low=0.0, low_open=True, high=MAX_WAIT_S, unit="s",
                           doc="wall seconds until it is resumed (SIGCONT)")
 
 
@@ -507,6 +512,10 @@ def _coerce(source: str, key: str, meta: Mapping, value: Any) -> Any:
             raise bad(f"expected an integer, got {v!r}")
         if isinstance(v, float) and math.isnan(v):
             raise bad("NaN is not a valid value")
+        if isinstance(v, int) and not integer and abs(v) > sys.float_info.max:
+            raise bad(f"{v} is beyond the largest number ({sys.float_info.max:g})")
+        if isinstance(v, float) and math.isinf(v) and not (meta.get("inf") and v > 0):
+            raise bad(f"must be finite, got {v!r}" + (" (a number above 1.8e308 is inf)" if v > 0 else ""))
         low = meta["low"]
         if low is not None and (v < low or (meta["low_open"] and v == low)):
             raise bad(f"must be {'>' if meta['low_open'] else '≥'} {low:g}, got {v!r}")
