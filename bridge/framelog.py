@@ -111,26 +111,28 @@ class FrameRecords:
         recorded as a third party's, under the cap)."""
         self.rx += 1
         key = (msg.arbitration_id, bytes(msg.data))
+        seen = (timestamp, _flags(msg, False) if msg.is_fd or msg.is_extended_id or msg.is_remote_frame else 0)
         copies = self._pending.get(key)
         if copies is None:
-            self._pending[key] = [(timestamp, _flags(msg, False))]  # (a list: almost always of one)
+            self._pending[key] = [seen]  # (a list: almost always of one)
         else:
-            copies.append((timestamp, _flags(msg, False)))
+            copies.append(seen)
         self._n_pending += 1
-        while self._n_pending > PENDING_MAX:
+        if self._n_pending > PENDING_MAX:
             self._settle_oldest()
 
     def vouch(self, ident: int, data: bytes) -> None:
         """The frame (ID, payload) verified: the oldest pending copy of it is the peer's, recorded as such."""
-        key = (ident, bytes(data))
-        copies = self._pending.get(key)
+        copies = self._pending.get((ident, data))
         if not copies:
             return
         timestamp, flags = copies.pop(0)
         self._n_pending -= 1
         if not copies:
-            del self._pending[key]
-        self._write(timestamp, ident, flags, key[1])
+            del self._pending[(ident, data)]
+        self._buf += _RECORD.pack(timestamp, ident, flags, len(data), data)  # (the peer's frames: ≤ 64 bytes)
+        if len(self._buf) >= FLUSH_BYTES:
+            self.flush()
 
     def _settle_oldest(self) -> None:
         """The oldest pending frame never verified: a third party's, as far as this node knows."""

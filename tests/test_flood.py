@@ -15,6 +15,7 @@ import can
 import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run_case
 
+from bridge import framelog
 from bridge.framelog import RECORD_BYTES
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.plan import load_scenario
@@ -119,7 +120,43 @@ def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bou
     bound = (2 * CAP + max(extra_genuine, 0) * 2) * (RECORD_BYTES + LOG_BYTES_PER_FRAME) + 64 * 1024
     assert folder_bytes(out) <= folder_bytes(base_out) + bound, (folder_bytes(out), folder_bytes(base_out), bound)
     # and memory: the nodes' and the runner's peak RSS
+    print("peak RSS kB (trickle -> flood): plant", base["plant"]["max_rss_kb"], summary["plant"]["max_rss_kb"],
+          "controller", base["controller"]["max_rss_kb"], summary["controller"]["max_rss_kb"], "runner",
+          base["runner_max_rss_kb"], summary["runner_max_rss_kb"], "; folder bytes", folder_bytes(base_out),
+          folder_bytes(out), "bound", folder_bytes(base_out) + bound)
     for node in ("plant", "controller"):
         assert summary[node]["max_rss_kb"] <= base[node]["max_rss_kb"] + NODE_RSS_FLOOD_KB, node
     assert summary["runner_max_rss_kb"] <= base["runner_max_rss_kb"] + RUNNER_RSS_FLOOD_KB + \
         2 * CAP * RUNNER_BYTES_PER_FOREIGN // 1024
+
+
+def test_a_node_records_what_verified_beyond_any_cap_and_a_third_party_s_frames_up_to_it(tmp_path, monkeypatch):
+    """bridge/framelog.FrameRecords on its own: a received frame is the peer's once vouched for; one never vouched
+    for, or on no ID of the run, is a third party's, recorded up to the cap and then counted by kind."""
+    monkeypatch.setattr(framelog, "PENDING_MAX", 4)
+    records = framelog.FrameRecords(tmp_path / "plant.bin", run_ids={0x101, 0x201}, others=True, foreign_max=3)
+    genuine = [can.Message(arbitration_id=0x201, data=bytes([k]) * 8, is_extended_id=False) for k in range(6)]
+    for k, m in enumerate(genuine):
+        records.received(m, 1.0 + k)
+        records.vouch(0x201, bytes(m.data))  # verified: the peer's
+    for k in range(5):  # never verified: the first falls out of the pending window (4) at the fifth
+        records.received(can.Message(arbitration_id=0x201, data=bytes([0xF0 + k]) * 8, is_extended_id=False), 10.0 + k)
+    assert records.figures()["pending"] == 4 and records.foreign_logged == 1
+    records.skipped(can.Message(arbitration_id=0x101, data=b"own", is_extended_id=False))  # a loopback: not a record
+    records.skipped(can.Message(arbitration_id=0x555, data=b"x", is_extended_id=False), 20.0)  # outside the DBC
+    records.skipped(can.Message(arbitration_id=0x101, data=b"e", is_extended_id=True), 21.0)  # extended: not ours
+    records.skipped(can.Message(arbitration_id=0x556, is_remote_frame=True, dlc=3, is_extended_id=False), 22.0)
+    records.close()  # the 4 still pending never verified
+    assert records.foreign_logged == 3 and records.figures()["not_logged"] == {"outside_dbc": 1, "unverified": 4}
+    got = framelog.read_records(tmp_path / "plant.bin")
+    assert [r.data for r in got if r.arbitration_id == 0x201][:6] == [bytes(m.data) for m in genuine]
+    assert [(r.arbitration_id, r.is_extended_id) for r in got if r.timestamp >= 20] == [(0x555, False), (0x101, True)]
+    # the controller does not record what is on no ID of the run (the plant does: both see it)
+    other = framelog.FrameRecords(tmp_path / "controller.bin", run_ids={0x101, 0x201}, others=False)
+    other.skipped(can.Message(arbitration_id=0x555, data=b"x", is_extended_id=False), 20.0)
+    other.close()
+    assert framelog.read_records(tmp_path / "controller.bin") == []
+    # in the merge an extended frame is not the standard one of the same number and bytes
+    sent = framelog.Record(1.0, 0x101, True, False, False, b"e")
+    merged = framelog.merge({"plant": [sent], "controller": [r for r in got if r.is_extended_id]})
+    assert merged.foreign == 1 and len(merged.frames) == 2
