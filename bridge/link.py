@@ -172,13 +172,14 @@ class Link:
             # the DBC's IDs are standard ones: an extended frame with the same number is someone else's
             if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or \
                     msg.is_fd is not self._fd:
+                self.records.skipped(msg)  # a third party's if on no ID of the run (recorded by one node, capped)
                 self._unwanted(msg)
                 continue
             self.rx += 1
             self.last_rx_time = time.perf_counter()
             data = bytes(msg.data)
             stamp = msg.timestamp or time.time()
-            self.records.add(msg, tx=False, timestamp=stamp)
+            self.records.received(msg, stamp)  # pending until it verifies (then vouched for), else capped
             t = costs.add("record", t)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
@@ -198,12 +199,15 @@ class Link:
                     ok = False  # the first of the two stays: this one is refused (counted as a conflict)
                 t = costs.add("protection", t)
                 if ok:
+                    self.records.vouch(fid, payload)
                     self._last_accepted[fid] = payload
                     decoded = self.codec.decode_payload(fid, payload, stamp)
                     if decoded is not None:
                         self._ready.append(decoded)
                 else:
                     accepted = False
+            if released:
+                self.records.vouch(ident, data)  # the frame that completed a verified set: its authenticator
             if released and self.security is not None:
                 self.security.verifier.judged(accepted)
             if self._ready:
