@@ -25,13 +25,14 @@ import can
 import numpy as np
 
 from bridge import secoc
-from bridge.dbc import ID_SYNC
+from bridge.dbc import ID_SYNC, NodeFault, NodeState
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.fork import Forked, can_fork, fork_call
 from mtjsim.engine.plan import load_scenario
 
 ATTACKS: dict[str, Callable[[Rogue], None]] = {}
 RUN_OVER_S = 5.0  # no SYNC for this long after the run started: it is over
+READY = "rogue ready"  # what a rogue says (stderr) once its bus is open
 
 
 def attack(name: str):
@@ -236,13 +237,368 @@ def old_set(r: Rogue) -> None:
             r.sent["old_sets"] += 1
 
 
+# -- the hostile receive path (issue 22: items 1, 3, 4) ---------------------------------------------------
+# Each attack keeps the counts of what it sent by kind (every kind present, 0 if none went out) so that a
+# test can name what each node must have refused.
+
+def _per_tick(r: Rogue, kinds: tuple[str, ...], act: Callable[[int], None], start_after: int = 5,
+              until: Callable[[], bool] | None = None) -> None:
+    """Calls act(tick) once for each new tick the run shows (from `start_after` on) until each kind was sent
+    `n` times (or `until()`), or the run ended."""
+    for kind in kinds:
+        r.sent[kind] += 0
+    acted = -1
+    while r.running() and not (until() if until is not None else all(r.sent[k] >= r.n for k in kinds)):
+        r.listen(0.05)
+        if r.tick < start_after or r.tick == acted:
+            continue
+        acted = r.tick
+        act(r.tick)
+
+
+def _datagrams(r: Rogue | None) -> list[tuple[str, bytes]]:
+    """Datagrams that are no python-can message, or a message with a field python-can or a node must refuse (one
+    batch: what a test may find missing when it came as the nodes ended)."""
+    import msgpack
+
+    rng = r.rng if r is not None else np.random.default_rng(0)
+
+    def packed(**fields) -> bytes:
+        base = {"timestamp": 0.0, "arbitration_id": ID_SYNC, "is_extended_id": False, "is_remote_frame": False,
+                "is_error_frame": False, "channel": "rogue", "dlc": 8, "data": bytes(8), "is_fd": False,
+                "bitrate_switch": False, "error_state_indicator": False}
+        base.update(fields)
+        return msgpack.packb(base, use_bin_type=True)
+
+    return [("garbage", b"\x01\x02"),
+            ("garbage", b""),
+            ("garbage", bytes(rng.integers(0, 256, int(rng.integers(1, 200)), dtype=np.uint8))),
+            ("not_a_message", msgpack.packb([1, 2, 3])),
+            ("not_a_message", msgpack.packb({1: 2})),
+            ("bad_field", packed(dlc=99)),  # python-can refuses it (dlc > 8): CanOperationError before the fix
+            ("bad_field", packed(arbitration_id="0x80")),
+            ("bad_field", packed(data="text")),
+            ("bad_field", packed(unknown_field=1)),
+            ("bad_field", packed(arbitration_id=float(ID_SYNC))),  # passes python-can's check: a float ID
+            ("bad_field", packed(data=[300])),
+            ("bad_field", packed(arbitration_id=0x7FF + 1)),
+            ("bad_field", packed(is_remote_frame=True, is_error_frame=True, data=b""))]
+
+
+class _Deaf:
+    """The rogue's own bus, skipping the datagrams it sends itself (python-can's recv raises on each)."""
+
+    def __init__(self, bus: can.BusABC):
+        self.inner, self.skipped = bus, Counter()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        from bridge import rxguard
+
+        return rxguard.receive(self.inner, timeout or 0.0, self.skipped, time.monotonic)
+
+    def send(self, msg: can.Message) -> None:
+        self.inner.send(msg)
+
+
+@attack("malformed_datagrams")
+def malformed_datagrams(r: Rogue) -> None:
+    """UDP datagrams to the run's group and port that are no CAN frame (garbage bytes, msgpack that is no
+    message, a message with a bad field), each kind once per tick the run shows, until N datagrams of each
+    kind."""
+    import socket
+    import struct
+
+    assert r.udp, "malformed datagrams are udp_multicast's"
+    r.bus = _Deaf(r.bus)
+    sock = socket.socket(socket.AF_INET6, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_HOPS, struct.pack("@I", 1))
+
+    def act(_tick: int) -> None:
+        for kind, data in _datagrams(r):
+            if r.sent[kind] < r.n:
+                sock.sendto(data, (r.channel, r.port))
+                r.sent[kind] += 1
+                r.sent["datagrams"] += 1
+
+    try:
+        _per_tick(r, ("garbage", "not_a_message", "bad_field"), act)
+    finally:
+        sock.close()
+
+
+MALFORMED_FRAMES = ("bad_length", "short_authenticator", "extended_id", "remote_frame", "error_frame", "fd_frame")
+
+
+@attack("malformed_frames")
+def malformed_frames(r: Rogue) -> None:
+    """Frames on the run's own IDs that no node may take: a wrong length (the DBC's DLC), a short authenticator,
+    an extended ID equal to one of ours, a remote frame, an error frame, an FD frame on the classical bus; one of
+    each kind per tick the run shows, until N of each. Each kind's targets: a frame of the plant's and one of
+    the controller's (``*_to_plant``: the controller's IDs, which the plant receives)."""
+    codec = r.codec
+    fd_bus = can.Bus(interface="udp_multicast", channel=r.channel, port=r.port, fd=True, hop_limit=1) if r.udp \
+        else None
+    ids = sorted(i for i in codec.plant_ids | codec.ctrl_ids if codec.length(i) is not None)
+    auth_ids = [i for i in ids if i in secoc.AUTH_IDS]
+    data_ids = [i for i in ids if i not in secoc.AUTH_IDS]
+    def std(ident: int, data: bytes, **kw) -> can.Message:
+        return can.Message(arbitration_id=ident, data=data, is_extended_id=False, **kw)
+
+    def act(tick: int) -> None:
+        ident = data_ids[tick % len(data_ids)]
+        length = codec.length(ident)
+        frames = [("bad_length", std(ident, bytes(max(length - 3, 1)))),
+                  ("extended_id", can.Message(arbitration_id=ident, data=bytes(length), is_extended_id=True)),
+                  ("remote_frame", std(ident, b"", is_remote_frame=True, dlc=length)),
+                  ("error_frame", can.Message(arbitration_id=ident, is_error_frame=True, is_extended_id=False))]
+        if auth_ids:
+            frames.append(("short_authenticator", std(auth_ids[tick % len(auth_ids)], bytes(5))))
+        for kind, msg in frames:
+            if r.sent[kind] < r.n:
+                try:
+                    r.send(msg, kind)
+                except (can.CanError, OSError):  # SocketCAN may refuse an error frame from user space
+                    r.sent[f"{kind}_refused"] += 1
+                    continue
+                r.sent[f"{kind}_to_plant" if ident in codec.ctrl_ids else f"{kind}_to_controller"] += 1
+        if fd_bus is not None and r.sent["fd_frame"] < r.n:
+            msg = can.Message(arbitration_id=ident, data=bytes(12), is_extended_id=False, is_fd=True,
+                              channel="rogue")
+            fd_bus.send(msg)
+            r.sent["fd_frame"] += 1
+
+    kinds = MALFORMED_FRAMES if r.udp else tuple(k for k in MALFORMED_FRAMES if k != "fd_frame")
+    try:
+        _per_tick(r, kinds, act)
+    finally:
+        if fd_bus is not None:
+            fd_bus.shutdown()
+
+
+STARTUP_UNTIL_TICK = 30  # the start-up frames go on until the run shows this tick
+
+
+@attack("startup_frames")
+def startup_frames(r: Rogue) -> None:
+    """From before the nodes start until the run is under way: every 10 ms, a frame on each of the nodes' own
+    IDs, as a second plant and a second controller would send them without the key (heartbeats READY with
+    valid E2E, SYNC(0), tick 0's sensors and commands) and forged authenticators (a random MAC: a node that
+    took failed authenticators as a key mismatch would stop). N bursts at most."""
+    codec = r.codec
+    r.sent["before_first_sync"] += 0
+    counter = 0
+    while r.running() and r.sent["bursts"] < r.n and r.tick < STARTUP_UNTIL_TICK:
+        frames = [codec.status("plant", NodeState.READY, NodeFault.NONE, 0, counter),
+                  codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, counter),
+                  codec.sync(0), *codec.sensors(0, np.zeros(codec.layout.nq), np.zeros(codec.layout.nv)),
+                  *codec.commands(0, np.zeros(codec.layout.nv))]
+        for ident in secoc.AUTH_IDS if codec.auth is not None and not codec.auth.fd else ():
+            if ident in codec.plant_ids | codec.ctrl_ids:
+                head = bytes([counter & 0xF | (1 << 4)])
+                frames.append(can.Message(arbitration_id=ident, data=head + bytes(r.rng.integers(0, 256, 7,
+                                                                                                   dtype=np.uint8)),
+                                          is_extended_id=False))
+        for msg in frames:
+            r.send(msg, "to_plant_ids" if msg.arbitration_id in codec.plant_ids else "to_controller_ids")
+            if r.tick < 0:
+                r.sent["before_first_sync"] += 1
+        r.sent["bursts"] += 1
+        counter += 1
+        r.listen(0.01)
+
+
+@attack("status_spoof")
+def status_spoof(r: Rogue) -> None:
+    """PLANT_STATUS heartbeats as the plant would send them but without the key: State DONE (a controller that
+    believed it would end the run), and a State outside the enum (9: a controller that decoded it as a NodeState
+    would crash); each with every counter value (one of them is the one the controller expects), once per tick
+    the run shows, until N of each."""
+    codec = r.codec
+
+    def act(tick: int) -> None:
+        for kind, state, fault in (("done", NodeState.DONE, NodeFault.NONE), ("bad_enum", 9, 15)):
+            for counter in range(codec.protection.counter_modulus):
+                if r.sent[kind] < r.n:
+                    r.send(codec.status("plant", state, fault, tick, counter), kind)
+
+    _per_tick(r, ("done", "bad_enum"), act, start_after=START_AFTER)
+
+
+SPOOF_OFFSET = 0.5  # rad (or m) added to every genuine reading: a forged set that steers the arm
+
+
+@attack("sensor_spoof")
+def sensor_spoof(r: Rogue) -> None:
+    """A second sender on the plant's sensor IDs (security.scope = "commands", where they carry no MAC): for each
+    SYNC(n) seen, tick n's and tick n+1's sensor frames with valid E2E (CRC, counter) and readings SPOOF_OFFSET
+    off what the plant last sent, so that a controller taking them computes commands from lies."""
+    codec = r.codec
+    nq, nv = codec.layout.nq, codec.layout.nv
+
+    def act(tick: int) -> None:
+        sensors = [m for _, m in r.captured[-40:] if codec.kind(m.arbitration_id) is not None
+                   and codec.kind(m.arbitration_id)[0] == "sensor" and len(m.data) == codec.length(m.arbitration_id)]
+        q, qd = np.zeros(nq), np.zeros(nv)
+        if sensors:
+            q, qd = codec.sensor_values([d for m in sensors if (d := codec.decode(m)) is not None])
+        for n in (tick, tick + 1):
+            for msg in codec.sensors(n, np.clip(q + SPOOF_OFFSET, -100, 100), qd)[: r.n - r.sent["forged"]]:
+                r.send(msg, "forged")
+
+    _per_tick(r, ("forged",), act, start_after=START_AFTER)
+
+
+# -- floods: the bus's full rate, for bounded resources (issue 22, item 5) --------------------------------
+
+FLOOD_POOL = 4096  # distinct frames, sent in turn
+FLOOD_LOOK_EVERY = 1024  # frames between two looks at the bus (is the run still going?)
+TRICKLE_PER_TICK = 5
+
+
+def flood_frames(r: Rogue) -> list[tuple[str, can.Message]]:
+    """FLOOD_POOL frames, (kind, frame), half of each kind: ``outside_dbc`` — standard IDs the DBC does not
+    have, extended IDs (some with the numbers of the run's own), remote frames; ``on_run_ids`` — every ID of
+    the run in turn (both nodes', authenticators included) at its DBC length and with a random payload that
+    fails the E2E CRC, and authenticators one byte short. (What verification makes of frames that pass the
+    CRC is the burying attacks' business: a flood is about what the nodes and the runner keep of it.)"""
+    codec, rng = r.codec, r.rng
+    run_ids = sorted(codec.plant_ids | codec.ctrl_ids)
+    outside = [i for i in range(0x800) if i not in set(run_ids) and codec.length(i) is None]
+    check = codec.protection.supervisor()
+    fd = codec.layout.fd
+    pool: list[tuple[str, can.Message]] = []
+    for k in range(FLOOD_POOL):
+        if k % 2:
+            ident = run_ids[(k // 2) % len(run_ids)]
+            n = codec.length(ident) or 8
+            if ident in secoc.AUTH_IDS:
+                data = rng.bytes(n - 1)
+            else:
+                data = rng.bytes(n)
+                while check.intact(ident, data):  # one in 256 passes the CRC by chance
+                    data = rng.bytes(n)
+            pool.append(("on_run_ids", can.Message(arbitration_id=ident, data=data, is_extended_id=False, is_fd=fd,
+                                                   bitrate_switch=fd)))
+        elif k % 8 == 2:  # an extended ID, now and then one with a number of ours
+            ident = run_ids[k % len(run_ids)] if k % 16 == 2 else int(rng.integers(0x800, 1 << 29))
+            pool.append(("outside_dbc", can.Message(arbitration_id=ident, data=rng.bytes(int(rng.integers(0, 9))),
+                                                    is_extended_id=True)))
+        elif k % 8 == 4:
+            pool.append(("outside_dbc", can.Message(arbitration_id=outside[int(rng.integers(len(outside)))],
+                                                    is_remote_frame=True, dlc=int(rng.integers(0, 9)),
+                                                    is_extended_id=False)))
+        else:
+            pool.append(("outside_dbc", can.Message(arbitration_id=outside[int(rng.integers(len(outside)))],
+                                                    data=rng.bytes(int(rng.integers(0, 9))), is_extended_id=False)))
+    return pool
+
+
+def _sender(r: Rogue, frames: list[can.Message]) -> Callable[[int], None]:
+    """send(i): frames[i] on the bus, as fast as the transport takes it: on udp_multicast the datagrams packed
+    once (python-can's format) and sent from a port of their own that the rogue's socket filters out
+    (bridge.loopback: no echoes to read back); elsewhere the bus's own send."""
+    if r.udp:
+        from can.interfaces.udp_multicast.utils import pack_message
+
+        from bridge.loopback import drop_own
+
+        for m in frames:
+            m.channel = "rogue"
+        packed = [pack_message(m) for m in frames]
+        drop_own(r.bus)  # (if the kernel refuses the filter, listen() skips the echoes by their channel)
+        send_datagram = r.bus._multicast.send  # type: ignore[attr-defined]
+        return lambda i: send_datagram(packed[i])
+    bus_send = r.bus.send
+    return lambda i: bus_send(frames[i])
+
+
+def _plant_ended(r: Rogue, frames: list[can.Message]) -> bool:
+    """One of `frames` is the plant's heartbeat saying it ended (done, failed or stopped): the run is over
+    (without waiting RUN_OVER_S for SYNCs that no longer come: a flooded lockstep can pause longer than a
+    second while the nodes' sockets overflow, and pick up again)."""
+    import contextlib
+
+    from bridge.dbc import NodeState
+
+    status = r.codec.status_msgs["plant"]
+    for m in frames:
+        if m.arbitration_id == status.frame_id and len(m.data) == status.length:
+            with contextlib.suppress(Exception):  # (a frame of someone else's on that ID)
+                if int(status.decode(bytes(m.data))["State"]) >= NodeState.DONE:
+                    return True
+    return False
+
+
+def _count(r: Rogue, kinds: list[str], sent: int) -> None:
+    cycles, rest = divmod(sent, len(kinds))
+    for kind, n in Counter(kinds).items():
+        r.sent[kind] += cycles * n
+    for kind in kinds[:rest]:
+        r.sent[kind] += 1
+    r.sent["flood"] += sent
+
+
+@attack("flood")
+def flood(r: Rogue) -> None:
+    """From START_AFTER ticks into the run, the frames of :func:`flood_frames` one after the other at the full rate
+    the transport carries (one process, nothing between two sends; a look at the bus every FLOOD_LOOK_EVERY
+    frames), until N are sent or the run is over. Counts: ``flood`` (all), by kind (``outside_dbc``,
+    ``on_run_ids``), ``send_failed`` (a send the transport refused: its buffers full), ``flood_s`` and
+    ``rate_per_s``."""
+    pool = flood_frames(r)
+    kinds = [kind for kind, _ in pool]
+    send = _sender(r, [m for _, m in pool])
+    for kind in ("flood", "outside_dbc", "on_run_ids", "send_failed"):
+        r.sent[kind] += 0
+    while r.tick < START_AFTER and r.running():
+        r.listen()
+    t0 = time.monotonic()
+    i, failed = 0, 0
+    while i < r.n and r.running():
+        for _ in range(min(FLOOD_LOOK_EVERY, r.n - i)):
+            try:
+                send(i % FLOOD_POOL)
+            except can.CanError:
+                failed += 1
+            i += 1
+        if _plant_ended(r, r.listen(0.0)):
+            break
+    elapsed = time.monotonic() - t0
+    _count(r, kinds, i - failed)  # (a refused send is counted apart, its kind not told: few, if any)
+    r.sent["send_failed"] += failed
+    r.sent["flood_s"] = round(elapsed, 3)  # type: ignore[assignment]
+    r.sent["rate_per_s"] = int(i / elapsed) if elapsed > 0 else 0
+
+
+@attack("trickle")
+def trickle(r: Rogue) -> None:
+    """The frames of :func:`flood_frames` at TRICKLE_PER_TICK per tick of the run (a third party that sends now and
+    then: a ``cansend``, another tool on the bus), until N are sent: few enough that the nodes read every one."""
+    pool = flood_frames(r)
+    kinds = [kind for kind, _ in pool]
+    send = _sender(r, [m for _, m in pool])
+    for kind in ("flood", "outside_dbc", "on_run_ids", "send_failed"):
+        r.sent[kind] += 0
+    acted, i = -1, 0
+    while i < r.n and r.running():
+        if _plant_ended(r, r.listen()):
+            break
+        if r.tick < START_AFTER or r.tick == acted:
+            continue
+        acted = r.tick
+        for _ in range(min(TRICKLE_PER_TICK, r.n - i)):
+            send(i % FLOOD_POOL)
+            i += 1
+    _count(r, kinds, i)
+
+
 def main(name: str, scenario: str, interface: str, channel: str, port: int, n: int, result: str) -> int:
     s = load_scenario(scenario, [f"bus.interface={interface}"])
     codec = assembly.codec(s, assembly.plant_spec(s, build=False))
     kwargs = {"port": port, "hop_limit": 1} if interface == "udp_multicast" else {}
     bus = can.Bus(interface=interface, channel=channel, **kwargs)
     rogue = Rogue(bus, codec, interface, channel, port, n)
-    print(READY, file=sys.stderr, flush=True)  # its bus is open: see wait_ready
+    print(READY, file=sys.stderr, flush=True)  # its bus is open: see launch_ready
     try:
         ATTACKS[name](rogue)
     finally:
@@ -281,16 +637,19 @@ def launch(name: str, scenario: Path, interface: str, channel: str, port: int, n
     return Launched(proc, result, log)
 
 
-READY = "rogue ready"
 
 
-def wait_ready(launched: Launched, timeout: float = 60) -> Launched:
-    """Waits until the rogue has its bus open (a run much shorter than the rogue's start-up would otherwise be
-    over before the rogue sees it); its output if it ended first."""
+def launch_ready(name: str, scenario: Path, interface: str, channel: str, port: int, n: int,
+                 timeout: float = 120) -> Launched:
+    """:func:`launch`, returning once the rogue's bus is open (it says :data:`READY` in its output): a run much
+    shorter than the rogue's start-up would otherwise be over before the rogue sees it."""
+    launched = launch(name, scenario, interface, channel, port, n)
     deadline = time.monotonic() + timeout
     while READY not in launched.log.read_text():
-        assert launched.proc.poll() is None and time.monotonic() < deadline, launched.log.read_text()
-        time.sleep(0.01)
+        if launched.proc.poll() is not None or time.monotonic() > deadline:  # it failed before: its output, whole
+            launched.kill()
+            raise AssertionError(f"rogue {name} did not start: {launched.log.read_text()}")
+        time.sleep(0.02)
     return launched
 
 

@@ -45,7 +45,7 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tupl
     channel, port = _group()
     sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}", DURATION,
             "timing.cmd_timeout=5", *extra]
-    rogue = adversary.wait_ready(adversary.launch(name, EXAMPLE1, "udp_multicast", channel, port, n))
+    rogue = adversary.launch_ready(name, EXAMPLE1, "udp_multicast", channel, port, n)
     try:
         try:
             summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from bridge.node import peak_rss_kb
 from mtjsim.engine.outdir import staged
 from mtjsim.engine.plan import RunPlan, check_bus_here
 from mtjsim.engine.progress import Progress
@@ -23,7 +24,8 @@ from mtjsim.engine.results import RunResult, column_units, fill_task_columns, su
 DEGRADED_DEADLINE_MISSES = 0.01  # more than 1 % missed a deadline (plant and controller together),
 DEGRADED_LATE_COMMANDS = 0.05  # more than 5 % had no answer by the plant's wait limit,
 DEGRADED_SKIPPED = 0.05  # the controller skipped more than 5 % (no new sensor set at its tick),
-# or the watchdog tripped at all, or (any mode) the bus log is incomplete.
+# or the watchdog tripped at all, or (any mode) the bus log is incomplete or the run was under attack (a second
+# sender on a stream that carries no MAC: bridge.rxguard.SecondSender).
 
 
 def degradation(summary: dict, mode: str) -> list[str]:
@@ -32,6 +34,15 @@ def degradation(summary: dict, mode: str) -> list[str]:
     ticks = max(summary.get("ticks") or 0, 1)
     if summary.get("log_complete") is False:
         reasons.append(f"the CAN log is incomplete: {summary.get('log_incomplete_reason', '')}")
+    if summary.get("under_attack"):
+        conflicts = summary.get("sender_conflicts", {})
+        reasons.append(f"under attack: a second sender on {', '.join(sorted(conflicts))} "
+                       f"({sum(conflicts.values())} conflicting frames on streams that carry no MAC: some of what the "
+                       "nodes took may be a third party's)")
+    if summary.get("nonfinite_commands"):
+        reasons.append(f"the law gave {summary['nonfinite_commands']} non-finite command(s), the first at tick "
+                       f"{summary.get('nonfinite_first_tick')}: none was sent, the plant held the last command, then "
+                       "applied zero torque (the watchdog)")
     if mode != "realtime":
         return reasons
     misses = summary.get("deadline_misses", 0)
@@ -46,6 +57,21 @@ def degradation(summary: dict, mode: str) -> list[str]:
     if summary.get("watchdog_trips", 0):
         reasons.append(f"the watchdog tripped {summary['watchdog_trips']} time(s): zero torque was applied")
     return reasons
+
+
+def law_failure(plan: RunPlan, log, figures: dict) -> str | None:
+    """A run that ends in the watchdog's zero torque because the law's commands are not finite (it overflows:
+    a gain such as controller.kp = 1e308, whatever it multiplies) failed: its figures are the watchdog's, not the
+    law's. A law that recovers (non-finite now and then) only degrades the run (:func:`degradation`)."""
+    since = figures.get("nonfinite_since_tick")
+    if since is None or not log.rows or log.data["cmd_age"][log.rows - 1] < plan.scenario.timing.watchdog_ticks:
+        return None
+    c = plan.scenario.controller
+    return (f"the law's commands were not finite from tick {since} to the end of the run "
+            f"({figures.get('nonfinite_commands')} non-finite in all, the first at tick "
+            f"{figures.get('nonfinite_first_tick')}): none was sent, and the run ended in the watchdog's zero torque; "
+            f"the law overflows with these values (controller.kp = {c.kp}, controller.kd = {c.kd}, "
+            f"controller.model_error = {c.model_error:g})")
 
 
 def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False) -> RunResult:
@@ -71,11 +97,12 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
 
         log, figures = run_can(plan, out, bar)
     fill_task_columns(log, plan.truth, plan.reference)
-    failure = figures.pop("failure", None)
+    failure = figures.pop("failure", None) or law_failure(plan, log, figures)
     interrupted = bool(figures.pop("interrupted", False))
     wall = figures.pop("wall_s")
     extra = {**figures, "engine": plan.engine, "real_time_factor": log.rows * log.dt / wall if wall > 0 else None,
-             "scenario": s.source, "overrides": s.overrides}
+             "scenario": s.source, "overrides": s.overrides,
+             "runner_max_rss_kb": peak_rss_kb()}  # this process's peak memory so far: the run, before its report
     if failure:
         extra["failure"] = failure
     if interrupted:
