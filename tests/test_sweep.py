@@ -26,7 +26,7 @@ from mtjsim.studies.sweep_spec import SweepError, load_sweep
 from mtjsim.studies.sweep_table import read_table
 
 BASE = "example1"
-INPROC_SUMMARY_WALL = {"wall_s", "real_time_factor", "setup_s"}
+INPROC_SUMMARY_WALL = {"wall_s", "real_time_factor", "setup_s", "runner_max_rss_kb"}  # (and the process's memory)
 # over CAN, what does not depend on wall-clock time: the run's figures (ticks.csv is compared whole)
 CAN_SUMMARY = ("law", "ticks", "sim_s", "rms_error_m", "max_error_m", "final_error_m", "rms_error_steady_m",
                "energy_J", "peak_tau", "peak_tau_cmd", "k_min", "k_mean", "partial", "frames_foreign",
