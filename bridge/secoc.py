@@ -625,6 +625,8 @@ class Verifier:
             if len(waiting) > WAITING_MAX:  # the oldest that names no held frames goes first (a forgery does not)
                 del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
                 self.rejected["incomplete"] += 1
+                if data not in waiting:  # it was this one (every other names held frames): given up, counted
+                    return []
             return self._resolve(stream, counter, data)
         complete = self._sets.get(slot, {})
         found = complete.get((fv, data[3:8]))

@@ -288,3 +288,27 @@ def test_a_set_completed_late_is_still_refused_as_old():
     assert all(g[4] == codec.decode(sets[g[0]][0]).values for g in got)  # each tick's own command
     by = link.figures()["auth"]["rejected"]
     assert by["stale_freshness"] == 2 and by["unauthenticated"] == 1, by  # its tag and authenticator; the frame
+
+
+def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
+    """Classical CAN: an old genuine sensor set replayed (its frames held again: none is the last accepted) and,
+    for its slot, more tag frames than the hold keeps (WAITING_MAX), each a copy of the set's genuine tag frame with
+    another freshness value of the same counter. Each names held frames (a frame's tag does not cover the FV), so
+    none is the first given up but the newest: that one is given up and counted, the genuine sets pass unchanged,
+    and nothing raises (it was a KeyError that ended the node)."""
+    codec = CODECS[False]
+    sets = genuine(codec, "sensors", 24)
+    clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
+    old = sets[4]
+    tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
+    data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
+    copies = []
+    for k in range(secoc.WAITING_MAX + 2):
+        edited = bytearray(tag.data)
+        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
+        copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
+    ticks = [list(s) for s in sets]
+    ticks[21] = ticks[21] + data + copies
+    got, link, _ = deliver(codec, "sensors", ticks)
+    assert got == clean
+    assert link.figures()["auth"]["rejected"]["incomplete"] >= 2
