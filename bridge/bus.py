@@ -16,6 +16,7 @@ from pathlib import Path
 
 import can
 
+from bridge import rxguard
 from bridge.errors import RunFailed
 from bridge.loopback import drop_own
 
@@ -88,6 +89,7 @@ def open_bus(config: BusConfig, receive_ids: frozenset[int] | set[int] | None = 
     kind = config.interface
     try:
         if kind == "udp_multicast":
+            rxguard.guard_udp_multicast()  # a datagram's fields checked before python-can builds a message of them
             # opened for CAN FD whatever bus.fd says: python-can would otherwise drop an FD frame on a classical
             # bus unseen, and the receiver counts it (bridge.link: every frame of ours has the bus's format)
             bus = can.Bus(interface=kind, channel=config.channel, port=config.port, fd=True, hop_limit=1)

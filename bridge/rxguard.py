@@ -42,6 +42,36 @@ UNPACK_FAILED = "could not unpack received message"  # python-can's udp_multicas
 _MESSAGE_PY = Path(can.message.__file__).name
 
 
+class BadField(ValueError):
+    """A datagram's field that no node can take, refused before python-can builds a Message of it."""
+
+
+def unpack_guarded(data, replace=None, check: bool = False) -> can.Message:
+    """python-can's udp_multicast ``unpack_message`` (can.interfaces.udp_multicast.utils: msgpack, then
+    ``Message(**fields)``), with the payload checked before the Message is made: python-can makes
+    ``bytearray(data)`` of whatever the ``data`` field holds, and an int of 2**32 packs into 15 bytes — a
+    datagram that had each node fill 4 GiB with zeros before the check that refused it."""
+    import msgpack
+
+    fields = msgpack.unpackb(data, raw=False)  # (msgpack bounds what it allocates by the datagram's length)
+    if not isinstance(fields, dict):
+        raise ValueError("not a mapping")  # (undecodable)
+    payload = fields.get("data")
+    if payload is not None and not (isinstance(payload, (bytes, bytearray, list, tuple)) and len(payload) <= 64):
+        raise BadField(f"data is a {type(payload).__name__}, not a payload of at most 64 bytes")
+    if replace is not None:
+        fields.update(replace)
+    return can.Message(check=check, **fields)
+
+
+def guard_udp_multicast() -> None:
+    """Has python-can's udp_multicast bus unpack what it receives with :func:`unpack_guarded` (once, for every
+    bus of this process)."""
+    from can.interfaces.udp_multicast import bus as udp
+
+    udp.unpack_message = unpack_guarded
+
+
 def new_counts() -> Counter:
     """Every reason, at 0: what a node refused, by reason (its figures list them all)."""
     return Counter(dict.fromkeys(REASONS, 0))
@@ -54,6 +84,8 @@ def _unpack_reason(exc: can.CanOperationError) -> str | None:
     if UNPACK_FAILED not in str(exc):
         return None
     cause = exc.__cause__
+    if isinstance(cause, BadField):
+        return "bad_field"
     if isinstance(cause, TypeError) and "unexpected keyword argument" in str(cause):
         return "bad_field"
     tb = cause.__traceback__ if cause is not None else None

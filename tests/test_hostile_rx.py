@@ -411,3 +411,29 @@ def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, refe
     assert 0 < by["length"] <= sent["bad_length"] and 0 < by["authenticator_length"] <= sent["short_authenticator"]
     assert by["extended_id"] <= 2 * sent["extended_id"] and by["error_frame"] <= 2 * sent["error_frame"]
     assert summary["e2e_rejected"] == 0 and summary["under_attack"] is False
+
+
+def test_a_data_field_that_is_a_size_is_refused_before_python_can_allocates_it():
+    """15 bytes of msgpack, {"data": 2**32}: python-can makes bytearray(2**32) of it (4 GiB of zeros) before any
+    check; the nodes' udp_multicast buses unpack with rxguard.unpack_guarded, which refuses it as a bad field
+    first, and unpacks a well-formed datagram as python-can does."""
+    from can.interfaces.udp_multicast import bus as udp
+    from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+    from bridge.bus import BusConfig, open_bus
+
+    assert len(msgpack.packb({"data": 2**32})) == 15
+    datagram = msgpack.packb({"arbitration_id": 0x201, "data": 2**32})
+    with pytest.raises(rxguard.BadField):
+        rxguard.unpack_guarded(datagram, replace={"timestamp": 1.0}, check=True)
+    msg = can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False, timestamp=2.0)
+    assert rxguard.unpack_guarded(pack_message(msg), check=True).equals(unpack_message(pack_message(msg), check=True))
+    channel, port = _group()
+    bus = open_bus(BusConfig("udp_multicast", channel, port))
+    try:
+        assert udp.unpack_message is rxguard.unpack_guarded  # what the node's bus unpacks with
+    finally:
+        bus.shutdown()
+    exc = can.CanOperationError(rxguard.UNPACK_FAILED)
+    exc.__cause__ = rxguard.BadField("data")
+    assert rxguard._unpack_reason(exc) == "bad_field"
