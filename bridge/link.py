@@ -49,9 +49,6 @@ _STATES = frozenset(map(int, NodeState))
 _FAULTS = frozenset(map(int, NodeFault))
 
 
-PAST_DEADLINE_FRAMES = 256  # frames one receive may read past its deadline (more than a tick's: no flood holds it)
-
-
 class NodeStop(KeyboardInterrupt):
     """Raised (from a signal handler: SIGTERM) to stop a node cleanly: its log is flushed, marked partial. An
     interrupt, like Ctrl-C: no ``except Exception`` on the node's way swallows it."""
@@ -161,19 +158,13 @@ class Link:
         return damaged
 
     def receive(self, timeout: float) -> Decoded | None:
-        """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped. A bus that
-        keeps bringing frames that yield nothing (a flood) never holds the caller past `timeout` by more than
-        :data:`PAST_DEADLINE_FRAMES` of them: its tick, its resend and its watchdog still run."""
+        """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped."""
         if self._ready:
             return self._ready.popleft()
         costs = self.costs
         deadline = time.perf_counter() + timeout
-        read = 0
         while True:
             t = time.perf_counter()
-            if read >= PAST_DEADLINE_FRAMES and t >= deadline:
-                return None  # (what is still queued is read at the next call)
-            read += 1
             msg = self._next(deadline)
             t = costs.add("receive", t)  # the wait for the peer included
             if msg is None:

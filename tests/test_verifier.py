@@ -312,37 +312,3 @@ def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     got, link, _ = deliver(codec, "sensors", ticks)
     assert got == clean
     assert link.figures()["auth"]["rejected"]["incomplete"] >= 2
-
-
-class Flood:
-    """A bus that has another frame a node takes nothing from (an ID outside the DBC) for each of its first 10^5
-    reads (for a test's lifetime: always), and counts them."""
-
-    def __init__(self):
-        self.read = 0
-
-    def recv(self, timeout=None):
-        self.read += 1
-        return can.Message(arbitration_id=0x555, data=bytes(8), is_extended_id=False) if self.read <= 10**5 else None
-
-    def send(self, msg):
-        pass
-
-    def shutdown(self):
-        pass
-
-
-def test_a_flood_never_holds_a_receive_past_its_deadline():
-    """A receive on a bus that never runs dry returns (None) after at most PAST_DEADLINE_FRAMES frames past its
-    deadline, so that the node's loop — its tick, its resends, its watchdog — runs whatever the bus brings; the
-    frames are still read, counted and skipped."""
-    from bridge.link import PAST_DEADLINE_FRAMES
-
-    codec = CODECS[False]
-    bus = Flood()
-    link = Link(bus, codec, codec.plant_ids, security=secoc.make_security(KEY, "test", codec.auth, codec.protection,
-                                                                          codec.plant_ids))
-    assert link.receive(0.0) is None
-    assert PAST_DEADLINE_FRAMES <= bus.read <= PAST_DEADLINE_FRAMES + 1
-    before = bus.read
-    assert link.receive(0.0) is None and bus.read - before <= PAST_DEADLINE_FRAMES + 1
