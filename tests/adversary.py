@@ -109,10 +109,11 @@ def forge_replay(r: Rogue) -> None:
                  "replayed_to_controller"):
         r.sent[kind] += 0
     auth_ids = set(secoc.AUTH_IDS)
-    # the per-tick frames and their authenticators; not the heartbeats (one every 10 ticks: 20 ticks back is
-    # among the last 8 a stream verified, where a byte-identical copy counts as a repeat, not a rejection)
+    # the per-tick frames and their authenticators; not the heartbeats nor their tag and authenticator frames (one
+    # every 10 ticks: 20 ticks back is among the last 8 a stream verified, where a byte-identical copy counts as a
+    # repeat, not a rejection; and those of the start-up, sent before the peer listened, are in no node's log)
     data_ids = (codec.plant_ids | codec.ctrl_ids) - {0x700, 0x701, secoc.ID_AUTH_PLANT_STATUS,
-                                                      secoc.ID_AUTH_CTRL_STATUS}
+                                                      secoc.ID_AUTH_CTRL_STATUS, *secoc.STATUS_TAG_IDS}
     acted = -1
     replayed: set[tuple[int, bytes]] = set()
     while (r.sent["forged"] < n or r.sent["replayed"] < n) and r.running():
@@ -214,7 +215,7 @@ def old_set(r: Rogue) -> None:
     sets are sent."""
     codec = r.codec
     statuses = {0x700, 0x701, secoc.ID_AUTH_PLANT_STATUS, secoc.ID_AUTH_CTRL_STATUS,
-                *getattr(secoc, "STATUS_TAG_IDS", ())}
+                *secoc.STATUS_TAG_IDS}
     command_ids = set(codec.ctrl_ids) - statuses
     by_tick: dict[int, list[can.Message]] = {}
     r.sent["old_sets"] += 0
