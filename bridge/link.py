@@ -184,6 +184,7 @@ class Link:
             t = costs.add("record", t)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
+                self.records.vouch(ident, data)  # the peer's frame again (a resend): the peer's, in the log
                 decoded = self.codec.decode_payload(ident, data, stamp)
                 return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
                                                             decoded.values, decoded.timestamp, repeat=True)
@@ -208,7 +209,11 @@ class Link:
                 else:
                     accepted = False
             if released:
-                self.records.vouch(ident, data)  # the frame that completed a verified set: its authenticator
+                self.records.vouch(ident, data)  # the frame that completed a verified set
+                if self.security is not None:  # and the set's tag and authenticator frames (classical)
+                    for fid, payload in self.security.verifier.released_aux:
+                        self.records.vouch(fid, payload)
+                    self.security.verifier.released_aux = []
             if released and self.security is not None:
                 self.security.verifier.judged(accepted)
             if self._ready:
@@ -307,6 +312,7 @@ class Link:
             return []
         if authenticator:
             if sec.verifier.is_recent(ident, data):  # an authenticator sent again unchanged
+                self.records.vouch(ident, data)  # (a resend of a verified set's: the peer's, in the log)
                 again = sec.verifier.again(ident, data)
                 if not again:
                     self.repeats += 1

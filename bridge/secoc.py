@@ -454,6 +454,8 @@ class Verifier:
         self._recent_tags: dict[int, dict[bytes, None]] = {}  # auth ID -> the tag frames of those sets
         self.refused: set[tuple[int, bytes]] = set()  # verified authenticators whose frames E2E refused
         self.released_by: tuple[int, bytes] | None = None  # the authenticator of the last set released
+        # the tag and authenticator frames of the last set released (classical): the peer's, for its log
+        self.released_aux: list[tuple[int, bytes]] = []
         self._trailer_ok: dict[int, bytes] = {}  # CAN FD: frame ID -> the last frame whose trailer verified
         self._now: tuple[int, bool] | None = None  # the receiver's tick, and whether it is lockstep
 
@@ -713,6 +715,7 @@ class Verifier:
         while len(tags) > window:
             del tags[next(iter(tags))]
         self.released_by = (stream, auth)
+        self.released_aux = [(TAG_OF[stream], tag_frame), (stream, auth)]
         slot = (stream, counter)
         pending = self._auth_held.pop(slot, {})
         pending.pop(auth, None)

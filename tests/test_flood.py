@@ -13,7 +13,7 @@ from pathlib import Path
 import adversary
 import can
 import pytest
-from inproc_helpers import EXAMPLE1, mtjsim, run_case
+from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
 
 from bridge import framelog
 from bridge.framelog import RECORD_BYTES
@@ -159,3 +159,17 @@ def test_a_node_records_what_verified_beyond_any_cap_and_a_third_party_s_frames_
     sent = framelog.Record(1.0, 0x101, True, False, False, b"e")
     merged = framelog.merge({"plant": [sent], "controller": [r for r in got if r.is_extended_id]})
     assert merged.foreign == 1 and len(merged.frames) == 2
+
+
+def test_an_unattacked_run_logs_no_frame_as_a_third_partys_whatever_the_cap(tmp_path, reference):
+    """Every genuine frame is vouched for, the sets' tag and authenticator frames and the peer's resends
+    included: with a cap smaller than the run's ticks, nothing is left out and nothing is logged as a third
+    party's (the tag frames once filled the cap, at a frame a tick)."""
+    channel, port = _group()
+    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
+                                 f"timing.duration={DURATION}", "bus.foreign_log_max=5"])
+    summary = run(s, tmp_path, plots=False)
+    assert (tmp_path / "ticks.csv").read_bytes() == reference
+    for node in ("plant", "controller"):
+        assert summary[node]["frame_records"]["foreign_logged"] == 0, summary[node]["frame_records"]
+    assert summary["log_complete"] and summary["frames_logged"] == summary["frames_tx"]
