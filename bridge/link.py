@@ -184,7 +184,6 @@ class Link:
             t = costs.add("record", t)
             if self._last_accepted.get(ident) == data:
                 self.repeats += 1
-                self.records.vouch(ident, data)  # the peer's frame again (a resend): the peer's, in the log
                 decoded = self.codec.decode_payload(ident, data, stamp)
                 return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
                                                             decoded.values, decoded.timestamp, repeat=True)
@@ -212,7 +211,8 @@ class Link:
                 self.records.vouch(ident, data)  # the frame that completed a verified set
                 if self.security is not None:  # and the set's tag and authenticator frames (classical)
                     for fid, payload in self.security.verifier.released_aux:
-                        self.records.vouch(fid, payload)
+                        if (fid, payload) != (ident, data):  # (once: a second would take another copy)
+                            self.records.vouch(fid, payload)
                     self.security.verifier.released_aux = []
             if released and self.security is not None:
                 self.security.verifier.judged(accepted)
@@ -312,7 +312,6 @@ class Link:
             return []
         if authenticator:
             if sec.verifier.is_recent(ident, data):  # an authenticator sent again unchanged
-                self.records.vouch(ident, data)  # (a resend of a verified set's: the peer's, in the log)
                 again = sec.verifier.again(ident, data)
                 if not again:
                     self.repeats += 1

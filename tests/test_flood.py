@@ -162,9 +162,10 @@ def test_a_node_records_what_verified_beyond_any_cap_and_a_third_party_s_frames_
 
 
 def test_an_unattacked_run_logs_no_frame_as_a_third_partys_whatever_the_cap(tmp_path, reference):
-    """Every genuine frame is vouched for, the sets' tag and authenticator frames and the peer's resends
-    included: with a cap smaller than the run's ticks, nothing is left out and nothing is logged as a third
-    party's (the tag frames once filled the cap, at a frame a tick)."""
+    """Every frame of a verified set is vouched for, its tag and authenticator frames included: with a cap smaller
+    than the run's ticks, nothing is left out and nothing is logged as a third party's (the tag frames once
+    filled the cap, at a frame a tick). (A lockstep resend of a frame accepted already is not vouched for: it is
+    byte for byte what a third party's replay of it would be; an unattacked run over udp_multicast has none.)"""
     channel, port = _group()
     s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
                                  f"timing.duration={DURATION}", "bus.foreign_log_max=5"])
