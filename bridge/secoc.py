@@ -727,7 +727,8 @@ class Verifier:
         self._sets.pop(slot, None)
         for i, payload in frames:  # (a frame evicted since its set's MAC was computed is released all the same)
             held = self._held.pop((i, counter), {})
-            held.pop(payload, None)
+            if held.pop(payload, None) is None:
+                self.rejected["unauthenticated"] -= 1  # counted when it was evicted: it was authentic after all
             self.rejected["unauthenticated"] += len(held)  # others of this slot: never authentic
         self._expire(stream, counter)
         return list(frames)
