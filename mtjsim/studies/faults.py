@@ -81,9 +81,9 @@ def cases(frames_per_command_set: int, quick: bool = False) -> list[Case]:
                         _inj("controller", "burst"), lambda s: s.get("no_command_ticks", 0),
                         "ticks without a command"))
     out.append(Case("command_delay", "0.05/tick, 2 ticks", ("faults.command_delay=0.05", "faults.delay_ticks=2"),
-                    _inj("controller", "delay"), lambda s: s.get("e2e_rejected", 0), "late sets refused (E2E)"))
+                    _inj("controller", "delay"), _rej, "late sets refused (freshness, E2E)"))
     out.append(Case("sensor_delay", "0.05/tick, 2 ticks", ("faults.sensor_delay=0.05", "faults.delay_ticks=2"),
-                    _inj("plant", "delay"), lambda s: s.get("e2e_rejected", 0), "late sets refused (E2E)"))
+                    _inj("plant", "delay"), _rej, "late sets refused (freshness, E2E)"))
     out.append(Case("reorder", "0.3/tick both ways", ("faults.command_reorder=0.3", "faults.sensor_reorder=0.3"),
                     lambda s: _inj("controller", "reorder")(s) + _inj("plant", "reorder")(s),
                     lambda s: s.get("reordered_sets_rx", 0), "sets verified out of order"))
