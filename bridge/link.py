@@ -54,6 +54,31 @@ class NodeStop(KeyboardInterrupt):
     interrupt, like Ctrl-C: no ``except Exception`` on the node's way swallows it."""
 
 
+class StopSignal:
+    """A node process's stop-signal handler (SIGTERM; SIGINT when it runs alone): :class:`NodeStop` is raised
+    once, and only while the node runs. From the moment the node is ending (:meth:`ending`: its last heartbeats,
+    its logs and figures being written) a stop signal is ignored, as is a second one: the runner's SIGTERM
+    arriving just as a node ends on its own (its peer has said it stopped) would otherwise cut its figures short.
+    A node that does not end after that is the runner's to kill."""
+
+    def __init__(self) -> None:
+        self._armed = True
+
+    def arm(self) -> None:
+        self._armed = True
+
+    def ending(self) -> None:
+        self._armed = False
+
+    def __call__(self, signum, frame) -> None:
+        if self._armed:
+            self._armed = False
+            raise NodeStop()
+
+
+STOP_SIGNAL = StopSignal()  # the process's one handler (a process runs one node; threads get no signals)
+
+
 class LossyBus:
     """Wraps a bus and discards a seeded share of what it receives: datagrams lost below the codec, as
     an overloaded transport loses them (``bus.rx_loss``; for testing the lockstep recovery)."""

@@ -32,7 +32,7 @@ from pathlib import Path
 from bridge.codec import Codec, Decoded
 from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, NodeFault, NodeState
 from bridge.errors import RunFailed
-from bridge.link import Link, NodeStop
+from bridge.link import STOP_SIGNAL, Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
 from bridge.progress import ProgressBoard
 from bridge.secoc import ENV_KEY_FILE, KEY_MISMATCH_FAILURES, KeyMismatch
@@ -224,6 +224,7 @@ class NodeShell(ABC):
         except (StartupTimeout, KeyMismatch) as exc:
             ending = f"startup: {exc}"
             self.state = NodeState.FAULT
+        STOP_SIGNAL.ending()  # from here a stop signal cannot cut the logs short
         with contextlib.suppress(Exception):  # the bus may be gone already: the logs matter more
             for _ in range(END_REPEATS):
                 self.heartbeat(self.progress_tick)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 from typing import TextIO
 
@@ -98,11 +99,20 @@ def stack(columns: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
 
 
 def write_figures(path: Path, figures: dict) -> None:
-    path.write_text(json.dumps(figures, indent=2, default=float) + "\n")
+    """Written whole or not at all (a file beside it, renamed over it): a node killed while it writes leaves no
+    half a file for the runner to read."""
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps(figures, indent=2, default=float) + "\n")
+    os.replace(part, path)
 
 
-def read_figures(path: Path) -> dict:
-    return json.loads(path.read_text())
+def read_figures(path: Path) -> dict | None:
+    """A node's figures; None if there are none to read (no file, or one that is not a whole JSON object)."""
+    try:
+        figures = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return figures if isinstance(figures, dict) else None
 
 
 def percentiles_us(seconds: list[float]) -> dict:

@@ -379,6 +379,42 @@ def test_an_unauthenticated_end_is_believed_only_once_the_peer_is_silent(scope, 
         plant.bus.shutdown()
 
 
+class _EndsThenSignalled(_Shell):
+    """Ends on its own; the runner's SIGTERM (its handler called here, as the signal would) lands as it writes."""
+
+    def figures(self):
+        from bridge.link import STOP_SIGNAL
+
+        STOP_SIGNAL(15, None)  # while the node is ending: ignored
+        return super().figures()
+
+
+def test_a_stop_signal_while_a_node_is_ending_cannot_cut_its_figures_short(tmp_path):
+    from bridge.link import STOP_SIGNAL, NodeStop
+    from bridge.nodelog import ColumnLog, read_figures
+
+    STOP_SIGNAL.arm()
+    with pytest.raises(NodeStop):  # while it runs: the signal stops it, once
+        STOP_SIGNAL(15, None)
+    STOP_SIGNAL(15, None)  # a second signal: ignored
+    STOP_SIGNAL.arm()
+    codec, (ctrl, plant), _ = _links()
+    try:
+        shell = _EndsThenSignalled(codec, ctrl, ColumnLog(1, {"x": 0}), tmp_path, "controller")
+        try:
+            ending = shell.run()[0]
+        except NodeStop:
+            pytest.fail("the stop signal cut the node's ending short")
+        assert ending == "done"
+    finally:
+        ctrl.bus.shutdown()
+        plant.bus.shutdown()
+    assert read_figures(tmp_path / "controller.json")["ending"] == "done"
+    assert not list(tmp_path.glob("*.part"))
+    (tmp_path / "plant.json").write_text("")  # a file cut short (a node killed as it wrote): no figures, no error
+    assert read_figures(tmp_path / "plant.json") is None
+
+
 # -- on SocketCAN (the VM stage; skipped where there is no vcan0) ------------------------------------------------
 
 

@@ -48,6 +48,7 @@ from mtjsim.engine.results import TickLog
 
 PR_SET_PDEATHSIG = 1
 POLL_S = 0.02
+STOP_GRACE_S = 15.0  # a node told to stop has this long to write its logs before it is killed (a loaded machine)
 NODE_NAMES = {"plant": "plant", "ctrl": "controller"}
 NODE_MODULE = "mtjsim.engine.node"  # a spawned node's entry point (python -m)
 
@@ -148,12 +149,17 @@ class Node:
             return self.proc.returncode == 0
         return self.error is None and self.result is not None and self.result[0] == "done"
 
-    def stop(self, grace: float = 5.0) -> None:
-        if self.proc is None or self.proc.poll() is not None:
+    def signal_stop(self) -> None:
+        """SIGTERM: the node stops cleanly (its logs written, marked partial), if it is still running."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+
+    def reap(self, deadline: float) -> None:
+        """Waits for the node's process to end until `deadline` (time.monotonic), then kills it."""
+        if self.proc is None:
             return
-        self.proc.send_signal(signal.SIGTERM)
         try:
-            self.proc.wait(grace)
+            self.proc.wait(max(deadline - time.monotonic(), 0.0))
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
@@ -219,8 +225,11 @@ def run_can(plan: RunPlan, out: Path, progress=None) -> tuple[TickLog, dict]:
         if pause.get("stopped") and ctrl.proc is not None:  # never leave it stopped (SIGTERM waits for SIGCONT)
             with contextlib.suppress(ProcessLookupError):
                 os.kill(ctrl.proc.pid, signal.SIGCONT)
+        for node in (plant, ctrl):  # both told at once, then given STOP_GRACE_S together to write their logs
+            node.signal_stop()
+        deadline = time.monotonic() + STOP_GRACE_S
         for node in (plant, ctrl):
-            node.stop()
+            node.reap(deadline)
         for node in (plant, ctrl):
             if node.thread is not None:
                 node.thread.join(s.timing.stale_timeout + s.timing.cmd_timeout + 5)
@@ -374,9 +383,9 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=ntask, dt=s.timing.dt)
     plant_csv, ctrl_csv = nodes_dir / "plant_ticks.csv", nodes_dir / "controller_ticks.csv"
     for name in ("plant", "controller"):
-        path = nodes_dir / f"{name}.json"
-        if path.exists():
-            figures[name] = read_figures(path)
+        node_figures = read_figures(nodes_dir / f"{name}.json")
+        if node_figures is not None:
+            figures[name] = node_figures
     if not plant_csv.exists():
         return log, figures
     p = read_columns(plant_csv)

@@ -16,15 +16,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from bridge import bus as busmod
-from bridge.link import NodeStop
+from bridge.link import STOP_SIGNAL
 from mtjsim.engine.errors import BadInput, RunFailed, report
 from mtjsim.engine.nodes import ROLES, run_node
 from mtjsim.engine.plan import RunPlan, load_scenario, make_plan
 from mtjsim.engine.scenario import Scenario
-
-
-def _stop(signum, frame) -> None:
-    raise NodeStop()
 
 
 def node_main(role: str, scenario: RunPlan | Scenario | str | Path, out: Path | None = None, *, quiet: bool = True,
@@ -34,7 +30,9 @@ def node_main(role: str, scenario: RunPlan | Scenario | str | Path, out: Path | 
     names; its logs and figures go into `out`. Returns the exit status (a node stopped by SIGTERM or Ctrl-C:
     130); what went wrong is said on stderr."""
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _stop)
+        STOP_SIGNAL.arm()
+        signal.signal(signal.SIGTERM, STOP_SIGNAL)
+        signal.signal(signal.SIGINT, STOP_SIGNAL)
     try:
         if role not in ROLES:
             raise BadInput(f"unknown node {role!r}; valid: {', '.join(ROLES)}")
