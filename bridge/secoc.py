@@ -17,8 +17,10 @@ Layout, by frame format:
   a *tag frame* (:data:`TAG_OF`: the ID after its authenticator's) — byte 0 as the authenticator's, bytes 1–2
   FV low 16 bits, bytes 3–7 each frame's *tag* (40 // frames bits each, in set order: the truncated MAC of
   (label, authenticator ID, the frame's ID, length and payload), so a third party cannot make a frame with the
-  tag of a genuine one); and the *authenticator frame* (:data:`AUTH_IDS`): byte 0 = the set's counter (the
-  protection's, which must fit the low nibble, ``Auth_Counter``) and its number of frames (high nibble,
+  tag of a genuine one), the 40 bits XORed with a *mask*, the truncated MAC of (another label, authenticator ID,
+  full FV, byte 0), so that the tags are bound to the set's FV: a genuine tag frame sent again under another FV
+  names none of the frames its set had; and the *authenticator frame* (:data:`AUTH_IDS`): byte 0 = the set's
+  counter (the protection's, which must fit the low nibble, ``Auth_Counter``) and its number of frames (high nibble,
   ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little endian), bytes 3–7 = the 40-bit MAC over
   (authenticator ID, full FV, byte 0, then each frame's ID, length and payload, in set order). The receiver
   tags each protected frame once as it arrives and holds it per (ID, counter); the tag frame names which copy
@@ -94,8 +96,9 @@ WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
 HOLD_MAX = 64  # protected frames held per (ID, counter) waiting for their set's authenticator
 WAITING_MAX = 16  # tag frames, and authenticator frames, held per (stream, counter) waiting for their set
 TRIES_MAX = 4  # sets one tag frame names (frames whose tags collide: 2^-13 per forged frame with sets ≤ 3)
-# the MACs one received frame can cost the verifier (classical): its own tag, and a set's MAC for each tag frame
-# held on its slot that names it (an authenticator frame costs none: it is matched by its bytes)
+# the MACs one received frame can cost the verifier (classical): a data frame its own tag, and a set's MAC for each
+# tag frame held on its slot that names it; a tag frame its mask and the sets it names; an authenticator frame
+# none (it is matched by its bytes)
 MACS_PER_FRAME = 1 + WAITING_MAX * TRIES_MAX
 REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
@@ -242,6 +245,12 @@ def _tag_input(stream: int, frame_id: int, payload: bytes) -> bytes:
         + payload
 
 
+def _tags_mask_input(stream: int, fv: int, head: bytes) -> bytes:
+    """What a tag frame's mask is the MAC of: its set's FV binds its tags (another label: never a set's or a
+    frame's MAC input)."""
+    return b"mtjsim tags of\0" + stream.to_bytes(2, "little") + fv.to_bytes(8, "little") + head
+
+
 def tag_bits(frames: int) -> int:
     """The bits of each frame's tag in a tag frame for a set of `frames` frames."""
     return TAG_FIELD_BITS // max(1, frames)
@@ -386,6 +395,7 @@ class Signer:
         for j, m in enumerate(group):
             t = int.from_bytes(self.mac.tag(_tag_input(auth, m.arbitration_id, bytes(m.data))), "little")
             tags |= (t & ((1 << bits) - 1)) << (j * bits)
+        tags ^= int.from_bytes(self.mac.tag(_tags_mask_input(auth, fv, head)), "little")  # bound to the FV
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
         return [can.Message(arbitration_id=TAG_OF[auth], data=head + fv16 + tags.to_bytes(5, "little"),
@@ -414,6 +424,7 @@ class _Waiting:
     """A tag frame held until the frames it names are held: its FV, the sets of frames already tried."""
 
     fv: int
+    tags: int  # the tags it carries, unmasked under its FV (a copy with another FV carries none of a genuine set's)
     tried: set = field(default_factory=set)
     failed: bool = False  # every frame of its set was held, none with the tag it names: another key, or forged
     named: bool = False  # the frames it names are all held (its set's MAC is computed, waiting for its authenticator)
@@ -623,7 +634,8 @@ class Verifier:
             if data in waiting:
                 self.held_repeats += 1
                 return []
-            waiting[data] = _Waiting(fv)
+            mask = int.from_bytes(self._tag(_tags_mask_input(stream, fv, data[:1])), "little")
+            waiting[data] = _Waiting(fv, int.from_bytes(data[3:8], "little") ^ mask)
             if len(waiting) > WAITING_MAX:  # the oldest that names no held frames goes first (a forgery does not)
                 del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
                 self.rejected["incomplete"] += 1
@@ -665,7 +677,7 @@ class Verifier:
         ids = self.peer_sets[stream]
         bits = tag_bits(len(ids))
         mask = (1 << bits) - 1
-        tags = int.from_bytes(tag_frame[3:8], "little")
+        tags = waiting.tags
         candidates = []
         for j, frame_id in enumerate(ids):
             held = self._held.get((frame_id, counter))

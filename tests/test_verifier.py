@@ -293,9 +293,9 @@ def test_a_set_completed_late_is_still_refused_as_old():
 def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     """Classical CAN: an old genuine sensor set replayed (its frames held again: none is the last accepted) and,
     for its slot, more tag frames than the hold keeps (WAITING_MAX), each a copy of the set's genuine tag frame with
-    another freshness value of the same counter. Each names held frames (a frame's tag does not cover the FV), so
-    none is the first given up but the newest: that one is given up and counted, the genuine sets pass unchanged,
-    and nothing raises (it was a KeyError that ended the node)."""
+    another freshness value of the same counter (under which its tags, masked under the FV, name nothing): the
+    oldest are given up and counted, the genuine sets pass unchanged, and nothing raises (it was a KeyError that
+    ended the node)."""
     codec = CODECS[False]
     sets = genuine(codec, "sensors", 24)
     clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
@@ -312,3 +312,28 @@ def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     got, link, _ = deliver(codec, "sensors", ticks)
     assert got == clean
     assert link.figures()["auth"]["rejected"]["incomplete"] >= 2
+
+
+def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_set():
+    """Classical CAN: before tick 20's sensor set (counter 4), tick 4's set is replayed (its frames held again) with
+    more copies of its tag frame than a slot keeps (WAITING_MAX), each given another FV of counter 4 — tick 20's
+    among them. The tags are bound to the FV (masked under it), so no copy names tick 4's frames, nor any other:
+    they are the first given up, and tick 20's genuine tag frame is kept and its set verifies. (Before the binding
+    each copy named tick 4's held frames, so the genuine tag frame, arriving last, was the one given up: tick 20
+    never verified, and a lockstep run stalled at that tick until timing.cmd_timeout.)"""
+    codec = CODECS[False]
+    sets = genuine(codec, "sensors", 24)
+    clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
+    old = sets[4]
+    tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
+    data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
+    copies = []
+    for k in range(secoc.WAITING_MAX + 2):
+        edited = bytearray(tag.data)
+        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
+        copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
+    ticks = [list(s) for s in sets]
+    ticks[20] = data + copies + ticks[20]
+    got, link, _ = deliver(codec, "sensors", ticks)
+    assert got == clean
+    assert link.figures()["auth"]["rejected"]["incomplete"] >= len(copies)
