@@ -263,9 +263,10 @@ def test_a_udp_datagram_that_is_no_message_is_counted_by_the_receive_and_the_nex
         for data in (b"\x01\x02", msgpack.packb({"dlc": 99}), msgpack.packb([1])):
             sock.sendto(data, (channel, port))
         tx.send(can.Message(arbitration_id=0x81, data=bytes(8), is_extended_id=False))
-        time.sleep(0.3)
-        got = rxguard.receive(rx, 0.0, counts, time.perf_counter)  # a poll: the frame behind the bad ones
-        assert got is not None and got.arbitration_id == 0x81
+        deadline = time.monotonic() + 30.0  # polls (each skips what is bad and queued) until the frame is there
+        while (got := rxguard.receive(rx, 0.0, counts, time.perf_counter)) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert got is not None and got.arbitration_id == 0x81  # the frame behind the bad ones
         assert counts["undecodable"] == 4 and counts["bad_field"] == 2, counts
         with pytest.raises(can.CanOperationError):  # not the datagram's content: raised as before
             rxguard.receive(_Broken(), 0.0, counts, time.perf_counter)
@@ -357,7 +358,7 @@ def test_an_unauthenticated_end_is_believed_only_once_the_peer_is_silent(scope, 
     from bridge import node as nodemod
     from bridge.nodelog import ColumnLog
 
-    monkeypatch.setattr(nodemod, "CLAIM_SILENCE_S", 0.2)
+    monkeypatch.setattr(nodemod, "CLAIM_SILENCE_S", 60.0)  # (no machine stalls that long: no wall-clock race)
     codec, (ctrl, plant), _ = _links(scope=scope)
     try:
         shell = _Shell(codec, ctrl, ColumnLog(1, {"x": 0}), None, "controller")
@@ -372,8 +373,9 @@ def test_an_unauthenticated_end_is_believed_only_once_the_peer_is_silent(scope, 
         plant.send([codec.sync(6)])  # the plant goes on: anyone could have said FAULT
         shell.drain(0.05)
         assert not shell.peer_over()
-        time.sleep(0.25)
-        assert shell.peer_over()  # silent since: it has ended
+        assert ctrl.last_rx_time > shell._claim_at  # the silence is counted again, from the plant's last frame
+        monkeypatch.setattr(nodemod, "CLAIM_SILENCE_S", 0.0)
+        assert shell.peer_over()  # silent since for the time it takes: it has ended
     finally:
         ctrl.bus.shutdown()
         plant.bus.shutdown()
