@@ -121,7 +121,8 @@ STATUS_TAG_IDS = (ID_TAG_PLANT_STATUS, ID_TAG_CTRL_STATUS)
 AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS, *TAG_OF.values())
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
 TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Frames", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 40))
-TAG_FIELD_BITS = 40  # the tags of a set's frames share bytes 3–7: 40 // frames bits each
+TAG_FIELD_BITS = 40  # the tags of a tag frame's frames share bytes 3–7: 40 // frames bits each
+TAG_CHUNK = 3  # frames a tag frame names at most (13-bit tags): a larger set has a tag frame per 3 of its frames
 # byte 0 of an authenticator: the set's counter (the protection's, which must fit these bits) | its frames
 AUTH_COUNTER_BITS = AUTH_SIGNALS[0][2]
 AUTH_COUNTER_MASK = (1 << AUTH_COUNTER_BITS) - 1
@@ -252,8 +253,18 @@ def _tags_mask_input(stream: int, fv: int, head: bytes) -> bytes:
 
 
 def tag_bits(frames: int) -> int:
-    """The bits of each frame's tag in a tag frame for a set of `frames` frames."""
+    """The bits of each frame's tag in a tag frame naming `frames` frames."""
     return TAG_FIELD_BITS // max(1, frames)
+
+
+def chunks(n: int) -> list[range]:
+    """The frames of a set of `n` frames each of its tag frames names, by position in the set."""
+    return [range(i, min(i + TAG_CHUNK, n)) for i in range(0, max(n, 1), TAG_CHUNK)]
+
+
+def _head(counter: int, frames: int) -> bytes:
+    """Byte 0 of an authenticator frame: the set's counter and its number of frames (truncated to its field)."""
+    return bytes([(counter & AUTH_COUNTER_MASK) | ((frames & AUTH_FRAMES_MASK) << AUTH_COUNTER_BITS)])
 
 
 def sync_tick(payload: bytes) -> int:
@@ -383,24 +394,27 @@ class Signer:
         return out
 
     def _authenticator(self, auth: int, group: list[can.Message], tick: int | None) -> list[can.Message]:
-        """The set's tag frame (each frame's keyed tag: which copy of each ID is the set's) and its authenticator
-        frame (the set's MAC)."""
+        """The set's tag frames (each frame's keyed tag, up to TAG_CHUNK frames a tag frame: which copy of each ID
+        is the set's) and its authenticator frame (the set's MAC)."""
         fv = self._next(auth, tick)
         counter = self.protection.counter(group[0].data)
-        # the set's size, truncated to its field (the MAC covers it all)
-        head = bytes([(counter & AUTH_COUNTER_MASK) | ((len(group) & AUTH_FRAMES_MASK) << AUTH_COUNTER_BITS)])
+        head = _head(counter, len(group))  # the set's size, truncated to its field (the MAC covers it all)
         fv16 = (fv & 0xFFFF).to_bytes(2, "little")
-        bits = tag_bits(len(group))
-        tags = 0
-        for j, m in enumerate(group):
-            t = int.from_bytes(self.mac.tag(_tag_input(auth, m.arbitration_id, bytes(m.data))), "little")
-            tags |= (t & ((1 << bits) - 1)) << (j * bits)
-        tags ^= int.from_bytes(self.mac.tag(_tags_mask_input(auth, fv, head)), "little")  # bound to the FV
+        out = []
+        for j, part in enumerate(chunks(len(group))):
+            tag_head = _head(counter, j)  # a tag frame's byte 0: the counter and which of the set's tag frames
+            bits = tag_bits(len(part))
+            tags = 0
+            for k, i in enumerate(part):
+                m = group[i]
+                t = int.from_bytes(self.mac.tag(_tag_input(auth, m.arbitration_id, bytes(m.data))), "little")
+                tags |= (t & ((1 << bits) - 1)) << (k * bits)
+            tags ^= int.from_bytes(self.mac.tag(_tags_mask_input(auth, fv, tag_head)), "little")  # bound to the FV
+            out.append(can.Message(arbitration_id=TAG_OF[auth], data=tag_head + fv16 + tags.to_bytes(5, "little"),
+                                   is_extended_id=False))
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
-        return [can.Message(arbitration_id=TAG_OF[auth], data=head + fv16 + tags.to_bytes(5, "little"),
-                            is_extended_id=False),
-                can.Message(arbitration_id=auth, data=head + fv16 + mac, is_extended_id=False)]
+        return [*out, can.Message(arbitration_id=auth, data=head + fv16 + mac, is_extended_id=False)]
 
     def _trailer(self, m: can.Message, tick: int | None) -> can.Message:
         fid = m.arbitration_id
@@ -424,10 +438,10 @@ class _Waiting:
     """A tag frame held until the frames it names are held: its FV, the sets of frames already tried."""
 
     fv: int
+    part: int  # which of its set's tag frames it is (the frames it names: chunks())
     tags: int  # the tags it carries, unmasked under its FV (a copy with another FV carries none of a genuine set's)
-    tried: set = field(default_factory=set)
-    failed: bool = False  # every frame of its set was held, none with the tag it names: another key, or forged
-    named: bool = False  # the frames it names are all held (its set's MAC is computed, waiting for its authenticator)
+    failed: bool = False  # every frame it names was held, none with the tag it names: another key, or forged
+    named: bool = False  # the frames it names are all held
 
 
 class Verifier:
@@ -457,9 +471,11 @@ class Verifier:
         self._windows: dict[int, FreshnessWindow] = {}
         self._held: dict[tuple[int, int], dict[bytes, int]] = {}  # (frame ID, counter) -> payload: its tag
         self._tags: dict[tuple[int, int], dict[bytes, _Waiting]] = {}  # (stream, counter) -> tag frames held
+        self._parts = {a: chunks(len(ids)) for a, ids in self.peer_sets.items()}  # the frames each tag frame names
+        self._tried: dict[tuple[int, int, int], set] = {}  # (stream, counter, FV) -> the sets tried for it
         self._auth_held: dict[tuple[int, int], dict[bytes, int]] = {}  # (stream, counter) -> authenticator: FV
         self._sets: dict[tuple[int, int], dict[tuple[int, bytes], tuple]] = {}  # (stream, counter) ->
-        # (FV, the set's MAC) -> (its frames, its tag frame): complete sets waiting for their authenticator
+        # (FV, the set's MAC) -> (its frames, its tag frames): complete sets waiting for their authenticator
         self.recent: dict[int, dict[bytes, tuple]] = {}  # auth ID -> its last verified authenticators (the
         # protection's counter_window of them): (FV, counter, the frames they covered)
         self._recent_tags: dict[int, dict[bytes, None]] = {}  # auth ID -> the tag frames of those sets
@@ -565,8 +581,8 @@ class Verifier:
         if len(held) > HOLD_MAX:
             del held[next(iter(held))]
             self.rejected["unauthenticated"] += 1
-        for tag_frame in list(self._tags.get((stream, counter), ())):
-            released = self._resolve(stream, counter, tag_frame)
+        for fv in {w.fv: None for w in self._tags.get((stream, counter), {}).values()}:
+            released = self._resolve(stream, counter, fv)
             if released:
                 return released
         return []
@@ -610,7 +626,10 @@ class Verifier:
             self.refused.add(self.released_by)
         self.released_by = None
 
-    def _head_ok(self, stream: int, data: bytes) -> bool:
+    def _head_ok(self, ident: int, stream: int, data: bytes) -> bool:
+        """Byte 0's high nibble: the set's number of frames (an authenticator), which of its tag frames (a tag)."""
+        if ident != stream:
+            return data[0] >> AUTH_COUNTER_BITS < len(self._parts[stream])
         return data[0] >> AUTH_COUNTER_BITS == len(self.peer_sets[stream]) & AUTH_FRAMES_MASK
 
     def authenticator(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
@@ -625,7 +644,7 @@ class Verifier:
         if reason is not None:
             self.rejected[reason] += 1
             return []
-        if not self._head_ok(stream, data):
+        if not self._head_ok(ident, stream, data):
             self.rejected["bad_mac"] += 1
             return []
         slot = (stream, counter)
@@ -635,13 +654,14 @@ class Verifier:
                 self.held_repeats += 1
                 return []
             mask = int.from_bytes(self._tag(_tags_mask_input(stream, fv, data[:1])), "little")
-            waiting[data] = _Waiting(fv, int.from_bytes(data[3:8], "little") ^ mask)
-            if len(waiting) > WAITING_MAX:  # the oldest that names no held frames goes first (a forgery does not)
+            waiting[data] = _Waiting(fv, data[0] >> AUTH_COUNTER_BITS, int.from_bytes(data[3:8], "little") ^ mask)
+            if len(waiting) > WAITING_MAX * len(self._parts[stream]):  # the oldest that names no held frames goes
+                # first (a forgery names none)
                 del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
                 self.rejected["incomplete"] += 1
                 if data not in waiting:  # it was this one (every other names held frames): given up, counted
                     return []
-            return self._resolve(stream, counter, data)
+            return self._resolve(stream, counter, fv)
         complete = self._sets.get(slot, {})
         found = complete.get((fv, data[3:8]))
         if found is not None:
@@ -661,82 +681,120 @@ class Verifier:
             del pending[next(iter(pending))]
         return []
 
-    def _resolve(self, stream: int, counter: int, tag_frame: bytes) -> list[tuple[int, bytes]]:
-        """The frames the tag frame names, if all are held: their set's MAC computed (once per set) and kept for
-        its authenticator; the set released if that is held already."""
+    def _resolve(self, stream: int, counter: int, fv: int) -> list[tuple[int, bytes]]:
+        """The frames the tag frames held for FV `fv` name, if the set's every tag frame is here and all the frames
+        it names are held: their set's MAC computed (once per set) and kept for its authenticator; the set released
+        if that is held already."""
         slot = (stream, counter)
-        waiting = self._tags[slot][tag_frame]
-        reason = self.fresh(stream, waiting.fv, counter)
-        if reason is not None:  # fresh when it came, no longer (the receiver's tick moved on): never completed
-            del self._tags[slot][tag_frame]
-            self.rejected[reason] += 1
-            for a in [a for a, fv in self._auth_held.get(slot, {}).items() if fv == waiting.fv]:
+        waiting = self._tags.get(slot, {})
+        mine = {t: w for t, w in waiting.items() if w.fv == fv}
+        if not mine:
+            return []
+        reason = self.fresh(stream, fv, counter)
+        if reason is not None:  # fresh when they came, no longer (the receiver's tick moved on): never completed
+            for t in mine:
+                del waiting[t]
+                self.rejected[reason] += 1
+            for a in [a for a, f in self._auth_held.get(slot, {}).items() if f == fv]:
                 del self._auth_held[slot][a]
                 self.rejected[reason] += 1
+            self._tried.pop((stream, counter, fv), None)
             return []
-        ids = self.peer_sets[stream]
-        bits = tag_bits(len(ids))
-        mask = (1 << bits) - 1
-        tags = waiting.tags
-        candidates = []
-        for j, frame_id in enumerate(ids):
-            held = self._held.get((frame_id, counter))
-            if not held:
-                return []
-            want = (tags >> (j * bits)) & mask
-            candidates.append([p for p, t in held.items() if t & mask == want])
-        if not all(candidates):
-            if not waiting.failed:  # every frame of the set is here, and none with its tag
-                waiting.failed = True
-                self.mac_failures += 1
-                for a, fv in self._auth_held.get((stream, counter), {}).items():
-                    if fv == waiting.fv:
-                        self._failed.add(a)
-            return []
-        waiting.named = True
-        kind = self.streams.ticked.get(stream)
-        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
-            if combo in waiting.tried:
+        ids, parts = self.peer_sets[stream], self._parts[stream]
+        candidates: list[list[bytes]] = [[] for _ in ids]  # per frame of the set: the held copies named
+        naming: list[list[bytes]] = [[] for _ in parts]  # per tag frame of the set: the copies held naming frames
+        for t, w in mine.items():
+            named = self._named(stream, counter, w)
+            if named is None:
+                continue  # not all the frames it names are here yet
+            if not all(named):
+                if not w.failed:  # every frame it names is here, and none with its tag
+                    w.failed = True
+                    self.mac_failures += 1
+                    for a, f in self._auth_held.get(slot, {}).items():
+                        if f == fv:
+                            self._failed.add(a)
                 continue
-            waiting.tried.add(combo)
-            if kind == "plant" and sync_tick(combo[0]) != waiting.fv:
+            w.named = True
+            naming[w.part].append(t)
+            for i, copies in zip(parts[w.part], named, strict=True):
+                candidates[i] += [c for c in copies if c not in candidates[i]]
+        if not all(naming):
+            return []
+        kind = self.streams.ticked.get(stream)
+        head = _head(counter, len(ids))
+        tried = self._tried.setdefault((stream, counter, fv), set())
+        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
+            if combo in tried:
+                continue
+            tried.add(combo)
+            if kind == "plant" and sync_tick(combo[0]) != fv:
                 continue  # tick n's set verifies with freshness n only
             frames = tuple(zip(ids, combo, strict=True))
-            mac = self._tag(_mac_input(stream, waiting.fv, tag_frame[:1], frames))
-            self._sets.setdefault((stream, counter), {})[(waiting.fv, mac)] = (frames, tag_frame)
-            for a, fv in self._auth_held.get((stream, counter), {}).items():
-                if fv == waiting.fv and a[3:8] == mac and a[0] == tag_frame[0]:
+            mac = self._tag(_mac_input(stream, fv, head, frames))
+            tag_frames = tuple(next(t for t in ts if self._names(stream, counter, mine[t], combo)) for ts in naming)
+            self._sets.setdefault(slot, {})[(fv, mac)] = (frames, tag_frames)
+            for a, f in self._auth_held.get(slot, {}).items():
+                if f == fv and a[3:8] == mac:
                     self.early += 1  # its authenticator came first: the set arrived out of order
-                    return self._release(stream, counter, a, fv, frames, tag_frame)
+                    return self._release(stream, counter, a, fv, frames, tag_frames)
         return []
 
+    def _named(self, stream: int, counter: int, w: _Waiting) -> list[list[bytes]] | None:
+        """For each frame the tag frame names, the held copies with the tag it names (None: one of them has no
+        copy held yet)."""
+        ids = self.peer_sets[stream]
+        part = self._parts[stream][w.part]
+        bits = tag_bits(len(part))
+        mask = (1 << bits) - 1
+        out = []
+        for k, i in enumerate(part):
+            held = self._held.get((ids[i], counter))
+            if not held:
+                return None
+            want = (w.tags >> (k * bits)) & mask
+            out.append([c for c, t in held.items() if t & mask == want])
+        return out
+
+    def _names(self, stream: int, counter: int, w: _Waiting, combo: tuple) -> bool:
+        """The tag frame names these copies of its frames (of `combo`, one copy per frame of the set)."""
+        part = self._parts[stream][w.part]
+        bits = tag_bits(len(part))
+        mask = (1 << bits) - 1
+        ids = self.peer_sets[stream]
+        return all(self._held[(ids[i], counter)][combo[i]] & mask == (w.tags >> (k * bits)) & mask
+                   for k, i in enumerate(part))
+
     def _release(self, stream: int, counter: int, auth: bytes, fv: int, frames: tuple,
-                 tag_frame: bytes) -> list[tuple[int, bytes]]:
+                 tag_frames: tuple) -> list[tuple[int, bytes]]:
         self.window(stream).accept(fv)
         self.verified += 1
         self._failed.discard(auth)
         recent = self.recent.setdefault(stream, {})
         recent[auth] = (fv, counter, frames)
         tags = self._recent_tags.setdefault(stream, {})
-        tags[tag_frame] = None
+        tags.update(dict.fromkeys(tag_frames))
         window = self.protection.counter_window
         while len(recent) > window:
             oldest = next(iter(recent))
             self.refused.discard((stream, oldest))
             del recent[oldest]
-        while len(tags) > window:
+        while len(tags) > window * len(tag_frames):
             del tags[next(iter(tags))]
         self.released_by = (stream, auth)
-        self.released_aux = [(TAG_OF[stream], tag_frame), (stream, auth)]
+        self.released_aux = [*((TAG_OF[stream], t) for t in tag_frames), (stream, auth)]
         slot = (stream, counter)
         pending = self._auth_held.pop(slot, {})
         pending.pop(auth, None)
         for a in pending:  # others for this slot: never authentic
             self._give_up(a)
         waiting = self._tags.pop(slot, {})
-        waiting.pop(tag_frame, None)
+        for t in tag_frames:
+            waiting.pop(t, None)
         self.rejected["incomplete"] += len(waiting)
         self._sets.pop(slot, None)
+        for key in [k for k in self._tried if k[:2] == slot]:
+            del self._tried[key]
         for i, payload in frames:  # (a frame evicted since its set's MAC was computed is released all the same)
             held = self._held.pop((i, counter), {})
             if held.pop(payload, None) is None:
@@ -767,6 +825,8 @@ class Verifier:
             self.rejected["incomplete"] += len(self._tags.pop(slot))
         for slot in [k for k in self._sets if k[0] == stream and not recent(k[1], counter)]:
             del self._sets[slot]
+        for tried in [k for k in self._tried if k[0] == stream and not recent(k[1], counter)]:
+            del self._tried[tried]
 
     def pending(self) -> dict[str, int]:
         held = [a for v in self._auth_held.values() for a in v]

@@ -123,12 +123,12 @@ KEY = secoc.Key("aes-cmac", bytes(range(16)), "test")
 TICKS = 12
 
 
-def _codec(fd: bool = False) -> Codec:
+def _codec(fd: bool = False, nq: int = 2, nv: int = 2) -> Codec:
     trailer = 8 * secoc.TRAILER_BYTES if fd else 0
-    layout = Layout(2, 2, fd, (1000.0, 1000.0), sensor_trailer_bits=trailer, command_trailer_bits=trailer)
+    layout = Layout(nq, nv, fd, (1000.0,) * nv, sensor_trailer_bits=trailer, command_trailer_bits=trailer)
     streams = secoc.Streams.of("all", fd, [ID_SENSOR + k for k in range(1, len(layout.sensor_frames) + 1)],
                                [ID_COMMAND + k for k in range(1, len(layout.command_frames) + 1)])
-    return Codec(layout, dbc_text(layout, ["rad"] * 2, ["rad/s"] * 2, ["N.m"] * 2, auth=streams), auth=streams)
+    return Codec(layout, dbc_text(layout, ["rad"] * nq, ["rad/s"] * nv, ["N.m"] * nv, auth=streams), auth=streams)
 
 
 CODECS = {fd: _codec(fd) for fd in (False, True)}
@@ -155,12 +155,13 @@ def genuine(codec: Codec, direction: str, ticks: int = TICKS) -> list[list[can.M
     sender = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
     signer = secoc.make_security(KEY, "test", codec.auth, codec.protection, sender).signer
     rng = np.random.default_rng(7)
+    nq, nv = codec.layout.nq, codec.layout.nv
     out = []
     for n in range(ticks):
         if direction == "sensors":
-            frames = [codec.sync(n), *codec.sensors(n, rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2))]
+            frames = [codec.sync(n), *codec.sensors(n, rng.uniform(-1, 1, nq), rng.uniform(-1, 1, nv))]
         else:
-            frames = codec.commands(n, rng.uniform(-50, 50, 2))
+            frames = codec.commands(n, rng.uniform(-50, 50, nv))
         out.append(signer.secure(frames, n))
     return out
 
@@ -337,3 +338,47 @@ def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_
     got, link, _ = deliver(codec, "sensors", ticks)
     assert got == clean
     assert link.figures()["auth"]["rejected"]["incomplete"] >= len(copies)
+
+
+@pytest.mark.parametrize("direction", ["sensors", "commands"])
+def test_a_large_set_has_a_tag_frame_per_three_frames_and_verifies_among_forged_copies(direction):
+    """Classical CAN, the free flyer's sets (SYNC + 15 sensor frames; 7 command frames): a tag frame per
+    TAG_CHUNK frames, so each frame's tag keeps 13 bits whatever the set's size (with one tag frame a set it was 2
+    bits each for the sensor set: enough forged candidates hid it). Before each genuine frame, forged copies of
+    its ID with a valid E2E CRC and its counter (other values), and forged tag frames: every set verifies
+    unchanged, and the MACs per frame received stay bounded."""
+    codec = _codec(False, 15, 14)
+    sets = genuine(codec, direction, 8)
+    size = len(codec.sensor_msgs) + 1 if direction == "sensors" else len(codec.command_msgs)
+    tags = [m for m in sets[0] if m.arbitration_id in secoc.TAG_OF.values()]
+    assert len(tags) == -(-size // secoc.TAG_CHUNK) and {m.data[0] >> 4 for m in tags} == set(range(len(tags)))
+    clean, _, _ = deliver(codec, direction, [list(s) for s in sets])
+    assert len({c[0] for c in clean}) == 8
+    rng = np.random.default_rng(3)
+    attacked = []
+    for n, s in enumerate(sets):
+        lies = genuine_like(codec, direction, n, rng)
+        frames = []
+        for m in s:
+            if m.arbitration_id in secoc.TAG_OF.values():  # a forged tag frame for the same part and FV
+                frames.append(can.Message(arbitration_id=m.arbitration_id, is_extended_id=False,
+                                          data=bytes(m.data[:3]) + rng.bytes(5)))
+            frames += [f for f in lies if f.arbitration_id == m.arbitration_id]
+            frames.append(m)
+        attacked.append(frames)
+    got, link, macs = deliver(codec, direction, attacked)
+    assert got == clean
+    assert max(macs) <= secoc.MACS_PER_FRAME
+    assert link.figures()["e2e"]["rejected_total"] == 0
+
+
+def genuine_like(codec: Codec, direction: str, n: int, rng, copies: int = 4) -> list[can.Message]:
+    """Forged frames for tick n: valid E2E (CRC, tick n's counter), other values, `copies` of each ID."""
+    nq, nv = codec.layout.nq, codec.layout.nv
+    out = []
+    for _ in range(copies):
+        if direction == "sensors":
+            out += [codec.sync(n), *codec.sensors(n, rng.uniform(-1, 1, nq), rng.uniform(-1, 1, nv))]
+        else:
+            out += codec.commands(n, rng.uniform(-50, 50, nv))
+    return out
