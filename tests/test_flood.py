@@ -7,7 +7,6 @@ left out (``log_complete`` false, ``frames_not_logged`` by kind)."""
 from __future__ import annotations
 
 import json
-import random
 from pathlib import Path
 
 import adversary
@@ -16,6 +15,7 @@ import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
 
 from bridge import framelog
+from bridge.bus import fresh_multicast
 from bridge.framelog import RECORD_BYTES
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.plan import load_scenario
@@ -31,11 +31,6 @@ RUNNER_RSS_FLOOD_KB = 16 * 1024  # and this, plus RUNNER_BYTES_PER_FOREIGN per t
 RUNNER_BYTES_PER_FOREIGN = 512
 
 
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
-
-
 def folder_bytes(path: Path) -> int:
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
@@ -43,7 +38,7 @@ def folder_bytes(path: Path) -> int:
 def attacked(out: Path, attack: str, n: int, *sets: str) -> tuple[dict, dict]:
     """`mtjsim run` (the installed CLI: a process of its own, whose peak memory the summary gives) of Example 1 over
     udp_multicast with the rogue `attack` on the same bus; (summary, what the rogue sent)."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     # on the bus before the run starts: a short run could be over before it
     rogue = adversary.launch_ready(attack, EXAMPLE1, "udp_multicast", channel, port, n)
     try:
@@ -166,7 +161,7 @@ def test_an_unattacked_run_logs_no_frame_as_a_third_partys_whatever_the_cap(tmp_
     than the run's ticks, nothing is left out and nothing is logged as a third party's (the tag frames once
     filled the cap, at a frame a tick). (A lockstep resend of a frame accepted already is not vouched for: it is
     byte for byte what a third party's replay of it would be; an unattacked run over udp_multicast has none.)"""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
                                  f"timing.duration={DURATION}", "bus.foreign_log_max=5"])
     summary = run(s, tmp_path, plots=False)

@@ -24,6 +24,7 @@ import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run
 
 from bridge import rxguard, secoc
+from bridge.bus import fresh_multicast
 from bridge.dbc import NodeFault, NodeState
 from bridge.link import Link
 from bridge.node import NodeShell
@@ -40,15 +41,10 @@ def reference(tmp_path_factory) -> bytes:
     return (out / "ticks.csv").read_bytes()
 
 
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
-
-
 def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
     """The run's resolved scenario (udp_multicast on a group of its own, 2 s) as a file the rogue reads too, so
     that its codec is the run's (security.scope, bus.fd)."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
                                  DURATION, "timing.startup_timeout=20", *sets])
     path = tmp_path / "attacked.json"
@@ -248,7 +244,7 @@ def test_on_the_virtual_bus_nothing_a_sender_puts_there_raises_and_each_is_count
 def test_a_udp_datagram_that_is_no_message_is_counted_by_the_receive_and_the_next_one_arrives():
     from bridge import bus as busmod
 
-    channel, port = _group()
+    channel, port = fresh_multicast()
     config = busmod.BusConfig(interface="udp_multicast", channel=channel, port=port)
     rx = busmod.open_bus(config)
     tx = busmod.open_bus(config)
@@ -464,7 +460,7 @@ def test_a_data_field_that_is_a_size_is_refused_before_python_can_allocates_it()
         rxguard.unpack_guarded(datagram, replace={"timestamp": 1.0}, check=True)
     msg = can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False, timestamp=2.0)
     assert rxguard.unpack_guarded(pack_message(msg), check=True).equals(unpack_message(pack_message(msg), check=True))
-    channel, port = _group()
+    channel, port = fresh_multicast()
     bus = open_bus(BusConfig("udp_multicast", channel, port))
     try:
         assert udp.unpack_message is rxguard.unpack_guarded  # what the node's bus unpacks with

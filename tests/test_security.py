@@ -18,6 +18,7 @@ import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run, run_case, user_env
 
 from bridge import secoc
+from bridge.bus import fresh_multicast
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_CTRL_STATUS, NodeFault, NodeState, dbc_text
 from bridge.dbc import Layout as DbcLayout
@@ -245,11 +246,6 @@ def test_aes_cmac_is_the_standard_one():
 # -- whole runs ---------------------------------------------------------------------------------------
 
 
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
-
-
 def test_the_key_is_ephemeral_private_and_never_written_anywhere(tmp_path, monkeypatch):
     made = {}
     original = secoc.new_key_file
@@ -346,7 +342,7 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: i
 
 
 def test_a_rogue_on_udp_multicast_never_gets_through_and_every_frame_is_counted(tmp_path, attack_reference):
-    channel, port = _group()
+    channel, port = fresh_multicast()
     summary, sent = attack(tmp_path, "udp_multicast", channel, port)
     check_attack(summary, sent, (tmp_path / "ticks.csv").read_bytes(), attack_reference)
     print("rogue sent", sent, "rejected", summary["auth_rejected_by_reason"], "wall", summary["run_wall_s"])
@@ -355,7 +351,7 @@ def test_a_rogue_on_udp_multicast_never_gets_through_and_every_frame_is_counted(
 @pytest.mark.slow
 def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_reference):
     """The reason for all this: E2E alone takes the forged frames with valid CRC and counter."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     with contextlib.suppress(RunFailed):  # the replayed sensor sets and forged commands can wreck the lockstep
         attack(tmp_path, "udp_multicast", channel, port, ("security.auth=none",))
     ticks = (tmp_path / "ticks.csv").read_bytes()
@@ -368,7 +364,7 @@ def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_re
 
 
 def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5", startup="20"):
-    channel, port = _group()
+    channel, port = fresh_multicast()
     sets = ["--set", "bus.interface=udp_multicast", "--set", f"bus.channel={channel}", "--set", f"bus.port={port}",
             "--set", f"timing.duration={duration}", "--set", f"timing.startup_timeout={startup}"]
 

@@ -6,7 +6,6 @@ work per received frame is bounded."""
 from __future__ import annotations
 
 import json
-import random
 
 import adversary
 import can
@@ -17,6 +16,7 @@ from hypothesis import strategies as st
 from inproc_helpers import EXAMPLE1, run, run_case
 
 from bridge import secoc
+from bridge.bus import fresh_multicast
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.link import Link
@@ -24,11 +24,6 @@ from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.plan import load_scenario
 
 DURATION = "timing.duration=3"
-
-
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +37,7 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tupl
     """A run over udp_multicast with the rogue `name` of tests/adversary.py beside it; (summary, what it sent).
     `lossy`: the transport loses what it receives, the end of the run too (the controller may then stop on stale
     sensors after the plant's last tick): the summary the run wrote, whatever its end."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}", DURATION,
             "timing.cmd_timeout=5", *extra]
     rogue = adversary.launch_ready(name, EXAMPLE1, "udp_multicast", channel, port, n)
