@@ -6,7 +6,7 @@ Each attack class is one function registered in :data:`ATTACKS` (``@attack("name
 frames, the newest tick of SYNC seen) and ``sent``, the counts of what it sent by kind, which the process
 writes as JSON to RESULT at the end. The rogue's own frames are tagged with channel "rogue" on
 udp_multicast (which loops them back) so that it skips its own echoes. Tests start one beside a run with
-:func:`launch` and read what it sent with :func:`finish`.
+:func:`beside` and read what it sent with :func:`finish`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -638,8 +639,6 @@ def launch(name: str, scenario: Path, interface: str, channel: str, port: int, n
     return Launched(proc, result, log)
 
 
-
-
 def launch_ready(name: str, scenario: Path, interface: str, channel: str, port: int, n: int,
                  timeout: float = 120) -> Launched:
     """:func:`launch`, returning once the rogue's bus is open (it says :data:`READY` in its output): a run much
@@ -662,6 +661,17 @@ def finish(launched: Launched, timeout: float = 120) -> dict:
         launched.kill()
     assert code == 0 and launched.result.exists(), launched.log.read_text()
     return json.loads(launched.result.read_text())
+
+
+@contextmanager
+def beside(name: str, scenario: Path, interface: str, channel: str, port: int, n: int) -> Iterator[Launched]:
+    """The attack `name` on the bus, ready (:func:`launch_ready`), for the run in the ``with`` block; killed when
+    the block ends unless it ended already (:func:`finish`, in the block: what it sent, once it saw the run end)."""
+    rogue = launch_ready(name, scenario, interface, channel, port, n)
+    try:
+        yield rogue
+    finally:
+        rogue.kill()
 
 
 if __name__ == "__main__":

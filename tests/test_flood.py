@@ -39,16 +39,11 @@ def attacked(out: Path, attack: str, n: int, *sets: str) -> tuple[dict, dict]:
     """`mtjsim run` (the installed CLI: a process of its own, whose peak memory the summary gives) of Example 1 over
     udp_multicast with the rogue `attack` on the same bus; (summary, what the rogue sent)."""
     channel, port = fresh_multicast()
-    # on the bus before the run starts: a short run could be over before it
-    rogue = adversary.launch_ready(attack, EXAMPLE1, "udp_multicast", channel, port, n)
-    try:
+    with adversary.beside(attack, EXAMPLE1, "udp_multicast", channel, port, n) as rogue:
         r = mtjsim("run", str(EXAMPLE1), "--out", str(out), "--no-plots", "--set", "bus.interface=udp_multicast",
                    "--set", f"bus.channel={channel}", "--set", f"bus.port={port}", "--set",
                    f"timing.duration={DURATION}", *[a for s in sets for a in ("--set", s)], timeout=300)
-    except BaseException:
-        rogue.kill()
-        raise
-    sent = adversary.finish(rogue)
+        sent = adversary.finish(rogue)
     assert r.returncode == 0, r.stderr
     return json.loads((out / "summary.json").read_text()), sent
 

@@ -55,13 +55,9 @@ def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
 def attacked(tmp_path: Path, name: str, *sets: str, n: int = 10_000) -> tuple[dict, dict, bytes]:
     """A run with the rogue `name` beside it: (summary, what the rogue sent, ticks.csv)."""
     path, channel, port = scenario_file(tmp_path, *sets)
-    rogue = adversary.launch_ready(name, path, "udp_multicast", channel, port, n)
-    try:
+    with adversary.beside(name, path, "udp_multicast", channel, port, n) as rogue:
         summary = run(load_scenario(path), tmp_path / "run", plots=False)
-    except BaseException:
-        rogue.kill()
-        raise
-    sent = adversary.finish(rogue)
+        sent = adversary.finish(rogue)
     return summary, sent, (tmp_path / "run" / "ticks.csv").read_bytes()
 
 
@@ -159,11 +155,8 @@ def test_spoofed_sensor_frames_under_scope_commands_mark_the_run_under_attack(tm
     what it can do is notice a second sender on the plant's IDs. Before: the arm was steered with exit 0 and
     nothing flagged."""
     path, channel, port = scenario_file(tmp_path, "security.scope=commands")
-    rogue = adversary.launch_ready("sensor_spoof", path, "udp_multicast", channel, port, 10_000)
-    try:
+    with adversary.beside("sensor_spoof", path, "udp_multicast", channel, port, 10_000):
         r = mtjsim("run", str(path), "--out", str(tmp_path / "run"), "--no-plots", "--strict", timeout=300)
-    finally:
-        rogue.kill()
     assert r.returncode == 1, r.stderr
     assert "under attack" in r.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -429,13 +422,9 @@ def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, refe
     s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION])
     path = tmp_path / "attacked.json"
     path.write_text(json.dumps(s.to_dict(), indent=2))
-    rogue = adversary.launch_ready("malformed_frames", path, "socketcan", "vcan0", 0, 200)
-    try:
+    with adversary.beside("malformed_frames", path, "socketcan", "vcan0", 0, 200) as rogue:
         summary = run(load_scenario(path), tmp_path / "run", plots=False)
-    except BaseException:
-        rogue.kill()
-        raise
-    sent = adversary.finish(rogue)
+        sent = adversary.finish(rogue)
     healthy(summary)
     assert (tmp_path / "run" / "ticks.csv").read_bytes() == reference
     by = summary["malformed_rx"]

@@ -295,13 +295,9 @@ def attack(tmp_path, interface: str, channel: str, port: int, extra=(), n: int =
     sets = [f"bus.interface={interface}", f"bus.channel={channel}", "timing.duration=40", *extra]
     if interface == "udp_multicast":
         sets.append(f"bus.port={port}")
-    rogue = adversary.launch("forge_replay", EXAMPLE1, interface, channel, port, n)
-    try:
+    with adversary.beside("forge_replay", EXAMPLE1, interface, channel, port, n) as rogue:
         summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
-    except BaseException:
-        rogue.kill()
-        raise
-    return summary, adversary.finish(rogue)
+        return summary, adversary.finish(rogue)
 
 
 def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: int = N_ATTACK,

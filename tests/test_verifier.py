@@ -40,18 +40,14 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tupl
     channel, port = fresh_multicast()
     sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}", DURATION,
             "timing.cmd_timeout=5", *extra]
-    rogue = adversary.launch_ready(name, EXAMPLE1, "udp_multicast", channel, port, n)
-    try:
+    with adversary.beside(name, EXAMPLE1, "udp_multicast", channel, port, n) as rogue:
         try:
             summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
         except RunFailed as exc:
             if not lossy or "plant: done" not in str(exc):
                 raise
             summary = json.loads((tmp_path / "summary.json").read_text())
-    except BaseException:
-        rogue.kill()
-        raise
-    return summary, adversary.finish(rogue)
+        return summary, adversary.finish(rogue)
 
 
 def test_bury_a_genuine_set_among_forged_candidates(tmp_path, reference):
