@@ -73,9 +73,9 @@ def test_strict_encoding_refuses_values_beyond_the_frames_range(key, over):
 
 
 class ListBus:
-    """A bus that hands out a given list of frames, then nothing."""
+    """A bus that hands out the frames in `frames` (those given, then any put in it), one at a time, then nothing."""
 
-    def __init__(self, frames):
+    def __init__(self, frames=()):
         self.frames = list(frames)
 
     def recv(self, timeout=None):

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from inproc_helpers import EXAMPLE1, run, run_case
+from test_properties import ListBus
 
 from bridge import secoc
 from bridge.bus import fresh_multicast
@@ -125,22 +126,6 @@ def _codec(fd: bool = False) -> Codec:
 CODECS = {fd: _codec(fd) for fd in (False, True)}
 
 
-class OneByOne:
-    """A bus that hands out the frames put in it, one at a time."""
-
-    def __init__(self):
-        self.frames: list[can.Message] = []
-
-    def recv(self, timeout=None):
-        return self.frames.pop(0) if self.frames else None
-
-    def send(self, msg):
-        pass
-
-    def shutdown(self):
-        pass
-
-
 def genuine(codec: Codec, direction: str, ticks: int = TICKS) -> list[list[can.Message]]:
     """Each tick's set as its sender secures it: the plant's SYNC and sensor frames, or the controller's commands."""
     sender = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
@@ -187,7 +172,7 @@ def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]],
     passed on (never a repeat), the link, and the MACs each received frame cost."""
     accept = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
     sec = secoc.make_security(KEY, "test", codec.auth, codec.protection, accept)
-    bus = OneByOne()
+    bus = ListBus()
     link = Link(bus, codec, accept, security=sec)
     got, macs = [], []
     for n, frames in enumerate(ticks):
