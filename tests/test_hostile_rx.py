@@ -24,6 +24,7 @@ import pytest
 from inproc_helpers import EXAMPLE1, mtjsim, run
 
 from bridge import rxguard, secoc
+from bridge.bus import fresh_multicast
 from bridge.dbc import NodeFault, NodeState
 from bridge.link import Link
 from bridge.node import NodeShell
@@ -40,15 +41,10 @@ def reference(tmp_path_factory) -> bytes:
     return (out / "ticks.csv").read_bytes()
 
 
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
-
-
 def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
     """The run's resolved scenario (udp_multicast on a group of its own, 2 s) as a file the rogue reads too, so
     that its codec is the run's (security.scope, bus.fd)."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
                                  DURATION, "timing.startup_timeout=20", *sets])
     path = tmp_path / "attacked.json"
@@ -59,13 +55,9 @@ def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
 def attacked(tmp_path: Path, name: str, *sets: str, n: int = 10_000) -> tuple[dict, dict, bytes]:
     """A run with the rogue `name` beside it: (summary, what the rogue sent, ticks.csv)."""
     path, channel, port = scenario_file(tmp_path, *sets)
-    rogue = adversary.launch_ready(name, path, "udp_multicast", channel, port, n)
-    try:
+    with adversary.beside(name, path, "udp_multicast", channel, port, n) as rogue:
         summary = run(load_scenario(path), tmp_path / "run", plots=False)
-    except BaseException:
-        rogue.kill()
-        raise
-    sent = adversary.finish(rogue)
+        sent = adversary.finish(rogue)
     return summary, sent, (tmp_path / "run" / "ticks.csv").read_bytes()
 
 
@@ -163,11 +155,8 @@ def test_spoofed_sensor_frames_under_scope_commands_mark_the_run_under_attack(tm
     what it can do is notice a second sender on the plant's IDs. Before: the arm was steered with exit 0 and
     nothing flagged."""
     path, channel, port = scenario_file(tmp_path, "security.scope=commands")
-    rogue = adversary.launch_ready("sensor_spoof", path, "udp_multicast", channel, port, 10_000)
-    try:
+    with adversary.beside("sensor_spoof", path, "udp_multicast", channel, port, 10_000):
         r = mtjsim("run", str(path), "--out", str(tmp_path / "run"), "--no-plots", "--strict", timeout=300)
-    finally:
-        rogue.kill()
     assert r.returncode == 1, r.stderr
     assert "under attack" in r.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -248,7 +237,7 @@ def test_on_the_virtual_bus_nothing_a_sender_puts_there_raises_and_each_is_count
 def test_a_udp_datagram_that_is_no_message_is_counted_by_the_receive_and_the_next_one_arrives():
     from bridge import bus as busmod
 
-    channel, port = _group()
+    channel, port = fresh_multicast()
     config = busmod.BusConfig(interface="udp_multicast", channel=channel, port=port)
     rx = busmod.open_bus(config)
     tx = busmod.open_bus(config)
@@ -435,13 +424,9 @@ def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, refe
     s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION])
     path = tmp_path / "attacked.json"
     path.write_text(json.dumps(s.to_dict(), indent=2))
-    rogue = adversary.launch_ready("malformed_frames", path, "socketcan", "vcan0", 0, 200)
-    try:
+    with adversary.beside("malformed_frames", path, "socketcan", "vcan0", 0, 200) as rogue:
         summary = run(load_scenario(path), tmp_path / "run", plots=False)
-    except BaseException:
-        rogue.kill()
-        raise
-    sent = adversary.finish(rogue)
+        sent = adversary.finish(rogue)
     healthy(summary)
     assert (tmp_path / "run" / "ticks.csv").read_bytes() == reference
     by = summary["malformed_rx"]
@@ -466,7 +451,7 @@ def test_a_data_field_that_is_a_size_is_refused_before_python_can_allocates_it()
         rxguard.unpack_guarded(datagram, replace={"timestamp": 1.0}, check=True)
     msg = can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False, timestamp=2.0)
     assert rxguard.unpack_guarded(pack_message(msg), check=True).equals(unpack_message(pack_message(msg), check=True))
-    channel, port = _group()
+    channel, port = fresh_multicast()
     bus = open_bus(BusConfig("udp_multicast", channel, port))
     try:
         assert udp.unpack_message is rxguard.unpack_guarded  # what the node's bus unpacks with

@@ -6,7 +6,6 @@ work per received frame is bounded."""
 from __future__ import annotations
 
 import json
-import random
 
 import adversary
 import can
@@ -15,8 +14,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from inproc_helpers import EXAMPLE1, run, run_case
+from test_properties import ListBus
 
 from bridge import secoc
+from bridge.bus import fresh_multicast
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.link import Link
@@ -24,11 +25,6 @@ from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.plan import load_scenario
 
 DURATION = "timing.duration=3"
-
-
-def _group() -> tuple[str, int]:
-    rng = random.SystemRandom()
-    return f"ff11::4d54:4a53:{rng.randrange(1, 0xFFFF):x}:{rng.randrange(1, 0xFFFF):x}", rng.randrange(40000, 60000)
 
 
 @pytest.fixture(scope="module")
@@ -42,21 +38,17 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tupl
     """A run over udp_multicast with the rogue `name` of tests/adversary.py beside it; (summary, what it sent).
     `lossy`: the transport loses what it receives, the end of the run too (the controller may then stop on stale
     sensors after the plant's last tick): the summary the run wrote, whatever its end."""
-    channel, port = _group()
+    channel, port = fresh_multicast()
     sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}", DURATION,
             "timing.cmd_timeout=5", *extra]
-    rogue = adversary.launch_ready(name, EXAMPLE1, "udp_multicast", channel, port, n)
-    try:
+    with adversary.beside(name, EXAMPLE1, "udp_multicast", channel, port, n) as rogue:
         try:
             summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
         except RunFailed as exc:
             if not lossy or "plant: done" not in str(exc):
                 raise
             summary = json.loads((tmp_path / "summary.json").read_text())
-    except BaseException:
-        rogue.kill()
-        raise
-    return summary, adversary.finish(rogue)
+        return summary, adversary.finish(rogue)
 
 
 def test_bury_a_genuine_set_among_forged_candidates(tmp_path, reference):
@@ -134,22 +126,6 @@ def _codec(fd: bool = False, nq: int = 2, nv: int = 2) -> Codec:
 CODECS = {fd: _codec(fd) for fd in (False, True)}
 
 
-class OneByOne:
-    """A bus that hands out the frames put in it, one at a time."""
-
-    def __init__(self):
-        self.frames: list[can.Message] = []
-
-    def recv(self, timeout=None):
-        return self.frames.pop(0) if self.frames else None
-
-    def send(self, msg):
-        pass
-
-    def shutdown(self):
-        pass
-
-
 def genuine(codec: Codec, direction: str, ticks: int = TICKS) -> list[list[can.Message]]:
     """Each tick's set as its sender secures it: the plant's SYNC and sensor frames, or the controller's commands."""
     sender = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
@@ -197,7 +173,7 @@ def deliver(codec: Codec, direction: str, ticks: list[list[list[can.Message]]],
     passed on (never a repeat), the link, and the MACs each received frame cost."""
     accept = codec.plant_ids if direction == "sensors" else codec.ctrl_ids
     sec = secoc.make_security(KEY, "test", codec.auth, codec.protection, accept)
-    bus = OneByOne()
+    bus = ListBus()
     link = Link(bus, codec, accept, security=sec)
     got, macs = [], []
     for n, frames in enumerate(ticks):
