@@ -838,10 +838,13 @@ class Verifier:
     def figures(self) -> dict:
         """Rejections by reason; what is still held (never verified) is counted as rejected."""
         rejected = Counter(self.rejected)
-        for reason, n in self.pending().items():
+        pending = self.pending()
+        for reason, n in pending.items():
             rejected[reason] += n
         return {"verified": self.verified, "mac_failures": self.mac_failures, "reordered_sets": self.early,
                 "rejected": dict(rejected),
+                # of those, still held when the node ended (never verified: forged, or a set still arriving)
+                "held_at_end": sum(pending.values()),
                 "rejected_total": sum(rejected.values())}
 
 

@@ -24,6 +24,14 @@ if os.environ.get("MTJSIM_TEST_INSTALLED") == "1":
         f"the installed package was to be tested, but mtjsim comes from the checkout: {mtjsim.__file__}")
 
 
+@pytest.fixture
+def vcan0() -> str:
+    from inproc_helpers import require_interface
+
+    require_interface("vcan0")
+    return "vcan0"
+
+
 @pytest.fixture(scope="session")
 def two_link_fmu(tmp_path_factory) -> Path:
     return build_fmu("two_link", tmp_path_factory.mktemp("fmu"))

@@ -8,6 +8,9 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
+from bridge.bus import interface_up
 from mtjsim import scenarios
 from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.execute import run as execute
@@ -98,3 +101,14 @@ def wait_for(predicate, timeout: float = 120.0, what: str = "") -> None:
     while not predicate():
         assert time.monotonic() < deadline, f"timed out waiting for {what or predicate}"
         time.sleep(0.05)
+
+
+def require_interface(name: str) -> None:
+    """Skips the test where the CAN interface `name` is not up (fails it where it must be: the VM stage)."""
+    if interface_up(name):
+        return
+    reason = (f"no {name} up on this kernel (modprobe vcan && ip link add {name} type vcan && "
+              f"ip link set up {name}); CI runs these inside a VM: ci/vcan-vm.sh")
+    if os.environ.get("MTJSIM_REQUIRE_VCAN"):
+        pytest.fail(reason)
+    pytest.skip(reason)

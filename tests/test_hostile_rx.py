@@ -41,21 +41,26 @@ def reference(tmp_path_factory) -> bytes:
     return (out / "ticks.csv").read_bytes()
 
 
-def scenario_file(tmp_path: Path, *sets: str) -> tuple[Path, str, int]:
-    """The run's resolved scenario (udp_multicast on a group of its own, 2 s) as a file the rogue reads too, so
-    that its codec is the run's (security.scope, bus.fd)."""
-    channel, port = fresh_multicast()
-    s = load_scenario(EXAMPLE1, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}",
-                                 DURATION, "timing.startup_timeout=20", *sets])
+def scenario_file(tmp_path: Path, *sets: str, interface: str = "udp_multicast") -> tuple[Path, str, int]:
+    """The run's resolved scenario (udp_multicast on a group of its own, or vcan0 for `interface` "socketcan"; 2 s)
+    as a file the rogue reads too, so that its codec is the run's (security.scope, bus.fd)."""
+    if interface == "socketcan":
+        channel, port = "vcan0", 0
+        bus = ["bus.interface=socketcan", "bus.channel=vcan0"]
+    else:
+        channel, port = fresh_multicast()
+        bus = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}"]
+    s = load_scenario(EXAMPLE1, [*bus, DURATION, "timing.startup_timeout=20", *sets])
     path = tmp_path / "attacked.json"
     path.write_text(json.dumps(s.to_dict(), indent=2))
     return path, channel, port
 
 
-def attacked(tmp_path: Path, name: str, *sets: str, n: int = 10_000) -> tuple[dict, dict, bytes]:
+def attacked(tmp_path: Path, name: str, *sets: str, n: int = 10_000, interface: str = "udp_multicast",
+             ) -> tuple[dict, dict, bytes]:
     """A run with the rogue `name` beside it: (summary, what the rogue sent, ticks.csv)."""
-    path, channel, port = scenario_file(tmp_path, *sets)
-    with adversary.beside(name, path, "udp_multicast", channel, port, n) as rogue:
+    path, channel, port = scenario_file(tmp_path, *sets, interface=interface)
+    with adversary.beside(name, path, interface, channel, port, n) as rogue:
         summary = run(load_scenario(path), tmp_path / "run", plots=False)
         sent = adversary.finish(rogue)
     return summary, sent, (tmp_path / "run" / "ticks.csv").read_bytes()
@@ -122,10 +127,14 @@ def test_malformed_frames_are_counted_by_reason_and_skipped(tmp_path, reference)
     assert summary["e2e_rejected"] == 0 and summary["under_attack"] is False, by
 
 
-def test_frames_on_the_nodes_own_ids_at_start_up_never_stop_them(tmp_path, reference):
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
+def test_frames_on_the_nodes_own_ids_at_start_up_never_stop_them(tmp_path, reference, interface, request):
     """Before: one frame on a node's own ID during the handshake (no CRC, no MAC needed) stopped both nodes with
-    "another plant/controller is on this bus", and forged authenticators could stop them as a key mismatch."""
-    summary, sent, ticks = attacked(tmp_path, "startup_frames", n=2000)
+    "another plant/controller is on this bus", and forged authenticators could stop them as a key mismatch. Over
+    vcan0 too (the VM stage), where the kernel's own-ID filters are the nodes'."""
+    if interface == "socketcan":
+        request.getfixturevalue("vcan0")
+    summary, sent, ticks = attacked(tmp_path, "startup_frames", n=2000, interface=interface)
     healthy(summary)
     assert ticks == reference
     assert sent["before_first_sync"] > 0, sent  # the rogue was on the bus before the run's first tick
@@ -409,26 +418,14 @@ def test_a_stop_signal_while_a_node_is_ending_cannot_cut_its_figures_short(tmp_p
 # -- on SocketCAN (the VM stage; skipped where there is no vcan0) ------------------------------------------------
 
 
-@pytest.fixture
-def vcan0():
-    from test_vcan import _require
-
-    _require("vcan0")  # skipped (before the reference run) where there is none; a failure in the VM stage
-
-
 @pytest.mark.vcan
 def test_malformed_frames_on_vcan0_are_counted_and_skipped(tmp_path, vcan0, reference):
     """The class that differs on SocketCAN: the kernel's filters (a node takes the standard frames of our IDs)
     never deliver an extended frame or an error frame to a node (nothing to count: at most what was sent), but a
     remote frame and a wrong length on one of our IDs arrive, and are counted. One short run (2 s)."""
-    s = load_scenario(EXAMPLE1, ["bus.interface=socketcan", "bus.channel=vcan0", DURATION])
-    path = tmp_path / "attacked.json"
-    path.write_text(json.dumps(s.to_dict(), indent=2))
-    with adversary.beside("malformed_frames", path, "socketcan", "vcan0", 0, 200) as rogue:
-        summary = run(load_scenario(path), tmp_path / "run", plots=False)
-        sent = adversary.finish(rogue)
+    summary, sent, ticks = attacked(tmp_path, "malformed_frames", n=200, interface="socketcan")
     healthy(summary)
-    assert (tmp_path / "run" / "ticks.csv").read_bytes() == reference
+    assert ticks == reference
     by = summary["malformed_rx"]
     assert 0 < by["remote_frame"] <= 2 * sent["remote_frame"], (by, sent)
     assert 0 < by["length"] <= sent["bad_length"] and 0 < by["authenticator_length"] <= sent["short_authenticator"]

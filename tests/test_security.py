@@ -322,7 +322,10 @@ def check_attack(summary: dict, sent: dict, ticks: bytes, reference: bytes, n: i
     # the node: the kernel's count of them bounds what is missing)
     dropped = sum(node.get("kernel_dropped_rx") or 0 for node in (plant, ctrl))
     if summary["lockstep_resends"] == 0 and dropped == 0:
-        assert excess == {"plant": 0, "controller": 0}, (excess, by)
+        # exactly, but for the genuine frames of a set still arriving as the node ended (the peer's last
+        # heartbeat's frame and tag frame, its authenticator not yet there): held at the end, counted with the rest
+        held = {name: node["auth"].get("held_at_end", 0) for name, node in (("plant", plant), ("controller", ctrl))}
+        assert all(0 <= excess[name] <= held[name] for name in excess), (excess, held, by)
     # (classical CAN: a set whose frame was lost leaves its tag and its authenticator frame waiting: one count
     # more than its retransmitted frames, per resend)
     assert -dropped <= excess["plant"] + excess["controller"] <= summary["frames_retransmitted"] + \

@@ -26,10 +26,9 @@ import can
 import cantools
 import numpy as np
 import pytest
-from inproc_helpers import EXAMPLE1, resent, run, user_env
+from inproc_helpers import EXAMPLE1, require_interface, resent, run, user_env
 
 from bridge import secoc
-from bridge.bus import interface_up
 from bridge.dbc import ID_COMMAND
 from bridge.e2e import protect
 from bridge.secoc import new_key_file
@@ -37,22 +36,6 @@ from mtjsim.engine.plan import load_scenario
 
 pytestmark = pytest.mark.vcan
 SHORT = ("timing.duration=2",)
-
-
-def _require(name: str) -> None:
-    if interface_up(name):
-        return
-    reason = (f"no {name} up on this kernel (modprobe vcan && ip link add {name} type vcan && "
-              f"ip link set up {name}); CI runs these inside a VM: ci/vcan-vm.sh")
-    if os.environ.get("MTJSIM_REQUIRE_VCAN"):
-        pytest.fail(reason)
-    pytest.skip(reason)
-
-
-@pytest.fixture
-def vcan0():
-    _require("vcan0")
-    return "vcan0"
 
 
 @pytest.fixture
@@ -187,7 +170,7 @@ def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, 
 
 
 def test_split_set_up_on_vcan1(tmp_path, vcan0):
-    _require("vcan1")
+    require_interface("vcan1")
     key = new_key_file(tmp_path / "shared.key")  # what `mtjsim key` writes (the host suite runs that)
     env = user_env(MTJSIM_KEY_FILE=str(key))  # nodes started by hand share a key (mtjsim run makes its own)
     # two processes each importing everything: minutes under the VM's emulation on a busy host (a plant

@@ -34,14 +34,20 @@ def reference(tmp_path_factory):
     return (out / "ticks.csv").read_bytes()
 
 
-def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tuple[dict, dict]:
-    """A run over udp_multicast with the rogue `name` of tests/adversary.py beside it; (summary, what it sent).
+def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False, interface: str = "udp_multicast",
+             ) -> tuple[dict, dict]:
+    """A run over udp_multicast (a group of its own) or vcan0 (`interface` "socketcan") with the rogue `name` of
+    tests/adversary.py beside it; (summary, what it sent).
     `lossy`: the transport loses what it receives, the end of the run too (the controller may then stop on stale
     sensors after the plant's last tick): the summary the run wrote, whatever its end."""
-    channel, port = fresh_multicast()
-    sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}", DURATION,
-            "timing.cmd_timeout=5", *extra]
-    with adversary.beside(name, EXAMPLE1, "udp_multicast", channel, port, n) as rogue:
+    if interface == "socketcan":
+        channel, port = "vcan0", 0
+        sets = ["bus.interface=socketcan", "bus.channel=vcan0"]
+    else:
+        channel, port = fresh_multicast()
+        sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}"]
+    sets += [DURATION, "timing.cmd_timeout=5", *extra]
+    with adversary.beside(name, EXAMPLE1, interface, channel, port, n) as rogue:
         try:
             summary = run(load_scenario(EXAMPLE1, sets), tmp_path, plots=False)
         except RunFailed as exc:
@@ -51,8 +57,13 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False) -> tupl
         return summary, adversary.finish(rogue)
 
 
-def test_bury_a_genuine_set_among_forged_candidates(tmp_path, reference):
-    summary, sent = attacked(tmp_path, "bury", 6000)
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
+def test_bury_a_genuine_set_among_forged_candidates(tmp_path, reference, interface, request):
+    """Forged SENSOR frames with a valid CRC for every counter, and a forged SYNC the moment each genuine SYNC is
+    seen (over vcan0 too, in the VM stage: the kernel's bus delivers in order, at once)."""
+    if interface == "socketcan":
+        request.getfixturevalue("vcan0")
+    summary, sent = attacked(tmp_path, "bury", 6000, interface=interface)
     assert sent["forged_sync"] > 50 and sent["forged_sensor"] > 256, sent
     assert (tmp_path / "ticks.csv").read_bytes() == reference
     ctrl = summary["controller"]
