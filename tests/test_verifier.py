@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from inproc_helpers import EXAMPLE1, run, run_case
+from inproc_helpers import EXAMPLE1, run
 from test_properties import ListBus
 
 from bridge import secoc
@@ -30,7 +30,7 @@ DURATION = "timing.duration=3"
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp("unattacked")
-    run_case(out, DURATION)
+    run(load_scenario(EXAMPLE1, ["engine=inproc", DURATION]), out, plots=False)  # (in the VM: no time for plots)
     return (out / "ticks.csv").read_bytes()
 
 
