@@ -7,7 +7,8 @@
 3. lockstep real-time factor of the whole co-simulation (example2, MTJ) over udp_multicast and
    virtual against the in-process loop, same run of this script (target ≥ 10x real time);
 4. bus load per frame format (classical CAN and CAN FD at 1 Mbit/s nominal): frames and bits per
-   tick counted from one tick's frames (stuffing included; FD at the nominal rate, an upper bound),
+   tick counted from one tick's frames as the nodes secure them (authentication's tag and authenticator frames
+   included; stuffing included; FD at the nominal rate, an upper bound),
    the worst case of classical frames (135 bits each), and the bus load the runs measured from their logs.
 
     python bench/free_flyer.py [--ticks 1000] [--repeat 3] [--steps 2000]
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bridge import secoc
 from bridge.dbc import NodeFault, NodeState
 from bridge.recorder import frame_bits
 from mtjsim.engine.execute import run
@@ -108,10 +110,20 @@ def bus_load(measured: dict) -> None:
         codec = make_plan(s, build=False).codec
         spec = plant_spec(s, build=False)
         q, qd = initial_q(s, spec), np.zeros(spec.nv)
-        frames = [codec.sync(7), *codec.sensors(7, q, qd), *codec.commands(7, np.zeros(spec.nv))]
-        beats = [codec.status(node, NodeState.RUNNING, NodeFault.NONE, 7, 7) for node in ("plant", "ctrl")]
-        bits = sum(frame_bits(f) for f in frames) + sum(frame_bits(f) for f in beats) / 10
-        count = len(frames) + len(beats) / 10
+        plant = [codec.sync(7), *codec.sensors(7, q, qd)]
+        ctrl = codec.commands(7, np.zeros(spec.nv))
+        beats = [[codec.status("plant", NodeState.RUNNING, NodeFault.NONE, 7, 7)],
+                 [codec.status("ctrl", NodeState.RUNNING, NodeFault.NONE, 7, 7)]]
+        if codec.auth is not None:  # as each node secures them: its tag and authenticator frames (classical)
+            key = secoc.Key("aes-cmac", bytes(16), "bench")
+            signers = {side: secoc.make_security(key, "bench", codec.auth, codec.protection, ids).signer
+                       for side, ids in (("plant", codec.plant_ids), ("ctrl", codec.ctrl_ids))}
+            plant, ctrl = signers["plant"].secure(plant, 7), signers["ctrl"].secure(ctrl, 7)
+            beats = [signers["plant"].secure(beats[0]), signers["ctrl"].secure(beats[1])]
+        frames = plant + ctrl
+        beat_frames = [f for b in beats for f in b]
+        bits = sum(frame_bits(f) for f in frames) + sum(frame_bits(f) for f in beat_frames) / 10
+        count = len(frames) + len(beat_frames) / 10
         line = (f"   {'CAN FD' if fd else 'classical':9} {count:5.1f} frames  {bits:6.0f} bits  "
                 f"{bits / 10_000:6.1%} of 10 ms")
         if not fd:
