@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
-from typing import Any
+from operator import itemgetter
+from typing import Any, NamedTuple
 
 import can
 import numpy as np
@@ -24,12 +24,12 @@ from bridge.packing import CompiledMessage
 from bridge.protection import FrameProtection, make_protection
 
 
-@dataclass(frozen=True)
-class Decoded:
-    """A received frame: what it is (`kind`, `index` for SENSOR_k / COMMAND_k), its counter and signals."""
+class Decoded(NamedTuple):
+    """A received frame: what it is (`kind`, `index` for SENSOR_k / COMMAND_k), its counter and signals. (A named
+    tuple: immutable, and made for every frame received at a fraction of a frozen dataclass's cost.)"""
 
     kind: str  # sync | sensor | command | plant_status | ctrl_status
-    index: int
+    index: int  # type: ignore[assignment]  # (the field shadows tuple.index, which no caller uses)
     counter: int
     values: dict
     timestamp: float = 0.0  # when the frame was received (epoch seconds: the bus's, often the kernel's)
@@ -47,6 +47,26 @@ class Decoded:
     @property
     def fault(self) -> dbc.NodeFault:
         return dbc.NodeFault(int(self.values["Fault"]))
+
+
+_new_decoded = tuple.__new__  # Decoded without its keyword handling: _new_decoded(Decoded, (all six fields))
+_clock = time.perf_counter
+
+
+def _sender(compiled: CompiledMessage, index: dict[str, int], filled: dict, zero: int) -> tuple:
+    """How a sensor or command frame is packed: (its packing with the header and trailer signals, `filled`, packed
+    once; a function of a flat list of values, q + qd + [0] or tau + [0], giving the other signals' values in the
+    order the packing takes them: each from its index in `index`, a filled one, if any is left, the 0 at `zero`)."""
+    packer = compiled.packer(filled)
+    for name in packer.names:
+        if name not in index and filled.get(name) != 0:
+            raise ValueError(f"{compiled.name}.{name}: neither a value the frame carries nor one filled on sending")
+    picks = [index.get(name, zero) for name in packer.names]
+    if len(picks) == 1:
+        return packer, lambda flat, i=picks[0]: (flat[i],)
+    if not picks:
+        return packer, lambda flat: ()
+    return packer, itemgetter(*picks)
 
 
 class Codec:
@@ -100,6 +120,17 @@ class Codec:
         for c, tau_signals in zip(command_c, self._command_signals, strict=True):
             for name, i in tau_signals:
                 self._tau_quant[i] = c.quantiser(name)
+        # per frame, what making one takes, resolved once: its ID, header and trailer signals (filled with 0) and
+        # packing; for the sensor and command frames (ID, packing, getter) instead: see _sender (no dict a frame)
+        self._tx = {fid: (fid, self._filled[fid], c) for fid, c in self._compiled.items()}
+        self._sensor_tx = [(m.frame_id,
+                            *_sender(c, {name: (layout.nq if group == "qd" else 0) + i for name, group, i in signals},
+                                     self._filled[m.frame_id], layout.nq + layout.nv))
+                           for m, c, signals in zip(self.sensor_msgs, sensor_c, self._sensor_signals, strict=True)]
+        self._command_tx = [(m.frame_id, *_sender(c, dict(signals), self._filled[m.frame_id], layout.nv))
+                            for m, c, signals in zip(self.command_msgs, command_c, self._command_signals, strict=True)]
+        # and per frame ID received: (kind, index, its decoder)
+        self._rx = {fid: (kind, index, self._compiled[fid].decode) for fid, (kind, index) in self._kinds.items()}
 
     def for_node(self) -> Codec:
         """This codec for one node: the same compiled frames, its own cost counters (a node shares its link's)."""
@@ -110,29 +141,43 @@ class Codec:
     # -- sending ----------------------------------------------------------------------------------
 
     def _frame(self, message, values: dict, counter: int, e2e: bool = True) -> can.Message:
-        values.update(self._filled[message.frame_id])  # the protection's header, the authenticator's trailer
-        t = time.perf_counter()
-        payload = self._compiled[message.frame_id].encode(values)
-        t = self.costs.add("codec", t)
-        data = self.protection.protect(message.frame_id, payload, counter) if e2e else payload
-        self.costs.add("protection", t)
-        return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=self._fd,
+        frame_id, filled, compiled = self._tx[message.frame_id]
+        values.update(filled)  # the protection's header, the authenticator's trailer
+        seconds = self.costs.seconds
+        t = _clock()
+        payload = compiled.encode(values)
+        now = _clock()
+        seconds["codec"] += now - t
+        return self._protected(frame_id, payload, counter, e2e, now)
+
+    def _protected(self, frame_id: int, payload: bytes, counter: int, e2e: bool, t: float) -> can.Message:
+        data = self.protection.protect(frame_id, payload, counter) if e2e else payload
+        self.costs.seconds["protection"] += _clock() - t
+        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self._fd,
                            bitrate_switch=self._fd)
+
+    def _frames(self, tx: list, flat: list, tick: int, e2e: bool) -> list[can.Message]:
+        """The frames of `tx` (sensor or command frames: see __init__) with their signals' values from `flat`."""
+        seconds = self.costs.seconds
+        out = []
+        for frame_id, packer, values in tx:
+            t = _clock()
+            payload = packer.pack(values(flat))
+            now = _clock()
+            seconds["codec"] += now - t
+            out.append(self._protected(frame_id, payload, tick, e2e, now))
+        return out
 
     def sync(self, tick: int) -> can.Message:
         return self._frame(self.sync_msg, {"Tick": tick}, tick)
 
     def sensors(self, tick: int, q: np.ndarray, qd: np.ndarray, e2e: bool = True) -> list[can.Message]:
         """Sensor frames of tick n; q and qd must be within range (see :meth:`clamp_sensors`)."""
-        source = {"q": q.tolist(), "qd": qd.tolist()}
-        return [self._frame(message, {name: source[group][i] for name, group, i in signals}, tick, e2e)
-                for message, signals in zip(self.sensor_msgs, self._sensor_signals, strict=True)]
+        return self._frames(self._sensor_tx, [*q.tolist(), *qd.tolist(), 0], tick, e2e)
 
     def commands(self, tick: int, tau: np.ndarray, e2e: bool = True) -> list[can.Message]:
         """Command frames answering sensor set n (the counter of tick n); tau within :attr:`tau_limit`."""
-        values = tau.tolist()
-        return [self._frame(message, {name: values[i] for name, i in signals}, tick, e2e)
-                for message, signals in zip(self.command_msgs, self._command_signals, strict=True)]
+        return self._frames(self._command_tx, [*tau.tolist(), 0], tick, e2e)
 
     def status(self, node: str, state: dbc.NodeState, fault: dbc.NodeFault, tick: int, counter: int) -> can.Message:
         """A heartbeat of `node` (plant | ctrl)."""
@@ -167,24 +212,26 @@ class Codec:
 
     def decode_payload(self, frame_id: int, data: bytes, timestamp: float) -> Decoded | None:
         """A frame's signals from its ID and payload (the right length: see :meth:`length`)."""
-        kind = self._kinds.get(frame_id)
-        if kind is None:
+        rx = self._rx.get(frame_id)
+        if rx is None:
             return None
-        t = time.perf_counter()
-        values = self._compiled[frame_id].decode(data)
-        self.costs.add("codec", t)
-        return Decoded(kind[0], kind[1], self.protection.counter(data), values, timestamp or time.time())
+        t = _clock()
+        values = rx[2](data)
+        self.costs.seconds["codec"] += _clock() - t
+        return _new_decoded(Decoded, (rx[0], rx[1], self.protection.counter(data), values, timestamp or time.time(),
+                                      False))
 
     def decode(self, msg: can.Message) -> Decoded | None:
         """The frame's signals (scaled), or None if it is not one of ours. Check E2E first."""
-        kind = self._kinds.get(msg.arbitration_id)
-        if kind is None:
+        rx = self._rx.get(msg.arbitration_id)
+        if rx is None:
             return None
-        t = time.perf_counter()
+        t = _clock()
         data = bytes(msg.data)
-        values = self._compiled[msg.arbitration_id].decode(data)
-        self.costs.add("codec", t)
-        return Decoded(kind[0], kind[1], self.protection.counter(data), values, msg.timestamp or time.time())
+        values = rx[2](data)
+        self.costs.seconds["codec"] += _clock() - t
+        return _new_decoded(Decoded, (rx[0], rx[1], self.protection.counter(data), values,
+                                      msg.timestamp or time.time(), False))
 
     def sensor_values(self, frames: list[Decoded]) -> tuple[np.ndarray, np.ndarray]:
         q, qd = np.zeros(self.layout.nq), np.zeros(self.layout.nv)

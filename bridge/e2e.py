@@ -59,9 +59,28 @@ def crc8_autosar(data: bytes | bytearray) -> int:
     return crc ^ 0xFF
 
 
+# per frame ID, the CRC's last step as a table: the register before the data ID -> the CRC (final XOR included)
+_LAST_STEP: dict[int, bytes] = {}
+
+
+def last_step(frame_id: int) -> bytes:
+    """The table of profile 2's last step for `frame_id` (its data ID, then the final XOR); ValueError if the
+    ID is no mtjsim message. Made once per ID."""
+    table = _LAST_STEP.get(frame_id)
+    if table is None:
+        did = data_id(frame_id)
+        table = _LAST_STEP[frame_id] = bytes(_CRC8_AUTOSAR[crc ^ did] ^ 0xFF for crc in range(256))
+    return table
+
+
 def profile2_crc(frame_id: int, payload: bytes | bytearray) -> int:
     """Profile 2's CRC of a frame: over payload[1:] followed by the message's data ID."""
-    return crc8_autosar(bytes(payload[1:]) + bytes([data_id(frame_id)]))
+    last = _LAST_STEP.get(frame_id) or last_step(frame_id)
+    crc = 0xFF
+    table = _CRC8_AUTOSAR
+    for b in payload[1:]:
+        crc = table[crc ^ b]
+    return last[crc]
 
 
 def protect(frame_id: int, payload: bytes, counter: int, bits: int = COUNTER_BITS) -> bytearray:
@@ -69,12 +88,28 @@ def protect(frame_id: int, payload: bytes, counter: int, bits: int = COUNTER_BIT
     mask = (1 << bits) - 1
     data = bytearray(payload)
     data[1] = (data[1] & ~mask & 0xFF) | (counter & mask)
-    data[0] = profile2_crc(frame_id, data)
+    final = _LAST_STEP.get(frame_id) or last_step(frame_id)
+    crc = 0xFF
+    table = _CRC8_AUTOSAR
+    for b in data[1:]:  # (profile2_crc, inline: this runs for every frame sent)
+        crc = table[crc ^ b]
+    data[0] = final[crc]
     return data
 
 
 def counter_of(payload: bytes, bits: int = COUNTER_BITS) -> int:
     return payload[1] & ((1 << bits) - 1)
+
+
+def plain_counter_mask(protection) -> int | None:
+    """The mask that gives `protection`'s counter of a payload from its byte 1 when its counter arithmetic is
+    profile 2's own (``counter`` and ``counter_delta`` not overridden: ``payload[1] & mask``, ``(c - last) %
+    counter_modulus``), so that a caller may do it inline; else None."""
+    kind = type(protection)
+    if isinstance(protection, E2EProfile2) and kind.counter is E2EProfile2.counter and \
+            kind.counter_delta is RollingCounter.counter_delta:
+        return protection.counter_modulus - 1
+    return None
 
 
 class E2EMonitor:
@@ -85,6 +120,9 @@ class E2EMonitor:
         self.protection = protection = protection or E2EProfile2()
         self._delta = protection.counter_delta
         self._counter = protection.counter
+        # the counter's arithmetic inline where it is profile 2's own (None: the protection's methods are called)
+        self._mask = plain_counter_mask(protection)
+        self._modulus = protection.counter_modulus
         self._status_max_delta = protection.counter_window - 1  # E2E: 7
         self._max_delta = min(MAX_DELTA, self._status_max_delta)
         self.rejected: Counter[str] = Counter({r: 0 for r in REASONS})
@@ -102,13 +140,22 @@ class E2EMonitor:
         return True
 
     def check(self, frame_id: int, payload: bytes) -> bool:
-        if len(payload) < 2 or payload[0] != profile2_crc(frame_id, payload):
+        if len(payload) < 2:
             self.rejected["crc"] += 1
             return False
-        c = self._counter(payload)
+        final = _LAST_STEP.get(frame_id) or last_step(frame_id)
+        crc = 0xFF
+        table = _CRC8_AUTOSAR
+        for b in payload[1:]:  # (profile2_crc, inline: this runs for every frame received)
+            crc = table[crc ^ b]
+        if payload[0] != final[crc]:
+            self.rejected["crc"] += 1
+            return False
+        mask = self._mask
+        c = payload[1] & mask if mask is not None else self._counter(payload)
         last = self._last.get(frame_id)
         if last is not None:
-            delta = self._delta(c, last)
+            delta = (c - last) % self._modulus if mask is not None else self._delta(c, last)
             if delta == 0:
                 self.rejected["repeated"] += 1
                 return False
@@ -121,7 +168,8 @@ class E2EMonitor:
                     return False
             else:
                 self.lost += delta - 1
-        self._candidate.pop(frame_id, None)
+        if self._candidate:
+            self._candidate.pop(frame_id, None)
         self._last[frame_id] = c
         self.accepted += 1
         return True
