@@ -10,7 +10,7 @@ the plant taking the controller's command sets and the controller the plant's SY
 Figures are µs per tick's set divided by its data frames (``/frame``; the authenticated sets carry a tag and an
 authenticator frame more per set, see ``wire``), best of REPEATS. ``--against REV`` also runs the same figures
 with ``bridge/`` as it is at git revision REV (extracted to a temporary directory, first on PYTHONPATH), the two
-alternating, and prints them side by side. Prints a table; asserts nothing.
+alternating layout by layout (``--rounds`` times each), and prints them side by side. Prints a table; asserts nothing.
 
     python bench/frame_cost.py [--ticks 2000] [--repeat 5] [--against HEAD~3]
 """
@@ -130,19 +130,21 @@ def receive_us(codec, q, qd, role: str, ticks: int, repeat: int) -> float:
     return best / ticks * 1e6
 
 
-def measure(ticks: int, repeat: int) -> list[dict]:
+CELLS = [(layout, auth) for layout in LAYOUTS for auth in (False, True)]
+
+
+def measure(ticks: int, repeat: int, cells=CELLS) -> list[dict]:
     rows = []
-    for layout in LAYOUTS:
-        for auth in (False, True):
-            codec, q, qd = setup(layout, auth)
-            for role in ("plant", "ctrl"):
-                tx, data, wire = send_us(codec, q, qd, role, ticks, repeat)
-                peer = "ctrl" if role == "plant" else "plant"
-                rows.append({"layout": layout, "auth": auth, "side": "send", "node": role, "data": data,
-                             "wire": wire, "us": tx})
-                rx = receive_us(codec, q, qd, peer, ticks, repeat)
-                rows.append({"layout": layout, "auth": auth, "side": "receive", "node": peer, "data": data,
-                             "wire": wire, "us": rx})
+    for layout, auth in cells:
+        codec, q, qd = setup(layout, auth)
+        for role in ("plant", "ctrl"):
+            tx, data, wire = send_us(codec, q, qd, role, ticks, repeat)
+            peer = "ctrl" if role == "plant" else "plant"
+            rows.append({"layout": layout, "auth": auth, "side": "send", "node": role, "data": data,
+                         "wire": wire, "us": tx})
+            rx = receive_us(codec, q, qd, peer, ticks, repeat)
+            rows.append({"layout": layout, "auth": auth, "side": "receive", "node": peer, "data": data,
+                         "wire": wire, "us": rx})
     return rows
 
 
@@ -156,12 +158,12 @@ def extract(rev: str) -> str:
     return tmp
 
 
-def run_child(pythonpath: str | None, ticks: int, repeat: int) -> list[dict]:
+def run_child(pythonpath: str | None, ticks: int, repeat: int, cell: int) -> list[dict]:
     env = dict(os.environ)
     if pythonpath is not None:
         env["PYTHONPATH"] = pythonpath + os.pathsep + env.get("PYTHONPATH", "")
-    out = subprocess.run([sys.executable, __file__, "--json", "--ticks", str(ticks), "--repeat", str(repeat)],
-                         check=True, capture_output=True, text=True, env=env).stdout
+    out = subprocess.run([sys.executable, __file__, "--json", "--ticks", str(ticks), "--repeat", str(repeat),
+                          "--cell", str(cell)], check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out)
 
 
@@ -190,10 +192,12 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=5, help="best of (the machine is shared)")
     ap.add_argument("--against", metavar="REV", help="also measure bridge/ at this git revision, alternating")
+    ap.add_argument("--rounds", type=int, default=3, help="--against: rounds of the two, alternating, per cell")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--cell", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.json:
-        print(json.dumps(measure(args.ticks, args.repeat)))
+        print(json.dumps(measure(args.ticks, args.repeat, CELLS if args.cell is None else [CELLS[args.cell]])))
         return
     print(f"per-frame path, classical CAN, {MAC} for secoc, best of {args.repeat} × {args.ticks} ticks; "
           f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
@@ -201,12 +205,15 @@ def main() -> None:
         table(measure(args.ticks, args.repeat), None, None)
     else:
         old_path = extract(args.against)
-        new, old = [], []
-        for _ in range(2):  # alternating, each cell the best of both rounds
-            old.append(run_child(old_path, args.ticks, args.repeat))
-            new.append(run_child(None, args.ticks, args.repeat))
-        best = [dict(a, us=min(a["us"], b["us"])) for a, b in zip(*new, strict=True)]
-        was = [dict(a, us=min(a["us"], b["us"])) for a, b in zip(*old, strict=True)]
+        best: list[dict] = []
+        was: list[dict] = []
+        for cell in range(len(CELLS)):  # cell by cell, the two alternating: each figure the best of its rounds
+            runs = {"old": [], "new": []}
+            for _ in range(args.rounds):
+                runs["old"].append(run_child(old_path, args.ticks, args.repeat, cell))
+                runs["new"].append(run_child(None, args.ticks, args.repeat, cell))
+            for out, rounds in ((was, runs["old"]), (best, runs["new"])):
+                out += [dict(rows[0], us=min(r["us"] for r in rows)) for rows in zip(*rounds, strict=True)]
         table(best, was, args.against)
     print(f"data: data frames per tick's set; wire: frames on the bus per set (tag and authenticator frames "
           f"included); µs/frame: µs per tick's set / data frames; load average at the end "

@@ -93,7 +93,15 @@ class FrameRecords:
 
     def add(self, msg: can.Message, tx: bool, timestamp: float) -> None:
         """Records the frame as it is, beyond any cap (what the node sent, or a frame known to be its peer's)."""
-        self._write(timestamp, msg.arbitration_id, _flags(msg, tx), bytes(msg.data))
+        data = msg.data  # (a bytearray, or bytes: what the record packs as it is)
+        flags = _flags(msg, tx)
+        if len(data) > 64 or type(data) not in (bytes, bytearray) or flags & FLAG_RTR:
+            self._write(timestamp, msg.arbitration_id, flags, bytes(data))
+        else:  # (_write, inline: every frame sent comes this way)
+            buf = self._buf
+            buf += _RECORD.pack(timestamp, msg.arbitration_id & 0x1FFFFFFF, flags, len(data), data)
+            if len(buf) >= FLUSH_BYTES:
+                self.flush()
         if tx:
             self.tx += 1
         else:
@@ -106,32 +114,53 @@ class FrameRecords:
         else:
             self.not_logged[kind] += 1
 
-    def received(self, msg: can.Message, timestamp: float) -> None:
+    def received(self, msg: can.Message, timestamp: float, data: bytes | None = None) -> None:
         """A frame on the peer's IDs, read from the bus: pending until :meth:`vouch` (or, never vouched for,
-        recorded as a third party's, under the cap)."""
+        recorded as a third party's, under the cap). `data`: ``bytes(msg.data)``, when the caller has it."""
+        self.pend(msg.arbitration_id, bytes(msg.data) if data is None else data, timestamp,
+                  _flags(msg, False) if msg.is_fd or msg.is_extended_id or msg.is_remote_frame else 0)
+
+    def pend(self, ident: int, data: bytes, timestamp: float, flags: int) -> None:
+        """:meth:`received` of a frame given by its ID, payload and record flags."""
         self.rx += 1
-        key = (msg.arbitration_id, bytes(msg.data))
-        seen = (timestamp, _flags(msg, False) if msg.is_fd or msg.is_extended_id or msg.is_remote_frame else 0)
-        copies = self._pending.get(key)
+        key = (ident, data)
+        pending = self._pending
+        copies = pending.get(key)
         if copies is None:
-            self._pending[key] = [seen]  # (a list: almost always of one)
+            pending[key] = [(timestamp, flags)]  # (a list: almost always of one)
         else:
-            copies.append(seen)
+            copies.append((timestamp, flags))
         self._n_pending += 1
         if self._n_pending > PENDING_MAX:
             self._settle_oldest()
 
+    def take(self, ident: int, data: bytes, timestamp: float, flags: int) -> bool:
+        """:meth:`pend` and then :meth:`vouch` for the frame at once: the same records, without holding it pending
+        when no copy of it is (the usual case). True if copies of it were pending (another vouch may find one)."""
+        if (ident, data) in self._pending or self._n_pending >= PENDING_MAX:
+            self.pend(ident, data, timestamp, flags)
+            self.vouch(ident, data)
+            return True
+        self.rx += 1
+        buf = self._buf
+        buf += _RECORD.pack(timestamp, ident, flags, len(data), data)  # (the peer's frames: ≤ 64 bytes)
+        if len(buf) >= FLUSH_BYTES:
+            self.flush()
+        return False
+
     def vouch(self, ident: int, data: bytes) -> None:
         """The frame (ID, payload) verified: the oldest pending copy of it is the peer's, recorded as such."""
-        copies = self._pending.get((ident, data))
+        key = (ident, data)
+        copies = self._pending.get(key)
         if not copies:
             return
         timestamp, flags = copies.pop(0)
         self._n_pending -= 1
         if not copies:
-            del self._pending[(ident, data)]
-        self._buf += _RECORD.pack(timestamp, ident, flags, len(data), data)  # (the peer's frames: ≤ 64 bytes)
-        if len(self._buf) >= FLUSH_BYTES:
+            del self._pending[key]
+        buf = self._buf
+        buf += _RECORD.pack(timestamp, ident, flags, len(data), data)  # (the peer's frames: ≤ 64 bytes)
+        if len(buf) >= FLUSH_BYTES:
             self.flush()
 
     def _settle_oldest(self) -> None:

@@ -32,14 +32,16 @@ import os
 import sys
 import time
 from collections import Counter, deque
+from typing import NamedTuple
 
 import can
 import numpy as np
 
 from bridge import rxguard
-from bridge.codec import Codec, Decoded
+from bridge.codec import Codec, Decoded, _new_decoded
 from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, NodeFault, NodeState
-from bridge.framelog import FrameRecords
+from bridge.e2e import plain_counter_mask
+from bridge.framelog import FLAG_BRS, FLAG_FD, FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
 from bridge.loopback import echoes_own, kernel_drops
 from bridge.poll import PollGovernor
@@ -104,12 +106,26 @@ class LossyBus:
         self.inner.shutdown()
 
 
+_clock = time.perf_counter
+
+
+class _Rx(NamedTuple):
+    """What receiving a frame on one ID needs, resolved when the link is made."""
+
+    length: int | None  # the DBC's (None: not one of the codec's messages)
+    authenticator: bool  # a tag or authenticator frame of the peer's (bridge.secoc)
+    protected: bool  # a frame held until its set's authenticator verifies (or its trailer does, CAN FD)
+    status: bool  # the peer's heartbeat (its State and Fault checked)
+    unauthenticated: bool  # a data frame without a MAC: watched for a second sender
+    decoder: tuple | None  # (kind, index, decode) from the codec; None: not a data frame
+
+
 class Link:
     def __init__(self, bus: can.BusABC | LossyBus, codec: Codec, accept_ids: frozenset[int],
                  faults: FrameFaults | None = None, records: FrameRecords | None = None, security=None,
                  poll: PollGovernor | None = None):
         self.bus = bus
-        self.poll = poll or PollGovernor(0.0)  # how long a receive polls before it blocks (see _next)
+        self.poll = poll or PollGovernor(0.0)  # how long a receive polls before it blocks (see _wait)
         self.security = security  # bridge.secoc.Security, or None (no authentication)
         self.last_sent: list[can.Message] = []  # the last frames sent, secured, before the modelled bus
         self._ready: deque[Decoded] = deque()
@@ -149,6 +165,17 @@ class Link:
         self._echoes = echoes_own(bus)
         self._sent_recently: deque[tuple[int, bytes]] = deque(maxlen=512)
         self._sent_counts: Counter[tuple[int, bytes]] = Counter()
+        # per ID taken, what receiving a frame on it needs, resolved once (see _Rx)
+        self._rx = {i: self._rx_of(i) for i in accept_ids}
+        self._counter = codec.protection.counter
+        self._mask = plain_counter_mask(codec.protection)  # (the counter inline, where it is E2E's)
+
+    def _rx_of(self, ident: int) -> _Rx:
+        sec = self.security
+        authenticator = sec is not None and sec.verifier.is_authenticator(ident)
+        return _Rx(self.codec.length(ident), authenticator,
+                   not authenticator and sec is not None and sec.verifier.protects(ident), ident in self._status_ids,
+                   ident in self._unauthenticated, self.codec._rx.get(ident))
 
     def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False,
              tick: int | None = None) -> bool:
@@ -165,18 +192,24 @@ class Link:
             damaged = self.faults.last_damaged
         else:
             messages = self.faults.drop_silenced(messages)  # a bus-off node sends nothing at all
-        costs = self.costs
+        seconds = self.costs.seconds
+        add, bus_send, wall = self.records.add, self.bus.send, time.time
+        watch, echoes = self.watch_twins, self._echoes
+        t = _clock()
         for m in messages:
             # stamped before sending: a frame this one causes (the peer's answer) is stamped after it
-            t = time.perf_counter()
-            self.records.add(m, tx=True, timestamp=time.time())
-            if self.watch_twins:
-                self.twins.sending(m.arbitration_id, bytes(m.data))
-            if self._echoes:
-                self._remember(m.arbitration_id, bytes(m.data))
-            t = costs.add("record", t)
-            self.bus.send(m)
-            costs.add("send", t)
+            add(m, True, wall())
+            if watch or echoes:
+                data = bytes(m.data)
+                if watch:
+                    self.twins.sending(m.arbitration_id, data)
+                if echoes:
+                    self._remember(m.arbitration_id, data)
+            now = _clock()
+            seconds["record"] += now - t
+            bus_send(m)
+            t = _clock()
+            seconds["send"] += t - now
         self.tx += len(messages)
         if retransmission:
             self.retransmitted += len(messages)
@@ -186,72 +219,169 @@ class Link:
         """The next valid frame of ours within `timeout` s, or None. Invalid frames are counted, skipped."""
         if self._ready:
             return self._ready.popleft()
-        costs = self.costs
-        deadline = time.perf_counter() + timeout
+        seconds = self.costs.seconds
+        records, table, fd = self.records, self._rx, self._fd
+        bus, counts, recv = self.bus, self.malformed, rxguard.receive
+        t = _clock()
+        deadline = t + timeout
         while True:
-            t = time.perf_counter()
-            msg = self._next(deadline)
-            t = costs.add("receive", t)  # the wait for the peer included
+            msg = recv(bus, 0.0, counts, _clock)  # what is queued, else the poll and the wait (_wait)
+            if msg is None:
+                msg = self._wait(deadline)
+            now = _clock()
+            seconds["receive"] += now - t  # the wait for the peer included
+            t = now
             if msg is None:
                 return None
             ident = msg.arbitration_id
+            rx = table.get(ident)
             # the DBC's IDs are standard ones: an extended frame with the same number is someone else's
-            if ident not in self.accept_ids or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or \
-                    msg.is_fd is not self._fd:
-                self.records.skipped(msg)  # a third party's if on no ID of the run (recorded by one node, capped)
+            if rx is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame or \
+                    msg.is_fd is not fd:
+                records.skipped(msg)  # a third party's if on no ID of the run (recorded by one node, capped)
                 self._unwanted(msg)
+                t = _clock()
                 continue
             self.rx += 1
-            self.last_rx_time = time.perf_counter()
+            self.last_rx_time = t
             data = bytes(msg.data)
             stamp = msg.timestamp or time.time()
-            self.records.received(msg, stamp)  # pending until it verifies (then vouched for), else capped
-            t = costs.add("record", t)
+            flags = (FLAG_FD | FLAG_BRS if msg.bitrate_switch else FLAG_FD) if fd else 0  # (FrameRecords.received's)
             if self._last_accepted.get(ident) == data:
+                records.pend(ident, data, stamp, flags)  # never vouched for: the first copy was
+                seconds["record"] += _clock() - t
                 self.repeats += 1
                 decoded = self.codec.decode_payload(ident, data, stamp)
-                return None if decoded is None else Decoded(decoded.kind, decoded.index, decoded.counter,
-                                                            decoded.values, decoded.timestamp, repeat=True)
-            released = self._admit(ident, data)
-            accepted = True
-            for fid, payload in released:
-                if fid in self._status_ids and not self._valid(fid, payload):
-                    accepted = False
-                    continue
-                ok = self.monitor.check(fid, payload)
-                if fid in self._unauthenticated and (ok or self._intact(fid, payload)) and \
-                        self.second_sender.conflicts_with(fid, payload):
-                    self._warn_conflict(fid)
+                return None if decoded is None else decoded._replace(repeat=True)
+            if len(data) != rx.length:  # the DBC's length, authenticators too: checked before all else
+                records.pend(ident, data, stamp, flags)
+                self.malformed["authenticator_length" if rx.authenticator else "length"] += 1
+                t = _clock()
+                seconds["record"] += t - now
+                continue
+            if rx.authenticator or rx.protected:  # authenticated: held until its set verifies (bridge.secoc)
+                records.pend(ident, data, stamp, flags)  # pending until it verifies (then vouched for), else capped
+                now = _clock()
+                seconds["record"] += now - t
+                decoded = self._authenticated(ident, data, stamp, rx.authenticator, now)
+                if decoded is not None:
+                    return decoded
+                t = _clock()
+                continue
+            # a frame that carries no MAC: to E2E as it is, and recorded as the peer's whatever E2E says (it is
+            # vouched for once, and once more if E2E takes it)
+            copies = records.take(ident, data, stamp, flags)
+            now = _clock()
+            seconds["record"] += now - t
+            t = now
+            if rx.status and not self._valid(ident, data):
+                ok = False
+            else:
+                ok = self.monitor.check(ident, data)
+                if rx.unauthenticated and (ok or self._intact(ident, data)) and \
+                        self.second_sender.conflicts_with(ident, data):
+                    self._warn_conflict(ident)
                     ok = False  # the first of the two stays: this one is refused (counted as a conflict)
-                t = costs.add("protection", t)
-                if ok:
-                    self.records.vouch(fid, payload)
-                    self._last_accepted[fid] = payload
-                    decoded = self.codec.decode_payload(fid, payload, stamp)
-                    if decoded is not None:
-                        self._ready.append(decoded)
-                else:
-                    accepted = False
-            if released:
-                self.records.vouch(ident, data)  # the frame that completed a verified set
-                if self.security is not None:  # and the set's tag and authenticator frames (classical)
-                    for fid, payload in self.security.verifier.released_aux:
-                        if (fid, payload) != (ident, data):  # (once: a second would take another copy)
-                            self.records.vouch(fid, payload)
-                    self.security.verifier.released_aux = []
-            if released and self.security is not None:
-                self.security.verifier.judged(accepted)
-            if self._ready:
-                return self._ready.popleft()
+                now = _clock()
+                seconds["protection"] += now - t
+            decoded = None
+            if ok:
+                if copies:
+                    records.vouch(ident, data)
+                self._last_accepted[ident] = data
+                decoder = rx.decoder
+                if decoder is not None:  # (Codec.decode_payload, inline)
+                    values = decoder[2](data)
+                    seconds["codec"] += _clock() - now
+                    mask = self._mask
+                    decoded = _new_decoded(Decoded, (
+                        decoder[0], decoder[1], data[1] & mask if mask is not None else self._counter(data), values,
+                        stamp, False))
+            sec = self.security
+            if sec is not None:
+                self._settled(sec, ident, data, ok)
+            if decoded is not None:
+                return decoded
+            t = _clock()
 
-    def _next(self, deadline: float) -> can.Message | None:
-        """The next message on the bus by `deadline` (perf_counter), or None: polled for up to the governor's
-        time (bridge.poll: none while other tasks wait for a CPU; the CPU yielded between polls), then waited
-        for. An answer that comes within the poll costs no wake-up of a sleeping process, which on a VM costs
-        more than the answer."""
-        bus, counts, clock = self.bus, self.malformed, time.perf_counter
+    def _authenticated(self, ident: int, data: bytes, stamp: float, authenticator: bool,
+                       t: float) -> Decoded | None:
+        """A frame on an authenticated stream (a protected frame, a tag or an authenticator frame) after its
+        length: the frames it releases (itself, or the set it completes) through the checks that come after
+        authentication (bridge.secoc), queued; the first of them, or None."""
+        sec = self.security
+        assert sec is not None
+        verifier = sec.verifier
+        if authenticator:
+            if verifier.is_recent(ident, data):  # an authenticator sent again unchanged
+                released = verifier.again(ident, data)
+                if not released:
+                    self.repeats += 1
+            else:
+                released = verifier.authenticator(ident, data)
+        elif not self.monitor.intact(ident, data):
+            released = []
+        elif sec.signer.streams.fd:
+            released = [(ident, data)] if verifier.check_trailer(ident, data) else []
+        else:
+            released = verifier.hold(ident, data)
+        if not released:
+            return None
+        seconds, table, check, mask = self.costs.seconds, self._rx, self.monitor.check, self._mask
+        accepted = True
+        for fid, payload in released:
+            rx = table.get(fid) or self._rx_of(fid)
+            if rx.status and not self._valid(fid, payload):
+                accepted = False
+                continue
+            ok = check(fid, payload)
+            if rx.unauthenticated and (ok or self._intact(fid, payload)) and \
+                    self.second_sender.conflicts_with(fid, payload):
+                self._warn_conflict(fid)
+                ok = False  # the first of the two stays: this one is refused (counted as a conflict)
+            now = _clock()
+            seconds["protection"] += now - t
+            t = now
+            if ok:
+                self.records.vouch(fid, payload)
+                self._last_accepted[fid] = payload
+                t = _clock()
+                seconds["record"] += t - now
+                decoder = rx.decoder
+                if decoder is not None:  # (Codec.decode_payload, inline)
+                    values = decoder[2](payload)
+                    now = _clock()
+                    seconds["codec"] += now - t
+                    t = now
+                    self._ready.append(_new_decoded(Decoded, (
+                        decoder[0], decoder[1], payload[1] & mask if mask is not None else self._counter(payload),
+                        values, stamp, False)))
+            else:
+                accepted = False
+        self.records.vouch(ident, data)  # the frame that completed a verified set
+        self._settled(sec, ident, data, accepted)
+        return self._ready.popleft() if self._ready else None
+
+    def _settled(self, sec, ident: int, data: bytes, accepted: bool) -> None:
+        """A frame's released set judged (`accepted`: E2E took all of it): the set's tag and authenticator frames
+        (classical) vouched for, the verifier told."""
+        verifier = sec.verifier
+        aux = verifier.released_aux
+        if aux:
+            for fid, payload in aux:
+                if (fid, payload) != (ident, data):  # (once: a second would take another copy)
+                    self.records.vouch(fid, payload)
+            verifier.released_aux = []
+        verifier.judged(accepted)
+
+    def _wait(self, deadline: float) -> can.Message | None:
+        """The next message on the bus by `deadline` (perf_counter), or None, when none is queued (receive looks
+        first): polled for up to the governor's time (bridge.poll: none while other tasks wait for a CPU; the CPU
+        yielded between polls), then waited for. An answer that comes within the poll costs no wake-up of a
+        sleeping process, which on a VM costs more than the answer."""
+        bus, counts, clock = self.bus, self.malformed, _clock
         recv = rxguard.receive  # what the bus brings never raises: counted, skipped (bridge.rxguard)
-        msg = recv(bus, 0.0, counts, clock)
+        msg = None
         now = clock()
         until = min(deadline, now + self.poll.poll_s())
         while msg is None and now < until:
@@ -326,29 +456,6 @@ class Link:
     def authenticated(self, frame_id: int) -> bool:
         """Frames on `frame_id` verify under the key (a third party cannot forge them)."""
         return self.security is not None and self.security.verifier.protects(frame_id)
-
-    def _admit(self, ident: int, data: bytes) -> list[tuple[int, bytes]]:
-        """The frames (ID, payload) this one lets through to E2E's counter supervision: itself, a set it
-        completes (authentication), or none (rejected and counted, or held)."""
-        sec = self.security
-        authenticator = sec is not None and sec.verifier.is_authenticator(ident)
-        if len(data) != self.codec.length(ident):  # the DBC's length, authenticators too: checked before all else
-            self.malformed["authenticator_length" if authenticator else "length"] += 1
-            return []
-        if authenticator:
-            if sec.verifier.is_recent(ident, data):  # an authenticator sent again unchanged
-                again = sec.verifier.again(ident, data)
-                if not again:
-                    self.repeats += 1
-                return again
-            return sec.verifier.authenticator(ident, data)
-        if sec is None or not sec.verifier.protects(ident):
-            return [(ident, data)]
-        if not self.monitor.intact(ident, data):
-            return []
-        if sec.signer.streams.fd:
-            return [(ident, data)] if sec.verifier.check_trailer(ident, data) else []
-        return sec.verifier.hold(ident, data)
 
     def figures(self) -> dict:
         sec = self.security

@@ -30,9 +30,12 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from math import isfinite as _isfinite
 from pathlib import Path
 
 import can
+
+from bridge.e2e import plain_counter_mask
 
 TRANSPORT_REASONS = ("undecodable", "bad_field")
 FRAME_REASONS = ("length", "authenticator_length", "extended_id", "remote_frame", "error_frame", "fd_on_classical",
@@ -121,7 +124,11 @@ def receive(bus, timeout: float, counts: Counter, clock) -> can.Message | None:
                 raise
             counts[reason] += 1
         else:
-            if msg is None or well_formed(msg):
+            if msg is None:
+                return None
+            data = msg.data  # (well_formed, inline: every frame read comes this way)
+            if type(msg.arbitration_id) is int and type(data) is bytearray and len(data) <= 64 and \
+                    type(msg.timestamp) is float and _isfinite(msg.timestamp):
                 return msg
             counts["bad_field"] += 1
         if timeout > 0:
@@ -141,18 +148,20 @@ class SecondSender:
 
     def __init__(self, protection) -> None:
         self.counter = protection.counter
+        self._mask = plain_counter_mask(protection)  # (the counter inline, where it is profile 2's)
         self.conflicts: Counter[int] = Counter()
-        self._slots: dict[int, dict[int, tuple[bytes, int]]] = {}
-        self._seen: Counter[int] = Counter()
+        # per ID: [CRC-valid frames seen on it, {counter: (the last payload seen with it, its number)}]
+        self._ids: dict[int, list] = {}
 
     def conflicts_with(self, frame_id: int, payload: bytes) -> bool:
         """A CRC-valid frame arrived: True (and counted) if it conflicts with a recent one on its (ID, counter)."""
-        seq = self._seen[frame_id] + 1
-        self._seen[frame_id] = seq
-        slots = self._slots.get(frame_id)
-        if slots is None:
-            slots = self._slots[frame_id] = {}
-        c = self.counter(payload)
+        state = self._ids.get(frame_id)
+        if state is None:
+            state = self._ids[frame_id] = [0, {}]
+        seq = state[0] = state[0] + 1
+        slots = state[1]
+        mask = self._mask
+        c = payload[1] & mask if mask is not None else self.counter(payload)
         held = slots.get(c)
         if held is not None and held[0] != payload and seq - held[1] <= SECOND_SENDER_WINDOW:
             self.conflicts[frame_id] += 1
