@@ -158,14 +158,17 @@ class Codec:
 
     def _frames(self, tx: list, flat: list, tick: int, e2e: bool) -> list[can.Message]:
         """The frames of `tx` (sensor or command frames: see __init__) with their signals' values from `flat`."""
-        seconds = self.costs.seconds
+        seconds, protect, fd = self.costs.seconds, self.protection.protect, self._fd
         out = []
         for frame_id, packer, values in tx:
             t = _clock()
-            payload = packer.pack(values(flat))
+            payload = packer.compiled._pack(packer.encoding, values(flat), packer.base)  # (Packer.pack, inline)
             now = _clock()
             seconds["codec"] += now - t
-            out.append(self._protected(frame_id, payload, tick, e2e, now))
+            data = protect(frame_id, payload, tick) if e2e else payload  # (_protected, inline)
+            seconds["protection"] += _clock() - now
+            out.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=fd,
+                                   bitrate_switch=fd))
         return out
 
     def sync(self, tick: int) -> can.Message:

@@ -205,7 +205,17 @@ class E2EProfile2(RollingCounter):
     description = "AUTOSAR E2E profile 2: CRC-8 and a 4-bit counter (integrity, freshness; not authenticity)"
 
     def protect(self, frame_id: int, payload: bytes, counter: int) -> bytearray:
-        return protect(frame_id, payload, counter, self.counter_bits)
+        # (the module's protect, inline: this runs for every frame sent)
+        mask = self.counter_modulus - 1
+        data = bytearray(payload)
+        data[1] = (data[1] & ~mask & 0xFF) | (counter & mask)
+        final = _LAST_STEP.get(frame_id) or last_step(frame_id)
+        crc = 0xFF
+        table = _CRC8_AUTOSAR
+        for b in data[1:]:
+            crc = table[crc ^ b]
+        data[0] = final[crc]
+        return data
 
     def counter(self, payload: bytes) -> int:
         return payload[1] & (self.counter_modulus - 1)

@@ -94,7 +94,9 @@ class FrameRecords:
     def add(self, msg: can.Message, tx: bool, timestamp: float) -> None:
         """Records the frame as it is, beyond any cap (what the node sent, or a frame known to be its peer's)."""
         data = msg.data  # (a bytearray, or bytes: what the record packs as it is)
-        flags = _flags(msg, tx)
+        flags = ((FLAG_TX if tx else 0) | (FLAG_FD if msg.is_fd else 0) | (FLAG_BRS if msg.bitrate_switch else 0)
+                 | (FLAG_EXT if msg.is_extended_id else 0) | (FLAG_RTR if msg.is_remote_frame else 0)
+                 | (FLAG_ERR if msg.is_error_frame else 0))  # (_flags, inline: every frame sent comes this way)
         if len(data) > 64 or type(data) not in (bytes, bytearray) or flags & FLAG_RTR:
             self._write(timestamp, msg.arbitration_id, flags, bytes(data))
         else:  # (_write, inline: every frame sent comes this way)

@@ -49,14 +49,21 @@ class BadField(ValueError):
     """A datagram's field that no node can take, refused before python-can builds a Message of it."""
 
 
+_unpackb = None  # msgpack.unpackb, once unpack_guarded has needed it
+
+
 def unpack_guarded(data, replace=None, check: bool = False) -> can.Message:
     """python-can's udp_multicast ``unpack_message`` (can.interfaces.udp_multicast.utils: msgpack, then
     ``Message(**fields)``), with the payload checked before the Message is made: python-can makes
     ``bytearray(data)`` of whatever the ``data`` field holds, and an int of 2**32 packs into 15 bytes — a
     datagram that had each node fill 4 GiB with zeros before the check that refused it."""
-    import msgpack
+    global _unpackb
+    unpackb = _unpackb
+    if unpackb is None:  # (imported once, at the first datagram: a node on another bus never needs msgpack)
+        import msgpack
 
-    fields = msgpack.unpackb(data, raw=False)  # (msgpack bounds what it allocates by the datagram's length)
+        unpackb = _unpackb = msgpack.unpackb
+    fields = unpackb(data, raw=False)  # (msgpack bounds what it allocates by the datagram's length)
     if not isinstance(fields, dict):
         raise ValueError("not a mapping")  # (undecodable)
     payload = fields.get("data")
