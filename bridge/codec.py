@@ -209,6 +209,11 @@ class Codec:
     def kind(self, frame_id: int) -> tuple[str, int] | None:
         return self._kinds.get(frame_id)
 
+    def decoder(self, frame_id: int) -> tuple | None:
+        """(kind, index, decode) of one of our messages, decode(payload) giving its signals (None: not ours): what
+        :meth:`decode_payload` does, for a caller that resolves it once per ID (bridge.link)."""
+        return self._rx.get(frame_id)
+
     def length(self, frame_id: int) -> int | None:
         """The payload length of one of our messages (None: not ours)."""
         return self._lengths.get(frame_id)

@@ -175,7 +175,7 @@ class Link:
         authenticator = sec is not None and sec.verifier.is_authenticator(ident)
         return _Rx(self.codec.length(ident), authenticator,
                    not authenticator and sec is not None and sec.verifier.protects(ident), ident in self._status_ids,
-                   ident in self._unauthenticated, self.codec._rx.get(ident))
+                   ident in self._unauthenticated, self.codec.decoder(ident))
 
     def send(self, messages: list[can.Message], inject: bool = True, retransmission: bool = False,
              tick: int | None = None) -> bool:
