@@ -8,11 +8,11 @@ replayed from memory (repeat check, length, CRC, authentication, counter supervi
 the plant taking the controller's command sets and the controller the plant's SYNC + sensor sets.
 
 Figures are µs per tick's set divided by its data frames (``/frame``; the authenticated sets carry a tag and an
-authenticator frame more per set, see ``wire``), best of REPEATS. ``--against REV`` also runs the same figures
+authenticator frame more per set, see ``wire``), best of ``--repeat`` runs. ``--against REV`` also runs the same figures
 with ``bridge/`` as it is at git revision REV (extracted to a temporary directory, first on PYTHONPATH), the two
 alternating layout by layout (``--rounds`` times each), and prints them side by side. Prints a table; asserts nothing.
 
-    python bench/frame_cost.py [--ticks 2000] [--repeat 5] [--against HEAD~3]
+    python bench/frame_cost.py [--ticks 2000] [--repeat 5] [--against REV [--rounds 3]]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -214,6 +215,7 @@ def main() -> None:
                 runs["new"].append(run_child(None, args.ticks, args.repeat, cell))
             for out, rounds in ((was, runs["old"]), (best, runs["new"])):
                 out += [dict(rows[0], us=min(r["us"] for r in rows)) for rows in zip(*rounds, strict=True)]
+        shutil.rmtree(old_path, ignore_errors=True)
         table(best, was, args.against)
     print(f"data: data frames per tick's set; wire: frames on the bus per set (tag and authenticator frames "
           f"included); µs/frame: µs per tick's set / data frames; load average at the end "
