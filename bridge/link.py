@@ -107,6 +107,10 @@ class LossyBus:
 
 
 _clock = time.perf_counter
+# a receive returns (None) once it has read this many frames past its deadline none of which was its node's: a flood
+# queued faster than the node reads it cannot hold the node; it goes back to its own work (its tick, its heartbeat)
+# and reads on at its next receive. (Frames, not seconds: a node descheduled on a loaded machine reads on.)
+RX_SLICE_FRAMES = 2000
 
 
 class _Rx(NamedTuple):
@@ -138,6 +142,7 @@ class Link:
         self.tx = 0
         self.rx = 0
         self.repeats = 0
+        self.receive_yields = 0  # receives that returned with frames still queued (RX_SLICE_FRAMES: a flood)
         self.retransmitted = 0
         self.last_rx_time = 0.0
         self._last_accepted: dict[int, bytes] = {}
@@ -224,7 +229,13 @@ class Link:
         bus, counts, recv = self.bus, self.malformed, rxguard.receive
         t = _clock()
         deadline = t + timeout
+        late = 0  # frames read past the deadline
         while True:
+            if t > deadline:
+                late += 1
+                if late > RX_SLICE_FRAMES:  # a flood: what is still queued waits for the next receive
+                    self.receive_yields += 1
+                    return None
             msg = recv(bus, 0.0, counts, _clock)  # what is queued, else the poll and the wait (_wait)
             if msg is None:
                 msg = self._wait(deadline)
@@ -463,6 +474,7 @@ class Link:
                 if sec is not None else {"security": {"auth": "none"}})
         return {"frames_tx": self.tx, "frames_rx": self.rx, "e2e": self.monitor.figures(), **auth,
                 "repeats_rx": self.repeats + (sec.verifier.held_repeats if sec is not None else 0),
+                "receive_yields": self.receive_yields,
                 "retransmitted_tx": self.retransmitted,
                 "transport_discarded": getattr(self.bus, "discarded", 0), "poll": self.poll.figures(),
                 "kernel_dropped_rx": kernel_drops(getattr(self.bus, "inner", self.bus)),

@@ -164,3 +164,35 @@ def test_an_unattacked_run_logs_no_frame_as_a_third_partys_whatever_the_cap(tmp_
     for node in ("plant", "controller"):
         assert summary[node]["frame_records"]["foreign_logged"] == 0, summary[node]["frame_records"]
     assert summary["log_complete"] and summary["frames_logged"] == summary["frames_tx"]
+
+
+class _Endless:
+    """A bus with a frame always queued: one on an ID outside the run's, as a flood faster than any reader."""
+
+    def __init__(self):
+        self.read = 0
+
+    def recv(self, timeout=None):
+        self.read += 1
+        assert self.read < 100_000, "the receive never gave the node its time back"
+        return can.Message(arbitration_id=0x7A0, data=bytes(8), is_extended_id=False)
+
+    def send(self, msg):
+        pass
+
+
+def test_a_flood_faster_than_the_node_reads_cannot_hold_a_receive():
+    """A receive reads what is queued until its deadline and RX_SLICE_FRAMES frames more that are not its node's,
+    then returns to the node (its tick, its heartbeat): under a flood that never lets the queue empty it would
+    otherwise never return."""
+    from test_verifier import CODECS
+
+    from bridge.link import RX_SLICE_FRAMES, Link
+
+    codec = CODECS[False]
+    bus = _Endless()
+    link = Link(bus, codec, codec.ctrl_ids)
+    assert link.receive(0.0) is None
+    assert link.figures()["receive_yields"] == 1
+    assert RX_SLICE_FRAMES <= bus.read <= RX_SLICE_FRAMES + 2
+    assert link.receive(0.005) is None and link.figures()["receive_yields"] == 2  # its deadline, then the slice
