@@ -661,7 +661,7 @@ class Verifier:
                 self.rejected["incomplete"] += 1
                 if data not in waiting:  # it was this one (every other names held frames): given up, counted
                     return []
-            return self._resolve(stream, counter, fv)
+            return self._resolve(stream, counter, fv, fresh=True)
         complete = self._sets.get(slot, {})
         found = complete.get((fv, data[3:8]))
         if found is not None:
@@ -681,7 +681,7 @@ class Verifier:
             del pending[next(iter(pending))]
         return []
 
-    def _resolve(self, stream: int, counter: int, fv: int) -> list[tuple[int, bytes]]:
+    def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False) -> list[tuple[int, bytes]]:
         """The frames the tag frames held for FV `fv` name, if the set's every tag frame is here and all the frames
         it names are held: their set's MAC computed (once per set) and kept for its authenticator; the set released
         if that is held already."""
@@ -690,7 +690,7 @@ class Verifier:
         mine = {t: w for t, w in waiting.items() if w.fv == fv}
         if not mine:
             return []
-        reason = self.fresh(stream, fv, counter)
+        reason = None if fresh else self.fresh(stream, fv, counter)  # (`fresh`: judged so just now)
         if reason is not None:  # fresh when they came, no longer (the receiver's tick moved on): never completed
             for t in mine:
                 del waiting[t]
@@ -701,6 +701,8 @@ class Verifier:
             self._tried.pop((stream, counter, fv), None)
             return []
         ids, parts = self.peer_sets[stream], self._parts[stream]
+        if len({w.part for w in mine.values()}) < len(parts):
+            return []  # not every tag frame of the set is here yet
         candidates: list[list[bytes]] = [[] for _ in ids]  # per frame of the set: the held copies named
         naming: list[list[bytes]] = [[] for _ in parts]  # per tag frame of the set: the copies held naming frames
         for t, w in mine.items():
