@@ -29,6 +29,7 @@ again byte for byte, so that the receiver recognises it as a repeat and not as a
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections import Counter, deque
@@ -57,17 +58,18 @@ class NodeStop(KeyboardInterrupt):
 
 
 class StopSignal:
-    """A node process's stop-signal handler (SIGTERM; SIGINT when it runs alone): :class:`NodeStop` is raised
-    once, and only while the node runs. From the moment the node is ending (:meth:`ending`: its last heartbeats,
-    its logs and figures being written) a stop signal is ignored, as is a second one: the runner's SIGTERM
-    arriving just as a node ends on its own (its peer has said it stopped) would otherwise cut its figures short.
-    A node that does not end after that is the runner's to kill."""
+    """A node process's stop-signal handler (SIGTERM, SIGINT): :class:`NodeStop` is raised once, and only while the
+    node runs. From the moment the node is ending (:meth:`ending`: its last heartbeats, its logs and figures being
+    written) a SIGTERM is ignored, as is a second signal: the runner's SIGTERM arriving just as a node ends on its
+    own (its peer has said it stopped) would otherwise cut its figures short; a node that does not end after that is
+    the runner's to kill. Ctrl-C twice while it is ending (a node run by hand that hangs there) abandons it."""
 
     def __init__(self) -> None:
         self._armed = True
+        self._interrupts = 0
 
     def arm(self) -> None:
-        self._armed = True
+        self._armed, self._interrupts = True, 0
 
     def ending(self) -> None:
         self._armed = False
@@ -76,6 +78,10 @@ class StopSignal:
         if self._armed:
             self._armed = False
             raise NodeStop()
+        if signum == signal.SIGINT:
+            self._interrupts += 1
+            if self._interrupts >= 2:
+                raise NodeStop()  # abandoned: its logs may be cut short
 
 
 STOP_SIGNAL = StopSignal()  # the process's one handler (a process runs one node; threads get no signals)
@@ -107,10 +113,11 @@ class LossyBus:
 
 
 _clock = time.perf_counter
-# a receive returns (None) once it has read this many frames past its deadline none of which was its node's: a flood
-# queued faster than the node reads it cannot hold the node; it goes back to its own work (its tick, its heartbeat)
-# and reads on at its next receive. (Frames, not seconds: a node descheduled on a loaded machine reads on.)
-RX_SLICE_FRAMES = 2000
+# a receive returns (None) once it has read this many frames past its deadline without one to return (and the
+# transport's guard as many malformed datagrams): a flood queued faster than the node reads it cannot hold the node;
+# it goes back to its own work (its tick, its heartbeat) and reads on at its next receive. (Frames, not seconds: a
+# node descheduled on a loaded machine reads on.)
+RX_SLICE_FRAMES = rxguard.SLICE_FRAMES
 
 
 class _Rx(NamedTuple):

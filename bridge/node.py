@@ -216,15 +216,17 @@ class NodeShell(ABC):
         """Runs the node to its end (or until stopped) and writes its logs; returns (ending, figures)."""
         try:
             ending = self.main()
+            STOP_SIGNAL.ending()  # from here a stop signal cannot cut the logs short
             if self.state not in (NodeState.FAULT, NodeState.STOPPED):
                 self.state = NodeState.DONE if ending == "done" else NodeState.FAULT
         except (NodeStop, KeyboardInterrupt):
+            STOP_SIGNAL.ending()
             ending = f"stopped at tick {self.progress_tick}"
             self.state = NodeState.STOPPED
         except (StartupTimeout, KeyMismatch) as exc:
+            STOP_SIGNAL.ending()
             ending = f"startup: {exc}"
             self.state = NodeState.FAULT
-        STOP_SIGNAL.ending()  # from here a stop signal cannot cut the logs short
         with contextlib.suppress(Exception):  # the bus may be gone already: the logs matter more
             for _ in range(END_REPEATS):
                 self.heartbeat(self.progress_tick)

@@ -116,12 +116,17 @@ def well_formed(msg: can.Message) -> bool:
             and type(msg.timestamp) is float and math.isfinite(msg.timestamp))
 
 
+SLICE_FRAMES = 2000  # what a receive reads past its time before it gives its node back its time (a flood)
+
+
 def receive(bus, timeout: float, counts: Counter, clock) -> can.Message | None:
     """``bus.recv(timeout)``, but what the bus brings never raises: a datagram python-can cannot unpack, or a
     message with a field no node can take, is counted in `counts` by reason and skipped, and the next one read
     (once the time is up, only what is queued already: a skipped datagram never hides the frames behind it from
-    a poll). None when the time is up and nothing good is queued. `clock` is the caller's (time.perf_counter)."""
+    a poll — up to SLICE_FRAMES of them: a flood of them cannot hold the caller). None when the time is up and
+    nothing good is queued. `clock` is the caller's (time.perf_counter)."""
     deadline = clock() + timeout if timeout > 0 else 0.0
+    late = 0  # skipped once the time was up
     while True:
         try:
             msg = bus.recv(timeout=timeout)
@@ -140,6 +145,10 @@ def receive(bus, timeout: float, counts: Counter, clock) -> can.Message | None:
             counts["bad_field"] += 1
         if timeout > 0:
             timeout = max(deadline - clock(), 0.0)
+        if timeout <= 0:
+            late += 1
+            if late > SLICE_FRAMES:
+                return None
 
 
 SECOND_SENDER_WINDOW = 4  # frames on one ID: a second payload with the same counter within these is a second sender

@@ -13,19 +13,21 @@ would have the genuine controller compute a command from lies).
 Layout, by frame format:
 
 - **Classical CAN** (8 bytes, full already): per set a node sends at once (a tick's SYNC + sensor frames, a
-  tick's command frames, one heartbeat), after the set's frames, two frames on IDs of its own:
-  a *tag frame* (:data:`TAG_OF`: the ID after its authenticator's) — byte 0 as the authenticator's, bytes 1–2
-  FV low 16 bits, bytes 3–7 each frame's *tag* (40 // frames bits each, in set order: the truncated MAC of
-  (label, authenticator ID, the frame's ID, length and payload), so a third party cannot make a frame with the
-  tag of a genuine one), the 40 bits XORed with a *mask*, the truncated MAC of (another label, authenticator ID,
-  full FV, byte 0), so that the tags are bound to the set's FV: a genuine tag frame sent again under another FV
-  names none of the frames its set had; and the *authenticator frame* (:data:`AUTH_IDS`): byte 0 = the set's
-  counter (the protection's, which must fit the low nibble, ``Auth_Counter``) and its number of frames (high nibble,
-  ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little endian), bytes 3–7 = the 40-bit MAC over
-  (authenticator ID, full FV, byte 0, then each frame's ID, length and payload, in set order). The receiver
-  tags each protected frame once as it arrives and holds it per (ID, counter); the tag frame names which copy
-  of each ID is the set's — a lookup, never a search over combinations of held frames — and the set's MAC is
-  computed once when they are all held and matched against the authenticator by its bytes
+  tick's command frames, one heartbeat), after the set's frames, frames on IDs of its own:
+  *tag frames* (:data:`TAG_OF`: the ID after its authenticator's), one per :data:`TAG_CHUNK` frames of the set
+  (:func:`chunks`) — byte 0 the set's counter (low nibble) and which of the set's tag frames it is (high nibble,
+  ``Tag_Part``), bytes 1–2 FV low 16 bits, bytes 3–7 the *tag* of each frame it names (40 // frames bits each, in
+  set order: the truncated MAC of (label, authenticator ID, the frame's ID, length and payload), so a third party
+  cannot make a frame with the tag of a genuine one), the 40 bits XORed with a *mask*, the truncated MAC of
+  (another label, authenticator ID, full FV, byte 0), so that the tags are bound to the set's FV: a genuine tag
+  frame sent again under another FV names none of the frames its set had; and the *authenticator frame*
+  (:data:`AUTH_IDS`): byte 0 = the set's counter (the protection's, which must fit the low nibble,
+  ``Auth_Counter``) and its number of frames (high nibble, ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little
+  endian), bytes 3–7 = the 40-bit MAC over (authenticator ID, full FV, byte 0, then each frame's ID, length and
+  payload, in set order). The receiver tags each protected frame once as it arrives and holds it per (ID,
+  counter); the tag frames name which copy of each ID is the set's — a lookup, not a search over combinations
+  of held frames (but for tags that collide by chance: at most TRIES_MAX sets tried a call) — and the set's MAC
+  is computed once when they are all held and matched against the authenticator by its bytes
   (:class:`Verifier`). The tags only choose; the 40-bit MAC authenticates.
 - **CAN FD**: the authenticator rides in the frame, a 7-byte trailer (FV low 16 bits, 40-bit MAC) at
   the end of each protected frame; the stream is the frame's ID; the MAC is over (ID, full FV, the
@@ -94,11 +96,12 @@ MAC_BITS = 40
 TRAILER_BYTES = (FV_BITS + MAC_BITS) // 8  # CAN FD: FV + MAC at the end of each protected frame
 WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
 HOLD_MAX = 64  # protected frames held per (ID, counter) waiting for their set's authenticator
-WAITING_MAX = 16  # tag frames, and authenticator frames, held per (stream, counter) waiting for their set
-TRIES_MAX = 4  # sets one tag frame names (frames whose tags collide: 2^-13 per forged frame with sets ≤ 3)
-# the MACs one received frame can cost the verifier (classical): a data frame its own tag, and a set's MAC for each
-# tag frame held on its slot that names it; a tag frame its mask and the sets it names; an authenticator frame
-# none (it is matched by its bytes)
+WAITING_MAX = 16  # authenticator frames (and tag frames per tag frame of a set) held per slot for their set
+TRIES_MAX = 4  # new sets tried for one (slot, FV) a call (copies whose tags collide: 2^-13 per forged frame)
+# the MACs one received frame can cost the verifier (classical): a data frame its own tag, and TRIES_MAX set MACs
+# for each FV of its slot whose tag frames are all here and name held frames (at most WAITING_MAX: a slot keeps
+# WAITING_MAX tag frames per tag frame of a set); a tag frame its mask and the sets its FV's name; an authenticator
+# frame none (it is matched by its bytes)
 MACS_PER_FRAME = 1 + WAITING_MAX * TRIES_MAX
 REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
@@ -120,7 +123,7 @@ TAG_OF = {ID_AUTH_PLANT: ID_TAG_PLANT, ID_AUTH_CTRL: ID_TAG_CTRL, ID_AUTH_PLANT_
 STATUS_TAG_IDS = (ID_TAG_PLANT_STATUS, ID_TAG_CTRL_STATUS)
 AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS, *TAG_OF.values())
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
-TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Frames", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 40))
+TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Part", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 40))
 TAG_FIELD_BITS = 40  # the tags of a tag frame's frames share bytes 3–7: 40 // frames bits each
 TAG_CHUNK = 3  # frames a tag frame names at most (13-bit tags): a larger set has a tag frame per 3 of its frames
 # byte 0 of an authenticator: the set's counter (the protection's, which must fit these bits) | its frames
@@ -435,7 +438,8 @@ class Signer:
 
 @dataclass
 class _Waiting:
-    """A tag frame held until the frames it names are held: its FV, the sets of frames already tried."""
+    """A tag frame held until its set verifies (or its slot passes): its FV, which of its set's tag frames it is and
+    the tags it carries, and whether it names held frames (or, all of them held, failed to)."""
 
     fv: int
     part: int  # which of its set's tag frames it is (the frames it names: chunks())
@@ -448,12 +452,12 @@ class Verifier:
     """A node's receiving side: holds protected frames until their set's authenticator covers them (classical) or
     checks each frame's trailer (CAN FD); counts every rejection by reason.
 
-    Classical CAN, by a set's frames (data frames, its tag frame, its authenticator frame, in any order): each
+    Classical CAN, by a set's frames (data frames, its tag frames, its authenticator frame, in any order): each
     data frame is tagged once as it arrives (the MAC of its stream, ID and payload, truncated) and held per (ID,
-    counter); a tag frame names, by tag, the copy of each ID that is the set's, so the frames it names are found
-    without trying combinations (a forged frame carries the tag named with probability 2^-tag_bits); the set's
-    MAC is computed once when they are all held and kept, under its FV, for the authenticator frame to match by
-    its bytes. So the MACs per received frame are bounded (:data:`MACS_PER_FRAME`) whatever else is held, and a
+    counter); each tag frame names, by tag, the copy of each of its frames that is the set's, so the frames are
+    found without trying combinations (a forged frame carries the tag named with probability 2^-tag_bits); the
+    set's MAC is computed once when they are all held and kept, under its FV, for the authenticator frame to
+    match by its bytes. So the MACs per received frame are bounded (:data:`MACS_PER_FRAME`) whatever else is held, and a
     genuine set verifies when its frames arrive, whatever was held before them."""
 
     def __init__(self, mac: Mac, streams: Streams, protection, peer_ids):
@@ -568,7 +572,7 @@ class Verifier:
     # classical: sets, their tag frames and their authenticators
     def hold(self, frame_id: int, data: bytes) -> list[tuple[int, bytes]]:
         """A protected frame arrived: tagged and held; returns the frames of a set it completes (with its tag
-        frame and authenticator held), in set order."""
+        frames and authenticator held), in set order."""
         stream = self._stream_of.get(frame_id)
         if stream is None:  # (one of ours, not the peer's: never held)
             return []
@@ -682,9 +686,11 @@ class Verifier:
         return []
 
     def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False) -> list[tuple[int, bytes]]:
-        """The frames the tag frames held for FV `fv` name, if the set's every tag frame is here and all the frames
-        it names are held: their set's MAC computed (once per set) and kept for its authenticator; the set released
-        if that is held already."""
+        """What the tag frames held for FV `fv` name: each tag frame is marked as naming held frames as soon as all
+        the frames it names are held (so that it outlives those that name none), and once every tag frame of the set
+        is here, the sets they name are tried — one tag frame per part, each frame's copies those its part's tag
+        frame names — their MAC computed (at most TRIES_MAX new sets a call) and kept for the authenticator; the set
+        released if that is held already."""
         slot = (stream, counter)
         waiting = self._tags.get(slot, {})
         mine = {t: w for t, w in waiting.items() if w.fv == fv}
@@ -701,45 +707,53 @@ class Verifier:
             self._tried.pop((stream, counter, fv), None)
             return []
         ids, parts = self.peer_sets[stream], self._parts[stream]
-        if len({w.part for w in mine.values()}) < len(parts):
-            return []  # not every tag frame of the set is here yet
-        candidates: list[list[bytes]] = [[] for _ in ids]  # per frame of the set: the held copies named
-        naming: list[list[bytes]] = [[] for _ in parts]  # per tag frame of the set: the copies held naming frames
+        complete = len({w.part for w in mine.values()}) == len(parts)  # every tag frame of the set is here
+        naming: list[list[tuple[bytes, list[list[bytes]]]]] = [[] for _ in parts]  # per part: (tag frame, copies)
         for t, w in mine.items():
+            if w.named and not complete:
+                continue  # (known to name held frames; nothing to try yet)
             named = self._named(stream, counter, w)
             if named is None:
                 continue  # not all the frames it names are here yet
-            if not all(named):
-                if not w.failed:  # every frame it names is here, and none with its tag
+            if not all(named):  # every frame it names is here, and none with its tag
+                if not w.failed:
+                    if not any(o.failed for o in mine.values()):
+                        self.mac_failures += 1  # (once a set: another key, or forged)
                     w.failed = True
-                    self.mac_failures += 1
                     for a, f in self._auth_held.get(slot, {}).items():
                         if f == fv:
                             self._failed.add(a)
                 continue
             w.named = True
-            naming[w.part].append(t)
-            for i, copies in zip(parts[w.part], named, strict=True):
-                candidates[i] += [c for c in copies if c not in candidates[i]]
-        if not all(naming):
+            naming[w.part].append((t, named))
+        if not complete or not all(naming):
             return []
         kind = self.streams.ticked.get(stream)
         head = _head(counter, len(ids))
         tried = self._tried.setdefault((stream, counter, fv), set())
-        for combo in itertools.islice(itertools.product(*candidates), TRIES_MAX):
-            if combo in tried:
-                continue
-            tried.add(combo)
-            if kind == "plant" and sync_tick(combo[0]) != fv:
-                continue  # tick n's set verifies with freshness n only
-            frames = tuple(zip(ids, combo, strict=True))
-            mac = self._tag(_mac_input(stream, fv, head, frames))
-            tag_frames = tuple(next(t for t in ts if self._names(stream, counter, mine[t], combo)) for ts in naming)
-            self._sets.setdefault(slot, {})[(fv, mac)] = (frames, tag_frames)
-            for a, f in self._auth_held.get(slot, {}).items():
-                if f == fv and a[3:8] == mac:
-                    self.early += 1  # its authenticator came first: the set arrived out of order
-                    return self._release(stream, counter, a, fv, frames, tag_frames)
+        tries = 0
+        for choice in itertools.product(*naming):  # one tag frame per part (almost always the one there is)
+            copies: list[list[bytes]] = [[] for _ in ids]
+            for (_, named), part in zip(choice, parts, strict=True):
+                for i, c in zip(part, named, strict=True):
+                    copies[i] = c
+            for combo in itertools.product(*copies):
+                if combo in tried:
+                    continue
+                if tries == TRIES_MAX:
+                    return []
+                tries += 1
+                tried.add(combo)
+                if kind == "plant" and sync_tick(combo[0]) != fv:
+                    continue  # tick n's set verifies with freshness n only
+                frames = tuple(zip(ids, combo, strict=True))
+                mac = self._tag(_mac_input(stream, fv, head, frames))
+                tag_frames = tuple(t for t, _ in choice)
+                self._sets.setdefault(slot, {})[(fv, mac)] = (frames, tag_frames)
+                for a, f in self._auth_held.get(slot, {}).items():
+                    if f == fv and a[3:8] == mac:
+                        self.early += 1  # its authenticator came first: the set arrived out of order
+                        return self._release(stream, counter, a, fv, frames, tag_frames)
         return []
 
     def _named(self, stream: int, counter: int, w: _Waiting) -> list[list[bytes]] | None:
@@ -757,15 +771,6 @@ class Verifier:
             want = (w.tags >> (k * bits)) & mask
             out.append([c for c, t in held.items() if t & mask == want])
         return out
-
-    def _names(self, stream: int, counter: int, w: _Waiting, combo: tuple) -> bool:
-        """The tag frame names these copies of its frames (of `combo`, one copy per frame of the set)."""
-        part = self._parts[stream][w.part]
-        bits = tag_bits(len(part))
-        mask = (1 << bits) - 1
-        ids = self.peer_sets[stream]
-        return all(self._held[(ids[i], counter)][combo[i]] & mask == (w.tags >> (k * bits)) & mask
-                   for k, i in enumerate(part))
 
     def _release(self, stream: int, counter: int, auth: bytes, fv: int, frames: tuple,
                  tag_frames: tuple) -> list[tuple[int, bytes]]:
@@ -792,7 +797,8 @@ class Verifier:
             self._give_up(a)
         waiting = self._tags.pop(slot, {})
         for t in tag_frames:
-            waiting.pop(t, None)
+            if waiting.pop(t, None) is None:
+                self.rejected["incomplete"] -= 1  # counted when it was evicted: it was its set's after all
         self.rejected["incomplete"] += len(waiting)
         self._sets.pop(slot, None)
         for key in [k for k in self._tried if k[:2] == slot]:

@@ -196,3 +196,26 @@ def test_a_flood_faster_than_the_node_reads_cannot_hold_a_receive():
     assert link.figures()["receive_yields"] == 1
     assert RX_SLICE_FRAMES <= bus.read <= RX_SLICE_FRAMES + 2
     assert link.receive(0.005) is None and link.figures()["receive_yields"] == 2  # its deadline, then the slice
+
+
+class _EndlessMalformed(_Endless):
+    """A flood of messages no node can take (a timestamp that is no number: python-can lets it through)."""
+
+    def recv(self, timeout=None):
+        msg = super().recv(timeout)
+        msg.timestamp = float("nan")
+        return msg
+
+
+def test_a_flood_of_malformed_datagrams_cannot_hold_a_receive_either():
+    """The transport's guard (bridge.rxguard) skips what no node can take: once the time is up, up to its slice of
+    them, then the receive returns (it skipped them in a loop of its own, which the link's slice never saw)."""
+    from test_verifier import CODECS
+
+    from bridge.link import RX_SLICE_FRAMES, Link
+
+    codec = CODECS[False]
+    bus = _EndlessMalformed()
+    link = Link(bus, codec, codec.ctrl_ids)
+    assert link.receive(0.0) is None
+    assert RX_SLICE_FRAMES <= link.figures()["malformed_rx"]["bad_field"] <= RX_SLICE_FRAMES + 2

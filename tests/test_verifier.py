@@ -369,3 +369,61 @@ def genuine_like(codec: Codec, direction: str, n: int, rng, copies: int = 4) -> 
         else:
             out += codec.commands(n, rng.uniform(-50, 50, nv))
     return out
+
+
+def _feed(v: secoc.Verifier, frames: list[can.Message]) -> int:
+    """Hands `frames` to a verifier as a link would (the protected frames held, the tag and authenticator frames
+    judged); the sets it released."""
+    released = 0
+    for m in frames:
+        data = bytes(m.data)
+        got = v.authenticator(m.arbitration_id, data) if v.is_authenticator(m.arbitration_id) else \
+            v.hold(m.arbitration_id, data)
+        if got:
+            released += 1
+            v.judged(True)
+    return released
+
+
+def _pair(codec: Codec, sender_ids, key: secoc.Key = KEY, verifier_key: secoc.Key = KEY):
+    signer = secoc.make_security(key, "test", codec.auth, codec.protection, sender_ids).signer
+    return signer, secoc.make_security(verifier_key, "test", codec.auth, codec.protection, sender_ids).verifier
+
+
+FREE_FLYER = _codec(False, 15, 14)
+
+
+def test_a_genuine_tag_frame_outlives_forged_ones_sent_between_the_tag_frames_of_its_set():
+    """The free flyer's command set (7 frames, 3 tag frames): after its frames and its first tag frame, more forged
+    tag frames for the same slot and FV than the slot keeps, then the rest of the set. The first tag frame names its
+    frames as soon as it comes (before its set's other tag frames are here), so it is not the one given up."""
+    rng = np.random.default_rng(5)
+    signer, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
+    v.expect(0, lockstep=True)
+    genuine_set = signer.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
+    data = [m for m in genuine_set if m.arbitration_id not in secoc.AUTH_IDS]
+    tags = [m for m in genuine_set if m.arbitration_id == secoc.ID_TAG_CTRL]
+    forged = [can.Message(arbitration_id=secoc.ID_TAG_CTRL, is_extended_id=False,
+                          data=bytes(tags[0].data[:3]) + rng.bytes(5)) for _ in range(secoc.WAITING_MAX * len(tags))]
+    assert _feed(v, [*data, tags[0], *forged, *tags[1:], genuine_set[-1]]) == 1
+    assert v.rejected["incomplete"] == len(forged)
+
+
+def test_two_sets_for_one_slot_never_mix_their_copies_and_a_key_mismatch_counts_once_a_set():
+    """Two sets signed for the same tick (another sender with the key, or a replay of a sender's first try): each
+    frame's copies come from its part's tag frame, never from the other set's (mixing them raised RuntimeError from
+    a generator); and under another key a set whose three tag frames all fail is one MAC failure, not three (three
+    make a start-up key mismatch)."""
+    rng = np.random.default_rng(6)
+    signer_a, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
+    signer_b, _ = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
+    v.expect(0, lockstep=True)
+    a = signer_a.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
+    b = signer_b.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
+    n = len(FREE_FLYER.command_msgs)
+    assert _feed(v, a[:n] + b[:n] + a[n:-1] + b[n:-1] + [a[-1]]) == 1
+    other = secoc.Key("aes-cmac", bytes(range(1, 17)), "test")
+    signer, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids, verifier_key=other)
+    v.expect(0, lockstep=True)
+    assert _feed(v, signer.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)) == 0
+    assert v.mac_failures == 1
