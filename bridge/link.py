@@ -17,7 +17,7 @@ frame, a wrong length, a heartbeat State or Fault outside its enum) is counted b
 skipped. A frame on one of this node's own IDs that it did not send is counted (``foreign_frames``, by ID)
 and skipped; at start-up (``watch_twins``) one that verifies under our key as a heartbeat we never sent is a
 twin (:mod:`bridge.twins`). On a stream that is not authenticated, two different frames with one (ID,
-counter) close together are a second sender (``sender_conflicts``: :class:`bridge.rxguard.SecondSender`).
+counter) close together are a second sender (``sender_conflicts``: :class:`bridge.senders.SecondSender`).
 
 With authentication (:mod:`bridge.secoc`, ``security``) the order is: repeat (of the last accepted frame,
 or of the last verified authenticator) → length → E2E CRC → authentication (a protected frame is held
@@ -46,6 +46,7 @@ from bridge.framelog import FLAG_BRS, FLAG_FD, FrameRecords
 from bridge.impairments import FrameFaultRates, FrameFaults
 from bridge.loopback import echoes_own, kernel_drops
 from bridge.poll import PollGovernor
+from bridge.senders import SecondSender
 from bridge.twins import TwinWatch
 
 _STATES = frozenset(map(int, NodeState))
@@ -164,7 +165,7 @@ class Link:
         unauthenticated = accept_ids if security is None else frozenset(
             i for i in accept_ids if not security.verifier.protects(i) and not security.verifier.is_authenticator(i))
         self._unauthenticated = frozenset(i for i in unauthenticated if codec.kind(i) is not None)
-        self.second_sender = rxguard.SecondSender(codec.protection)
+        self.second_sender = SecondSender(codec.protection)
         self._warned_conflict = False
         # while watch_twins is set (the start-up handshake): a heartbeat on our own status stream that verifies
         # under our key and that we never sent means another node of our role is on this bus (bridge.twins)

@@ -25,7 +25,7 @@ DEGRADED_DEADLINE_MISSES = 0.01  # more than 1 % missed a deadline (plant and co
 DEGRADED_LATE_COMMANDS = 0.05  # more than 5 % had no answer by the plant's wait limit,
 DEGRADED_SKIPPED = 0.05  # the controller skipped more than 5 % (no new sensor set at its tick),
 # or the watchdog tripped at all, or (any mode) the bus log is incomplete or the run was under attack (a second
-# sender on a stream that carries no MAC: bridge.rxguard.SecondSender).
+# sender on a stream that carries no MAC: bridge.senders.SecondSender).
 
 
 def degradation(summary: dict, mode: str) -> list[str]:
