@@ -293,16 +293,9 @@ class Link:
             now = _clock()
             seconds["record"] += now - t
             t = now
-            if rx.status and not self._valid(ident, data):
-                ok = False
-            else:
-                ok = self.monitor.check(ident, data)
-                if rx.unauthenticated and (ok or self._intact(ident, data)) and \
-                        self.second_sender.conflicts_with(ident, data):
-                    self._warn_conflict(ident)
-                    ok = False  # the first of the two stays: this one is refused (counted as a conflict)
-                now = _clock()
-                seconds["protection"] += now - t
+            ok = self._accepts(rx, ident, data)
+            now = _clock()
+            seconds["protection"] += now - t
             decoded = None
             if ok:
                 if copies:
@@ -322,6 +315,17 @@ class Link:
             if decoded is not None:
                 return decoded
             t = _clock()
+
+    def _accepts(self, rx, ident: int, data: bytes) -> bool:
+        """The checks after authentication: a heartbeat's enums, E2E (CRC and counter), and on a stream without a
+        MAC the second-sender tripwire (the first of two stays: the second is refused, counted as a conflict)."""
+        if rx.status and not self._valid(ident, data):
+            return False
+        ok = self.monitor.check(ident, data)
+        if rx.unauthenticated and (ok or self._intact(ident, data)) and self.second_sender.conflicts_with(ident, data):
+            self._warn_conflict(ident)
+            return False
+        return ok
 
     def _authenticated(self, ident: int, data: bytes, stamp: float, authenticator: bool,
                        t: float) -> Decoded | None:
@@ -346,18 +350,14 @@ class Link:
             released = verifier.hold(ident, data)
         if not released:
             return None
-        seconds, table, check, mask = self.costs.seconds, self._rx, self.monitor.check, self._mask
+        seconds, table, mask = self.costs.seconds, self._rx, self._mask
         accepted = True
         for fid, payload in released:
             rx = table.get(fid) or self._rx_of(fid)
             if rx.status and not self._valid(fid, payload):
                 accepted = False
                 continue
-            ok = check(fid, payload)
-            if rx.unauthenticated and (ok or self._intact(fid, payload)) and \
-                    self.second_sender.conflicts_with(fid, payload):
-                self._warn_conflict(fid)
-                ok = False  # the first of the two stays: this one is refused (counted as a conflict)
+            ok = self._accepts(rx, fid, payload)
             now = _clock()
             seconds["protection"] += now - t
             t = now
