@@ -26,6 +26,7 @@ import can
 import numpy as np
 
 from bridge import secoc
+from bridge.bus import fresh_multicast
 from bridge.dbc import ID_SYNC, NodeFault, NodeState
 from mtjsim.engine import plan as assembly
 from mtjsim.engine.fork import Forked, can_fork, fork_call
@@ -607,6 +608,15 @@ def main(name: str, scenario: str, interface: str, channel: str, port: int, n: i
         bus.shutdown()
     Path(result).write_text(json.dumps(dict(rogue.sent)))
     return 0
+
+
+def bus_keys(interface: str) -> tuple[str, int, list[str]]:
+    """A run's bus for an attack: vcan0 (`interface` "socketcan") or a udp_multicast group and port of its own;
+    (channel, port, the scenario keys that say so)."""
+    if interface == "socketcan":
+        return "vcan0", 0, ["bus.interface=socketcan", "bus.channel=vcan0"]
+    channel, port = fresh_multicast()
+    return channel, port, ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}"]
 
 
 @dataclass

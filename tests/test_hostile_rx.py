@@ -44,12 +44,7 @@ def reference(tmp_path_factory) -> bytes:
 def scenario_file(tmp_path: Path, *sets: str, interface: str = "udp_multicast") -> tuple[Path, str, int]:
     """The run's resolved scenario (udp_multicast on a group of its own, or vcan0 for `interface` "socketcan"; 2 s)
     as a file the rogue reads too, so that its codec is the run's (security.scope, bus.fd)."""
-    if interface == "socketcan":
-        channel, port = "vcan0", 0
-        bus = ["bus.interface=socketcan", "bus.channel=vcan0"]
-    else:
-        channel, port = fresh_multicast()
-        bus = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}"]
+    channel, port, bus = adversary.bus_keys(interface)
     s = load_scenario(EXAMPLE1, [*bus, DURATION, "timing.startup_timeout=20", *sets])
     path = tmp_path / "attacked.json"
     path.write_text(json.dumps(s.to_dict(), indent=2))

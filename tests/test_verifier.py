@@ -17,7 +17,6 @@ from inproc_helpers import EXAMPLE1, run
 from test_properties import ListBus
 
 from bridge import secoc
-from bridge.bus import fresh_multicast
 from bridge.codec import Codec
 from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.link import Link
@@ -40,12 +39,7 @@ def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False, interfa
     tests/adversary.py beside it; (summary, what it sent).
     `lossy`: the transport loses what it receives, the end of the run too (the controller may then stop on stale
     sensors after the plant's last tick): the summary the run wrote, whatever its end."""
-    if interface == "socketcan":
-        channel, port = "vcan0", 0
-        sets = ["bus.interface=socketcan", "bus.channel=vcan0"]
-    else:
-        channel, port = fresh_multicast()
-        sets = ["bus.interface=udp_multicast", f"bus.channel={channel}", f"bus.port={port}"]
+    channel, port, sets = adversary.bus_keys(interface)
     sets += [DURATION, "timing.cmd_timeout=5", *extra]
     with adversary.beside(name, EXAMPLE1, interface, channel, port, n) as rogue:
         try:
@@ -278,6 +272,19 @@ def test_a_set_completed_late_is_still_refused_as_old():
     assert by["stale_freshness"] == 2 and by["unauthenticated"] == 1, by  # its tag and authenticator; the frame
 
 
+def _replayed_with_tag_copies(old: list[can.Message]) -> tuple[list[can.Message], list[can.Message]]:
+    """Tick 4's sensor set replayed: its data frames, and WAITING_MAX + 2 copies of its tag frame, each with another
+    FV of its counter (20, 36, …)."""
+    tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
+    data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
+    copies = []
+    for k in range(secoc.WAITING_MAX + 2):
+        edited = bytearray(tag.data)
+        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
+        copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
+    return data, copies
+
+
 def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     """Classical CAN: an old genuine sensor set replayed (its frames held again: none is the last accepted) and,
     for its slot, more tag frames than the hold keeps (WAITING_MAX), each a copy of the set's genuine tag frame with
@@ -287,14 +294,7 @@ def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     codec = CODECS[False]
     sets = genuine(codec, "sensors", 24)
     clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
-    old = sets[4]
-    tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
-    data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
-    copies = []
-    for k in range(secoc.WAITING_MAX + 2):
-        edited = bytearray(tag.data)
-        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
-        copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
+    data, copies = _replayed_with_tag_copies(sets[4])
     ticks = [list(s) for s in sets]
     ticks[21] = ticks[21] + data + copies
     got, link, _ = deliver(codec, "sensors", ticks)
@@ -312,14 +312,7 @@ def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_
     codec = CODECS[False]
     sets = genuine(codec, "sensors", 24)
     clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
-    old = sets[4]
-    tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
-    data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
-    copies = []
-    for k in range(secoc.WAITING_MAX + 2):
-        edited = bytearray(tag.data)
-        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
-        copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
+    data, copies = _replayed_with_tag_copies(sets[4])
     ticks = [list(s) for s in sets]
     ticks[20] = data + copies + ticks[20]
     got, link, _ = deliver(codec, "sensors", ticks)
