@@ -17,6 +17,7 @@ import time
 
 import can
 import numpy as np
+from frame_cost import Replay  # (bench/, beside this script)
 
 from bridge import secoc
 from bridge.codec import Codec
@@ -43,20 +44,6 @@ def codec_for(fd: bool, auth: str | None) -> Codec:
 def security(codec: Codec, algorithm: str, peer_ids) -> secoc.Security:
     key = secoc.Key(algorithm, bytes(range(secoc.MACS[algorithm])))
     return secoc.make_security(key, "bench", codec.auth, codec.protection, peer_ids)
-
-
-class Replay:
-    def __init__(self, frames):
-        self.frames, self.i = frames, 0
-
-    def recv(self, timeout=None):
-        if self.i >= len(self.frames):
-            return None
-        self.i += 1
-        return self.frames[self.i - 1]
-
-    def send(self, msg):
-        pass
 
 
 def tick_sets(codec: Codec, sec: secoc.Security | None, ticks: int):
