@@ -208,8 +208,8 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
                 lines.extend(_header(receiver, AUTH_SIGNALS))
                 lines.append("")
                 messages.append((frame_id, mname))
-                # the set's tag frame: each frame's keyed tag, Tag_Tags split evenly between its frames (masked
-                # under the FV)
+                # the set's tag frames (sent before it): each frame's keyed tag, Tag_Tags split evenly between
+                # its frames, and Tag_Check, the tag frame's own check under the FV
                 tag_id, tag_name = TAG_OF[frame_id], mname.replace("AUTH_", "AUTH_TAG_", 1)
                 lines.append(f"BO_ {tag_id} {tag_name}: 8 {sender}")
                 lines.extend(_header(receiver, TAG_SIGNALS))

@@ -13,22 +13,24 @@ would have the genuine controller compute a command from lies).
 Layout, by frame format:
 
 - **Classical CAN** (8 bytes, full already): per set a node sends at once (a tick's SYNC + sensor frames, a
-  tick's command frames, one heartbeat), after the set's frames, frames on IDs of its own:
-  *tag frames* (:data:`TAG_OF`: the ID after its authenticator's), one per :data:`TAG_CHUNK` frames of the set
-  (:func:`chunks`) — byte 0 the set's counter (low nibble) and which of the set's tag frames it is (high nibble,
-  ``Tag_Part``), bytes 1–2 FV low 16 bits, bytes 3–7 the *tag* of each frame it names (40 // frames bits each, in
-  set order: the truncated MAC of (label, authenticator ID, the frame's ID, length and payload), so a third party
-  cannot make a frame with the tag of a genuine one), the 40 bits XORed with a *mask*, the truncated MAC of
-  (another label, authenticator ID, full FV, byte 0), so that the tags are bound to the set's FV: a genuine tag
-  frame sent again under another FV names none of the frames its set had; and the *authenticator frame*
-  (:data:`AUTH_IDS`): byte 0 = the set's counter (the protection's, which must fit the low nibble,
-  ``Auth_Counter``) and its number of frames (high nibble, ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little
-  endian), bytes 3–7 = the 40-bit MAC over (authenticator ID, full FV, byte 0, then each frame's ID, length and
-  payload, in set order). The receiver tags each protected frame once as it arrives and holds it per (ID,
-  counter); the tag frames name which copy of each ID is the set's — a lookup, not a search over combinations
-  of held frames (but for tags that collide by chance: at most TRIES_MAX sets tried a call) — and the set's MAC
-  is computed once when they are all held and matched against the authenticator by its bytes
-  (:class:`Verifier`). The tags only choose; the 40-bit MAC authenticates.
+  tick's command frames, one heartbeat), frames of its own: first, *tag frames* (:data:`TAG_OF`: on an ID just below
+  the set's lowest, so that they go first on a bus that sends by priority too), one per :data:`TAG_CHUNK` frames of
+  the set (:func:`chunks`) — byte 0 the set's counter (low nibble) and which of the set's tag frames it is (high
+  nibble, ``Tag_Part``), bytes 1–2 FV low 16 bits, then 26 bits: the *tag* of each frame it names (26 // frames bits
+  each, in set order: the truncated MAC of (label, authenticator ID, the frame's ID, length and payload), so a third
+  party cannot make a frame with the tag of a genuine one), and 14 bits: its *check*, the truncated MAC of (another
+  label, authenticator ID, full FV, byte 0, the tags), so that a tag frame verifies on its own, bound to its set's
+  FV (a forged one is refused as it arrives, but for 2^-14 of them; a genuine one sent again under another FV too);
+  then the set's frames; after them the *authenticator frame* (:data:`AUTH_IDS`): byte 0 = the set's counter (the
+  protection's, which must fit the low nibble, ``Auth_Counter``) and its number of frames (high nibble,
+  ``Auth_Frames``), bytes 1–2 = FV low 16 bits (little endian), bytes 3–7 = the 40-bit MAC over (authenticator ID,
+  full FV, byte 0, then each frame's ID, length and payload, in set order). The receiver tags each protected frame
+  once as it arrives and holds it per (ID, counter); the tag frames name which copy of each ID is the set's — a
+  lookup, not a search over combinations of held frames (but for tags that collide by chance: at most TRIES_MAX
+  sets tried a call) — and, since they come first, which copies a full hold must keep: a forged copy is named only
+  by chance (2^-13), so a flood of them around a genuine frame evicts only forgeries. The set's MAC is computed once
+  when its frames are all held and matched against the authenticator by its bytes (:class:`Verifier`). The tags
+  only choose; the 40-bit MAC authenticates.
 - **CAN FD**: the authenticator rides in the frame, a 7-byte trailer (FV low 16 bits, 40-bit MAC) at
   the end of each protected frame; the stream is the frame's ID; the MAC is over (ID, full FV, the
   payload with a zero trailer and its E2E CRC), and the E2E CRC is then computed over the whole frame.
@@ -100,8 +102,8 @@ WAITING_MAX = 16  # authenticator frames (and tag frames per tag frame of a set)
 TRIES_MAX = 4  # new sets tried for one (slot, FV) a call (copies whose tags collide: 2^-13 per forged frame)
 # the MACs one received frame can cost the verifier (classical): a data frame its own tag, and TRIES_MAX set MACs
 # for each FV of its slot whose tag frames are all here and name held frames (at most WAITING_MAX: a slot keeps
-# WAITING_MAX tag frames per tag frame of a set); a tag frame its mask and the sets its FV's name; an authenticator
-# frame none (it is matched by its bytes)
+# WAITING_MAX tag frames per tag frame of a set); a tag frame its check and the sets its FV's name; an authenticator
+# frame none but the sets its FV's tag frames name (it is matched by its bytes)
 MACS_PER_FRAME = 1 + WAITING_MAX * TRIES_MAX
 REASONS = ("bad_mac", "replay", "stale_freshness", "unauthenticated", "incomplete")
 SCOPES = ("all", "commands")
@@ -113,19 +115,22 @@ ID_AUTH_PLANT = 0x1F0  # authenticates SYNC(n) + SENSOR_k of tick n
 ID_AUTH_CTRL = 0x2F0  # authenticates COMMAND_k of tick n
 ID_AUTH_PLANT_STATUS = 0x702
 ID_AUTH_CTRL_STATUS = 0x703
-# classical CAN: each set's tag frame (one keyed tag per frame of the set), on the ID after its authenticator's
-ID_TAG_PLANT = 0x1F1
-ID_TAG_CTRL = 0x2F1
-ID_TAG_PLANT_STATUS = 0x704
-ID_TAG_CTRL_STATUS = 0x705
+# classical CAN: each set's tag frames (one keyed tag per frame of the set), on an ID just below the lowest of the
+# set's frames: sent before them, and first too where a bus sends what is queued by priority (lowest ID first)
+ID_TAG_PLANT = 0x07F  # below SYNC
+ID_TAG_CTRL = 0x1FF  # below COMMAND_1
+ID_TAG_PLANT_STATUS = 0x6FE  # below PLANT_STATUS
+ID_TAG_CTRL_STATUS = 0x6FF  # below CTRL_STATUS
 TAG_OF = {ID_AUTH_PLANT: ID_TAG_PLANT, ID_AUTH_CTRL: ID_TAG_CTRL, ID_AUTH_PLANT_STATUS: ID_TAG_PLANT_STATUS,
           ID_AUTH_CTRL_STATUS: ID_TAG_CTRL_STATUS}
 STATUS_TAG_IDS = (ID_TAG_PLANT_STATUS, ID_TAG_CTRL_STATUS)
 AUTH_IDS = (ID_AUTH_PLANT, ID_AUTH_CTRL, ID_AUTH_PLANT_STATUS, ID_AUTH_CTRL_STATUS, *TAG_OF.values())
 AUTH_SIGNALS = (("Auth_Counter", 0, 4), ("Auth_Frames", 4, 4), ("Auth_FV", 8, 16), ("Auth_MAC", 24, 40))
-TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Part", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 40))
-TAG_FIELD_BITS = 40  # the tags of a tag frame's frames share bytes 3–7: 40 // frames bits each
-TAG_CHUNK = 3  # frames a tag frame names at most (13-bit tags): a larger set has a tag frame per 3 of its frames
+TAG_SIGNALS = (("Tag_Counter", 0, 4), ("Tag_Part", 4, 4), ("Tag_FV", 8, 16), ("Tag_Tags", 24, 26),
+               ("Tag_Check", 50, 14))
+TAG_FIELD_BITS = 26  # the tags of a tag frame's frames share its first 26 bits from byte 3: 26 // frames bits each
+TAG_CHECK_BITS = 14  # a tag frame's own check: the truncated MAC of its stream, full FV, byte 0 and tags
+TAG_CHUNK = 2  # frames a tag frame names at most (13-bit tags): a larger set has a tag frame per 2 of its frames
 # byte 0 of an authenticator: the set's counter (the protection's, which must fit these bits) | its frames
 AUTH_COUNTER_BITS = AUTH_SIGNALS[0][2]
 AUTH_COUNTER_MASK = (1 << AUTH_COUNTER_BITS) - 1
@@ -249,10 +254,23 @@ def _tag_input(stream: int, frame_id: int, payload: bytes) -> bytes:
         + payload
 
 
-def _tags_mask_input(stream: int, fv: int, head: bytes) -> bytes:
-    """What a tag frame's mask is the MAC of: its set's FV binds its tags (another label: never a set's or a
-    frame's MAC input)."""
-    return b"mtjsim tags of\0" + stream.to_bytes(2, "little") + fv.to_bytes(8, "little") + head
+def _tag_check_input(stream: int, fv: int, head: bytes, tags: int) -> bytes:
+    """What a tag frame's check is the MAC of: its stream, its set's full FV, its byte 0 and its tags (another
+    label: never a set's or a frame's MAC input), so that it verifies on its own, bound to its FV."""
+    return b"mtjsim tag frame\0" + stream.to_bytes(2, "little") + fv.to_bytes(8, "little") + head + \
+        tags.to_bytes(4, "little")
+
+
+def tag_check(mac: Mac, stream: int, fv: int, head: bytes, tags: int) -> int:
+    """A tag frame's check (TAG_CHECK_BITS)."""
+    full = int.from_bytes(mac.tag(_tag_check_input(stream, fv, head, tags)), "little")
+    return full & ((1 << TAG_CHECK_BITS) - 1)
+
+
+def tag_field(data: bytes) -> tuple[int, int]:
+    """A tag frame's tags (TAG_FIELD_BITS) and its check, from bytes 3–7."""
+    field = int.from_bytes(data[3:8], "little")
+    return field & ((1 << TAG_FIELD_BITS) - 1), field >> TAG_FIELD_BITS
 
 
 def tag_bits(frames: int) -> int:
@@ -375,9 +393,10 @@ class Signer:
         return fv
 
     def secure(self, frames: list[can.Message], tick: int | None = None) -> list[can.Message]:
-        """The frames as they go on the bus: with their tag and authenticator frames (classical, after the set
-        they cover) or with the trailer filled in (CAN FD). Unprotected frames pass unchanged. `tick`: the tick
-        the batch belongs to (a per-tick set's FV); a batch with a SYNC is its SYNC's tick."""
+        """The frames as they go on the bus: with their tag frames (classical, before the set they name) and
+        authenticator frames (after all the frames) or with the trailer filled in (CAN FD). Unprotected frames
+        pass unchanged. `tick`: the tick the batch belongs to (a per-tick set's FV); a batch with a SYNC is its
+        SYNC's tick."""
         from bridge.dbc import ID_SYNC
 
         s = self.streams
@@ -385,25 +404,30 @@ class Signer:
             tick = next((sync_tick(bytes(m.data)) for m in frames if m.arbitration_id == ID_SYNC), None)
         if s.fd:
             return [self._trailer(m, tick) if m.arbitration_id in s.protected else m for m in frames]
-        out: list[can.Message] = []
         groups: dict[int, list[can.Message]] = {}
         for m in frames:
-            out.append(m)
             auth = s.auth_of(m.arbitration_id)
             if auth is not None:
                 groups.setdefault(auth, []).append(m)
-        for auth, group in groups.items():
-            out.extend(self._authenticator(auth, group, tick))
+        secured = {auth: self._authenticator(auth, group, tick) for auth, group in groups.items()}
+        out: list[can.Message] = []
+        for m in frames:  # each set's tag frames before its first frame, its authenticator after all the frames
+            auth = s.auth_of(m.arbitration_id)
+            if auth is not None and m is groups[auth][0]:
+                out.extend(secured[auth][0])
+            out.append(m)
+        out.extend(secured[auth][1] for auth in groups)
         return out
 
-    def _authenticator(self, auth: int, group: list[can.Message], tick: int | None) -> list[can.Message]:
+    def _authenticator(self, auth: int, group: list[can.Message], tick: int | None
+                       ) -> tuple[list[can.Message], can.Message]:
         """The set's tag frames (each frame's keyed tag, up to TAG_CHUNK frames a tag frame: which copy of each ID
-        is the set's) and its authenticator frame (the set's MAC)."""
+        is the set's; each with its own check) and its authenticator frame (the set's MAC)."""
         fv = self._next(auth, tick)
         counter = self.protection.counter(group[0].data)
         head = _head(counter, len(group))  # the set's size, truncated to its field (the MAC covers it all)
         fv16 = (fv & 0xFFFF).to_bytes(2, "little")
-        out = []
+        tag_frames = []
         for j, part in enumerate(chunks(len(group))):
             tag_head = _head(counter, j)  # a tag frame's byte 0: the counter and which of the set's tag frames
             bits = tag_bits(len(part))
@@ -412,12 +436,12 @@ class Signer:
                 m = group[i]
                 t = int.from_bytes(self.mac.tag(_tag_input(auth, m.arbitration_id, bytes(m.data))), "little")
                 tags |= (t & ((1 << bits) - 1)) << (k * bits)
-            tags ^= int.from_bytes(self.mac.tag(_tags_mask_input(auth, fv, tag_head)), "little")  # bound to the FV
-            out.append(can.Message(arbitration_id=TAG_OF[auth], data=tag_head + fv16 + tags.to_bytes(5, "little"),
-                                   is_extended_id=False))
+            field = tags | tag_check(self.mac, auth, fv, tag_head, tags) << TAG_FIELD_BITS  # bound to the FV
+            data = tag_head + fv16 + field.to_bytes(5, "little")
+            tag_frames.append(can.Message(arbitration_id=TAG_OF[auth], data=data, is_extended_id=False))
         mac = self.mac.tag(_mac_input(auth, fv, head, ((m.arbitration_id, bytes(m.data)) for m in group)))
         self.signed += 1
-        return [*out, can.Message(arbitration_id=auth, data=head + fv16 + mac, is_extended_id=False)]
+        return tag_frames, can.Message(arbitration_id=auth, data=head + fv16 + mac, is_extended_id=False)
 
     def _trailer(self, m: can.Message, tick: int | None) -> can.Message:
         fid = m.arbitration_id
@@ -438,13 +462,12 @@ class Signer:
 
 @dataclass
 class _Waiting:
-    """A tag frame held until its set verifies (or its slot passes): its FV, which of its set's tag frames it is and
-    the tags it carries, and whether it names held frames (or, all of them held, failed to)."""
+    """A tag frame (its check verified) held until its set verifies (or its slot passes): its FV, which of its set's
+    tag frames it is and the tags it carries, and whether the frames it names are all held."""
 
     fv: int
     part: int  # which of its set's tag frames it is (the frames it names: chunks())
-    tags: int  # the tags it carries, unmasked under its FV (a copy with another FV carries none of a genuine set's)
-    failed: bool = False  # every frame it names was held, none with the tag it names: another key, or forged
+    tags: int  # the tags it carries
     named: bool = False  # the frames it names are all held
 
 
@@ -452,13 +475,15 @@ class Verifier:
     """A node's receiving side: holds protected frames until their set's authenticator covers them (classical) or
     checks each frame's trailer (CAN FD); counts every rejection by reason.
 
-    Classical CAN, by a set's frames (data frames, its tag frames, its authenticator frame, in any order): each
+    Classical CAN, by a set's frames (its tag frames, data frames, its authenticator frame, in any order, though
+    sent in that one): each tag frame's check is verified as it arrives (one MAC; a forgery is refused there); each
     data frame is tagged once as it arrives (the MAC of its stream, ID and payload, truncated) and held per (ID,
-    counter); each tag frame names, by tag, the copy of each of its frames that is the set's, so the frames are
-    found without trying combinations (a forged frame carries the tag named with probability 2^-tag_bits); the
-    set's MAC is computed once when they are all held and kept, under its FV, for the authenticator frame to
-    match by its bytes. So the MACs per received frame are bounded (:data:`MACS_PER_FRAME`) whatever else is held, and a
-    genuine set verifies when its frames arrive, whatever was held before them."""
+    counter), a full hold giving up first the oldest copy no held tag frame names; each tag frame names, by tag, the
+    copy of each of its frames that is the set's, so the frames are found without trying combinations (a forged
+    frame carries the tag named with probability 2^-tag_bits); the set's MAC is computed once when they are all held
+    and kept, under its FV, for the authenticator frame to match by its bytes. So the MACs per received frame are
+    bounded (:data:`MACS_PER_FRAME`) whatever else is held, and a genuine set verifies when its frames arrive,
+    whatever was held before them or came between them."""
 
     def __init__(self, mac: Mac, streams: Streams, protection, peer_ids):
         self.mac, self.streams, self.protection = mac, streams, protection
@@ -578,13 +603,31 @@ class Verifier:
             return []
         counter = self.protection.counter(data)
         held = self._held.setdefault((frame_id, counter), {})
-        if data in held:  # the same frame again (a retransmission of one still held): kept once
-            self.held_repeats += 1
-            return []
+        if data in held:  # the same frame again (a retransmission of one still held): kept once; its set is tried
+            self.held_repeats += 1  # further if copies whose tags collide by chance held it back
+            return self._resolve_slot(stream, counter)
         held[data] = int.from_bytes(self._tag(_tag_input(stream, frame_id, data)), "little")
         if len(held) > HOLD_MAX:
-            del held[next(iter(held))]
-            self.rejected["unauthenticated"] += 1
+            self._evict(stream, frame_id, counter, held)
+        return self._resolve_slot(stream, counter)
+
+    def _evict(self, stream: int, frame_id: int, counter: int, held: dict[bytes, int]) -> None:
+        """The hold of (ID, counter) is full: the oldest copy that no tag frame held for its slot names goes (a
+        forged copy carries a named tag only by chance, 2^-13), so a genuine copy whose tag frame came before it
+        (the sender sends tag frames first) is never the one evicted, whatever the flood around it; if every copy
+        is named, the newest (beyond HOLD_MAX named copies: some 2^19 forged ones, before the genuine)."""
+        i = self.peer_sets[stream].index(frame_id)
+        j, part = next((j, p) for j, p in enumerate(self._parts[stream]) if i in p)
+        bits = tag_bits(len(part))
+        mask = (1 << bits) - 1
+        shift = (i - part.start) * bits
+        wanted = {(w.tags >> shift) & mask for w in self._tags.get((stream, counter), {}).values() if w.part == j}
+        victim = next((c for c, t in held.items() if t & mask not in wanted), next(reversed(held)))
+        del held[victim]
+        self.rejected["unauthenticated"] += 1
+
+    def _resolve_slot(self, stream: int, counter: int) -> list[tuple[int, bytes]]:
+        """:meth:`_resolve` for each FV whose tag frames are held on the slot (one, but on a bus that delays)."""
         for fv in {w.fv: None for w in self._tags.get((stream, counter), {}).values()}:
             released = self._resolve(stream, counter, fv)
             if released:
@@ -652,15 +695,21 @@ class Verifier:
             self.rejected["bad_mac"] += 1
             return []
         slot = (stream, counter)
-        if ident != stream:  # a tag frame: held, and the set it names looked for
-            waiting = self._tags.setdefault(slot, {})
+        if ident != stream:  # a tag frame: its check (a forgery fails it, a copy sent again under another FV too),
+            waiting = self._tags.setdefault(slot, {})  # then held, and the set it names looked for
             if data in waiting:
                 self.held_repeats += 1
                 return []
-            mask = int.from_bytes(self._tag(_tags_mask_input(stream, fv, data[:1])), "little")
-            waiting[data] = _Waiting(fv, data[0] >> AUTH_COUNTER_BITS, int.from_bytes(data[3:8], "little") ^ mask)
+            tags, check = tag_field(data)
+            self.macs += 1
+            if tag_check(self.mac, stream, fv, data[:1], tags) != check:
+                self.rejected["bad_mac"] += 1
+                if data[0] >> AUTH_COUNTER_BITS == 0:
+                    self.mac_failures += 1  # (once a set, by its first tag frame: another key, or forged)
+                return []
+            waiting[data] = _Waiting(fv, data[0] >> AUTH_COUNTER_BITS, tags)
             if len(waiting) > WAITING_MAX * len(self._parts[stream]):  # the oldest that names no held frames goes
-                # first (a forgery names none)
+                # first (only a forgery whose check held by chance, 2^-14, or an old set's: a delayed one)
                 del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
                 self.rejected["incomplete"] += 1
                 if data not in waiting:  # it was this one (every other names held frames): given up, counted
@@ -673,24 +722,26 @@ class Verifier:
         if any(f == fv for f, _ in complete):
             self.mac_failures += 1  # its set is here, and the MAC is not its set's
             self._failed.add(data)
-        elif any(w.failed and w.fv == fv for w in self._tags.get(slot, {}).values()):
-            self._failed.add(data)  # its set's frames are here, none with their tags (counted as the tags failed)
         pending = self._auth_held.setdefault(slot, {})
         if data in pending:  # the same authenticator again while it waits for its frames: kept once
             self.held_repeats += 1
-            return []
+            return self._resolve(stream, counter, fv, by_auth=True)  # (tried further: copies whose tags collide
+            # held it back)
         pending[data] = fv
         if len(pending) > WAITING_MAX:
             self._give_up(next(iter(pending)))
             del pending[next(iter(pending))]
-        return []
+            if data not in pending:
+                return []
+        return self._resolve(stream, counter, fv, by_auth=True)
 
-    def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False) -> list[tuple[int, bytes]]:
+    def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False, by_auth: bool = False
+                 ) -> list[tuple[int, bytes]]:
         """What the tag frames held for FV `fv` name: each tag frame is marked as naming held frames as soon as all
         the frames it names are held (so that it outlives those that name none), and once every tag frame of the set
         is here, the sets they name are tried — one tag frame per part, each frame's copies those its part's tag
         frame names — their MAC computed (at most TRIES_MAX new sets a call) and kept for the authenticator; the set
-        released if that is held already."""
+        released if that is held already (`by_auth`: it is the frame that just came)."""
         slot = (stream, counter)
         waiting = self._tags.get(slot, {})
         mine = {t: w for t, w in waiting.items() if w.fv == fv}
@@ -714,16 +765,7 @@ class Verifier:
                 continue  # (known to name held frames; nothing to try yet)
             named = self._named(stream, counter, w)
             if named is None:
-                continue  # not all the frames it names are here yet
-            if not all(named):  # every frame it names is here, and none with its tag
-                if not w.failed:
-                    if not any(o.failed for o in mine.values()):
-                        self.mac_failures += 1  # (once a set: another key, or forged)
-                    w.failed = True
-                    for a, f in self._auth_held.get(slot, {}).items():
-                        if f == fv:
-                            self._failed.add(a)
-                continue
+                continue  # not all the frames it names are here yet (with the tags it names)
             w.named = True
             naming[w.part].append((t, named))
         if not complete or not all(naming):
@@ -752,12 +794,12 @@ class Verifier:
                 self._sets.setdefault(slot, {})[(fv, mac)] = (frames, tag_frames)
                 for a, f in self._auth_held.get(slot, {}).items():
                     if f == fv and a[3:8] == mac:
-                        self.early += 1  # its authenticator came first: the set arrived out of order
+                        self.early += not by_auth  # its authenticator came first: the set arrived out of order
                         return self._release(stream, counter, a, fv, frames, tag_frames)
         return []
 
     def _named(self, stream: int, counter: int, w: _Waiting) -> list[list[bytes]] | None:
-        """For each frame the tag frame names, the held copies with the tag it names (None: one of them has no
+        """For each frame the tag frame names, the held copies with the tag it names (None: one of them has no such
         copy held yet)."""
         ids = self.peer_sets[stream]
         part = self._parts[stream][w.part]
@@ -765,11 +807,11 @@ class Verifier:
         mask = (1 << bits) - 1
         out = []
         for k, i in enumerate(part):
-            held = self._held.get((ids[i], counter))
-            if not held:
-                return None
             want = (w.tags >> (k * bits)) & mask
-            out.append([c for c, t in held.items() if t & mask == want])
+            copies = [c for c, t in self._held.get((ids[i], counter), {}).items() if t & mask == want]
+            if not copies:
+                return None
+            out.append(copies)
         return out
 
     def _release(self, stream: int, counter: int, auth: bytes, fv: int, frames: tuple,

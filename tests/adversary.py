@@ -144,6 +144,7 @@ def forge_replay(r: Rogue) -> None:
 
 # -- burying, flooding with replays, an old set as a new one (the verifier: bridge/secoc.py) --------------
 
+BURY_STALE_S = 0.05  # a SYNC received longer ago than this is not acted on
 BURY_COPIES = 8  # forged SENSOR_k frames per counter value (a valid CRC each)
 FLOOD_FPS = 3000.0  # replay_flood: frames per second
 
@@ -177,8 +178,9 @@ def bury(r: Rogue) -> None:
             continue
         tick = int(codec.sync_msg.decode(bytes(msg.data))["Tick"])
         r.tick, r._last_sync = max(r.tick, tick), time.monotonic()
-        if tick == acted:
-            continue
+        if tick == acted or time.time() - msg.timestamp > BURY_STALE_S:
+            continue  # (a SYNC read late: the rogue is behind the run, on a loaded host; it catches up rather than
+            # send for ticks long gone, maybe after the run ended, where no node could count them)
         acted = tick
         r.send(codec.sync(tick + modulus * int(r.rng.integers(1, 1000))), "forged_sync")
         for m in sensors[tick % modulus]:

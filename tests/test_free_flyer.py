@@ -372,9 +372,9 @@ def test_short_example2_over_the_bus_is_identical_to_inproc(tmp_path, law):
     assert (tmp_path / "inproc" / "ticks.csv").read_bytes() == (tmp_path / "bus" / "ticks.csv").read_bytes()
     assert bus["frames_logged"] == bus["frames_tx"] > 0 and bus["log_complete"]
     assert bus["e2e_rejected"] == 0
-    # 34 classical frames a tick at 1 Mbit/s, measured from the log: 23 data frames, a tag frame per 3 of a set's
-    # frames (6 + 3) and an authenticator frame per set (2), ≈ 118 bits each
-    assert 0.35 < bus["bus_load"] <= 0.45
+    # 37 classical frames a tick at 1 Mbit/s, measured from the log (44.7 %): 23 data frames, a tag frame per 2 of
+    # a set's frames (8 + 4) and an authenticator frame per set (2), ≈ 118 bits each
+    assert 0.40 < bus["bus_load"] <= 0.48
     assert inproc["ticks"] == bus["ticks"] == 150
     t = np.genfromtxt(tmp_path / "bus" / "ticks.csv", delimiter=",", names=True)
     quat = np.column_stack([t[f"q_meas{i}"] for i in range(4, 8)])

@@ -297,8 +297,8 @@ def test_a_twin_is_told_only_from_a_heartbeat_that_verifies_under_our_key_and_th
         other_key.send([codec.status("ctrl", NodeState.READY, NodeFault.NONE, 0, 1)], inject=False)
         _drain(a)
         assert not a.twin_seen
-        # (on 0x705, the heartbeat's tag frame: a's own replayed and the other key's; the forged ones had none)
-        assert a.figures()["foreign_frames"] == {"0x701": 3, "0x703": 3, "0x705": 2}, a.figures()["foreign_frames"]
+        # (on 0x6FF, the heartbeat's tag frame: a's own replayed and the other key's; the forged ones had none)
+        assert a.figures()["foreign_frames"] == {"0x701": 3, "0x703": 3, "0x6ff": 2}, a.figures()["foreign_frames"]
     finally:
         for bus in (a.bus, b.bus, other_key.bus, rogue):
             bus.shutdown()

@@ -98,7 +98,7 @@ def test_lockstep_over_vcan0_found_by_auto_is_identical_to_inproc_and_candump_se
     # the same frames, byte for byte, and each node's in the order it sent them (the log is merged from
     # the nodes' own records: two senders' frames close in time may interleave differently)
     assert sorted(frames) == sorted(logged)
-    plant_ids = {0x080, 0x700, 0x1F0, 0x1F1, 0x702, 0x704} | {0x100 + k for k in range(1, 32)}  # with its
+    plant_ids = {0x080, 0x700, 0x1F0, 0x07F, 0x702, 0x6FE} | {0x100 + k for k in range(1, 32)}  # with its
     # authenticator and tag frames
     for ids in (plant_ids, None):
         def mine(seq, ids=ids):

@@ -147,6 +147,11 @@ def genuine(codec: Codec, direction: str, ticks: int = TICKS) -> list[list[can.M
     return out
 
 
+def first_data(frames: list[can.Message]) -> can.Message:
+    """The first data frame of a secured set (its tag frames come before it)."""
+    return next(m for m in frames if m.arbitration_id not in secoc.AUTH_IDS)
+
+
 def forged(draw, codec: Codec, direction: str, earlier: list[can.Message]) -> can.Message:
     """One frame a third node may send: a forgery with a valid E2E protection, any bytes on one of the receiver's
     IDs, a copy of a genuine frame sent before, or such a copy with one bit flipped."""
@@ -247,7 +252,7 @@ def test_a_set_the_plant_never_received_does_not_verify_as_a_later_ticks():
     ticks[12] = ticks[12] + list(sets[11])  # (tick 11's again, a tick late: a repeat of a verified set)
     got, link, _ = deliver(codec, "commands", ticks)
     assert [g[0] for g in got] == [n for n in range(24) if n != 4]
-    assert all(g[4] == codec.decode(sets[g[0]][0]).values for g in got)  # each tick's own command
+    assert all(g[4] == codec.decode(first_data(sets[g[0]])).values for g in got)  # each tick's own command
     by = link.figures()["auth"]["rejected"]
     # tick 4's tag and authenticator frames (its freshness is not tick 20's), its command frame and tick 11's sent
     # again a tick late (whose repeated tag and authenticator frames offer nothing: repeats)
@@ -263,38 +268,45 @@ def test_a_set_completed_late_is_still_refused_as_old():
     codec = CODECS[False]
     sets = genuine(codec, "commands", 24)
     ticks = [list(s) if not 5 <= n < 20 else [] for n, s in enumerate(sets)]
-    command = ticks[4].pop(0)
+    command = first_data(ticks[4])
+    ticks[4].remove(command)
     ticks[20] = [command, *ticks[20]]
     got, link, _ = deliver(codec, "commands", ticks, lockstep=False)
     assert [g[0] for g in got] == [0, 1, 2, 3, 20, 21, 22, 23]
-    assert all(g[4] == codec.decode(sets[g[0]][0]).values for g in got)  # each tick's own command
+    assert all(g[4] == codec.decode(first_data(sets[g[0]])).values for g in got)  # each tick's own command
     by = link.figures()["auth"]["rejected"]
     assert by["stale_freshness"] == 2 and by["unauthenticated"] == 1, by  # its tag and authenticator; the frame
 
 
-def _replayed_with_tag_copies(old: list[can.Message]) -> tuple[list[can.Message], list[can.Message]]:
+def _replayed_with_tag_copies(old: list[can.Message], signed: bool) -> tuple[list[can.Message], list[can.Message]]:
     """Tick 4's sensor set replayed: its data frames, and WAITING_MAX + 2 copies of its tag frame, each with another
-    FV of its counter (20, 36, …)."""
+    FV of its counter (20, 36, …): as a third party can make them (its check left as it was), or `signed` with the
+    key (as only the sender can: its tag frames of a set under another FV)."""
     tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
     data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
+    tags, check = secoc.tag_field(bytes(tag.data))
     copies = []
     for k in range(secoc.WAITING_MAX + 2):
+        fv = 20 + 16 * k
         edited = bytearray(tag.data)
-        edited[1:3] = (20 + 16 * k).to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
+        edited[1:3] = fv.to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
+        if signed:
+            check = secoc.tag_check(secoc.Mac(KEY), secoc.ID_AUTH_PLANT, fv, bytes(edited[:1]), tags)
+            edited[3:8] = (tags | check << secoc.TAG_FIELD_BITS).to_bytes(5, "little")
         copies.append(can.Message(arbitration_id=tag.arbitration_id, data=bytes(edited), is_extended_id=False))
     return data, copies
 
 
 def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     """Classical CAN: an old genuine sensor set replayed (its frames held again: none is the last accepted) and,
-    for its slot, more tag frames than the hold keeps (WAITING_MAX), each a copy of the set's genuine tag frame with
-    another freshness value of the same counter (under which its tags, masked under the FV, name nothing): the
-    oldest are given up and counted, the genuine sets pass unchanged, and nothing raises (it was a KeyError that
-    ended the node)."""
+    for its slot, more tag frames than the hold keeps (WAITING_MAX), each its genuine tag frame signed under another
+    freshness value of the same counter (as only the key's holder can: each names the held frames): the oldest are
+    given up and counted, the genuine sets pass unchanged, and nothing raises (it was a KeyError that ended the
+    node)."""
     codec = CODECS[False]
     sets = genuine(codec, "sensors", 24)
     clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
-    data, copies = _replayed_with_tag_copies(sets[4])
+    data, copies = _replayed_with_tag_copies(sets[4], signed=True)
     ticks = [list(s) for s in sets]
     ticks[21] = ticks[21] + data + copies
     got, link, _ = deliver(codec, "sensors", ticks)
@@ -305,19 +317,19 @@ def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
 def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_set():
     """Classical CAN: before tick 20's sensor set (counter 4), tick 4's set is replayed (its frames held again) with
     more copies of its tag frame than a slot keeps (WAITING_MAX), each given another FV of counter 4 — tick 20's
-    among them. The tags are bound to the FV (masked under it), so no copy names tick 4's frames, nor any other:
-    they are the first given up, and tick 20's genuine tag frame is kept and its set verifies. (Before the binding
-    each copy named tick 4's held frames, so the genuine tag frame, arriving last, was the one given up: tick 20
-    never verified, and a lockstep run stalled at that tick until timing.cmd_timeout.)"""
+    among them. A tag frame's check binds it to its FV, so every copy fails it and is never held: tick 20's genuine
+    tag frame is kept and its set verifies. (Before the binding each copy named tick 4's held frames, so the genuine
+    tag frame, arriving last, was the one given up: tick 20 never verified, and a lockstep run stalled at that tick
+    until timing.cmd_timeout.)"""
     codec = CODECS[False]
     sets = genuine(codec, "sensors", 24)
     clean, _, _ = deliver(codec, "sensors", [list(s) for s in sets])
-    data, copies = _replayed_with_tag_copies(sets[4])
+    data, copies = _replayed_with_tag_copies(sets[4], signed=False)
     ticks = [list(s) for s in sets]
     ticks[20] = data + copies + ticks[20]
     got, link, _ = deliver(codec, "sensors", ticks)
     assert got == clean
-    assert link.figures()["auth"]["rejected"]["incomplete"] >= len(copies)
+    assert link.figures()["auth"]["rejected"]["bad_mac"] >= len(copies)
 
 
 @pytest.mark.parametrize("direction", ["sensors", "commands"])
@@ -386,20 +398,52 @@ def _pair(codec: Codec, sender_ids, key: secoc.Key = KEY, verifier_key: secoc.Ke
 FREE_FLYER = _codec(False, 15, 14)
 
 
-def test_a_genuine_tag_frame_outlives_forged_ones_sent_between_the_tag_frames_of_its_set():
-    """The free flyer's command set (7 frames, 3 tag frames): after its frames and its first tag frame, more forged
-    tag frames for the same slot and FV than the slot keeps, then the rest of the set. The first tag frame names its
-    frames as soon as it comes (before its set's other tag frames are here), so it is not the one given up."""
+def test_forged_tag_frames_fail_their_check_and_are_never_held():
+    """The free flyer's command set (7 frames, 4 tag frames): between its first tag frame and the rest, more forged
+    tag frames for the same slot and FV than the slot keeps (before the tag frames had a check of their own they
+    were held and had to be told from the genuine ones by the frames they name): each fails its check, costs one MAC,
+    and is refused as bad_mac; the set verifies."""
     rng = np.random.default_rng(5)
     signer, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
     v.expect(0, lockstep=True)
     genuine_set = signer.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
-    data = [m for m in genuine_set if m.arbitration_id not in secoc.AUTH_IDS]
     tags = [m for m in genuine_set if m.arbitration_id == secoc.ID_TAG_CTRL]
+    assert genuine_set[:len(tags)] == tags  # sent first
     forged = [can.Message(arbitration_id=secoc.ID_TAG_CTRL, is_extended_id=False,
                           data=bytes(tags[0].data[:3]) + rng.bytes(5)) for _ in range(secoc.WAITING_MAX * len(tags))]
-    assert _feed(v, [*data, tags[0], *forged, *tags[1:], genuine_set[-1]]) == 1
-    assert v.rejected["incomplete"] == len(forged)
+    macs = v.macs
+    assert _feed(v, [tags[0], *forged, *genuine_set[1:]]) == 1
+    assert v.rejected["bad_mac"] == len(forged) and v.rejected["incomplete"] == 0
+    assert v.macs - macs == len(forged) + len(genuine_set) - 1 + 1  # a check each; a tag or check each; the set's
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+@pytest.mark.parametrize("direction", ["sensors", "commands"])
+def test_a_flood_of_forged_copies_in_the_gap_cannot_evict_a_genuine_frame(direction, where):
+    """Classical CAN, the free flyer's sets: right after each set's tag frames (`before` each genuine frame) or
+    right after each genuine frame (`after`), 3 × HOLD_MAX forged copies of that frame's ID with a valid E2E CRC
+    and its counter. The tag frames come first, so a held copy they name is the last one the hold gives up: every
+    set verifies unchanged. (With the tag frames after the set, more than HOLD_MAX copies between a genuine frame
+    and its tag frame evicted it: the set failed, and a flood renewed at each lockstep resend stalled the run.)"""
+    codec = FREE_FLYER
+    sets = genuine(codec, direction, 4)
+    clean, _, _ = deliver(codec, direction, [list(s) for s in sets])
+    assert len({c[0] for c in clean}) == 4
+    rng = np.random.default_rng(9)
+    attacked = []
+    for n, s in enumerate(sets):
+        lies = genuine_like(codec, direction, n, rng, copies=3 * secoc.HOLD_MAX)
+        frames = []
+        for m in s:
+            flood = [f for f in lies if f.arbitration_id == m.arbitration_id]
+            frames += [*flood, m] if where == "before" else [m, *flood]
+        attacked.append(frames)
+    got, link, macs = deliver(codec, direction, attacked)
+    assert got == clean
+    assert max(macs) <= secoc.MACS_PER_FRAME
+    fig = link.figures()
+    assert fig["e2e"]["rejected_total"] == 0
+    assert fig["auth"]["rejected"]["unauthenticated"] >= 3 * secoc.HOLD_MAX * 4, fig["auth"]
 
 
 def test_two_sets_for_one_slot_never_mix_their_copies_and_a_key_mismatch_counts_once_a_set():
