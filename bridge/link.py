@@ -311,7 +311,7 @@ class Link:
                         stamp, False))
             sec = self.security
             if sec is not None:
-                self._settled(sec, ident, data, ok)
+                self._settled(sec, ok)
             if decoded is not None:
                 return decoded
             t = _clock()
@@ -377,19 +377,18 @@ class Link:
                         values, stamp, False)))
             else:
                 accepted = False
-        self.records.vouch(ident, data)  # the frame that completed a verified set
-        self._settled(sec, ident, data, accepted)
+        self._settled(sec, accepted)
         return self._ready.popleft() if self._ready else None
 
-    def _settled(self, sec, ident: int, data: bytes, accepted: bool) -> None:
-        """A frame's released set judged (`accepted`: E2E took all of it): the set's tag and authenticator frames
-        (classical) vouched for, the verifier told."""
+    def _settled(self, sec, accepted: bool) -> None:
+        """A released set judged (`accepted`: E2E took all of it): the set's tag and authenticator frames
+        (classical) vouched for — those of the set, never the frame that came last if it is none of them (a
+        forged authenticator or a repeat that only had the set tried again) — the verifier told."""
         verifier = sec.verifier
         aux = verifier.released_aux
         if aux:
             for fid, payload in aux:
-                if (fid, payload) != (ident, data):  # (once: a second would take another copy)
-                    self.records.vouch(fid, payload)
+                self.records.vouch(fid, payload)
             verifier.released_aux = []
         verifier.judged(accepted)
 

@@ -76,6 +76,7 @@ verified, or the hold is full) or, for what is still held when the node ends, in
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import itertools
@@ -91,6 +92,8 @@ import can
 from bridge.errors import BadInput, RunFailed
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     from cryptography.hazmat.primitives.cmac import CMAC
 
 FV_BITS = 16
@@ -99,6 +102,7 @@ TRAILER_BYTES = (FV_BITS + MAC_BITS) // 8  # CAN FD: FV + MAC at the end of each
 WINDOW = 64  # FVs this far behind the newest accepted may still arrive (once)
 HOLD_MAX = 64  # protected frames held per (ID, counter) waiting for their set's authenticator
 WAITING_MAX = 16  # authenticator frames (and tag frames per tag frame of a set) held per slot for their set
+CHECK_FAILED_MAX = 64  # (stream, counter, FV) whose tag frame failed its check, remembered (MAC failures once a set)
 TRIES_MAX = 4  # new sets tried for one (slot, FV) a call (copies whose tags collide: 2^-13 per forged frame)
 # the MACs one received frame can cost the verifier (classical): a data frame its own tag, and TRIES_MAX set MACs
 # for each FV of its slot whose tag frames are all here and name held frames (at most WAITING_MAX: a slot keeps
@@ -366,10 +370,12 @@ class Streams:
         return frozenset(auths + [TAG_OF[a] for a in auths])
 
     def auth_of(self, frame_id: int) -> int | None:
-        for a, ids in self.sets.items():
-            if frame_id in ids:
-                return a
-        return None
+        """The authenticator of the set `frame_id` is in (classical), else None."""
+        return self._auth_of.get(frame_id)
+
+    @functools.cached_property
+    def _auth_of(self) -> dict[int, int]:
+        return {i: a for a, ids in self.sets.items() for i in ids}
 
 
 # -- sending ------------------------------------------------------------------------------------------
@@ -405,15 +411,14 @@ class Signer:
         if s.fd:
             return [self._trailer(m, tick) if m.arbitration_id in s.protected else m for m in frames]
         groups: dict[int, list[can.Message]] = {}
-        for m in frames:
-            auth = s.auth_of(m.arbitration_id)
+        auths = [s.auth_of(m.arbitration_id) for m in frames]
+        for m, auth in zip(frames, auths, strict=True):
             if auth is not None:
                 groups.setdefault(auth, []).append(m)
         secured = {auth: self._authenticator(auth, group, tick) for auth, group in groups.items()}
         out: list[can.Message] = []
-        for m in frames:  # each set's tag frames before its first frame, its authenticator after all the frames
-            auth = s.auth_of(m.arbitration_id)
-            if auth is not None and m is groups[auth][0]:
+        for m, auth in zip(frames, auths, strict=True):  # each set's tag frames before its first frame, its
+            if auth is not None and m is groups[auth][0]:  # authenticator after all the frames
                 out.extend(secured[auth][0])
             out.append(m)
         out.extend(secured[auth][1] for auth in groups)
@@ -471,6 +476,21 @@ class _Waiting:
     named: bool = False  # the frames it names are all held
 
 
+@dataclass
+class _Tagged:
+    """The tag frames held for one (stream, counter) and FV, by part of the set (almost always one a part)."""
+
+    parts: list[dict[bytes, _Waiting]]
+    named: set[int] = field(default_factory=set)  # the parts with a tag frame that names held frames
+
+    def __len__(self) -> int:
+        return sum(map(len, self.parts))
+
+    def items(self) -> Iterator[tuple[bytes, _Waiting]]:
+        for part in self.parts:
+            yield from part.items()
+
+
 class Verifier:
     """A node's receiving side: holds protected frames until their set's authenticator covers them (classical) or
     checks each frame's trailer (CAN FD); counts every rejection by reason.
@@ -499,8 +519,16 @@ class Verifier:
         self.early = 0  # sets verified when their last frame came after the authenticator (reordered)
         self._windows: dict[int, FreshnessWindow] = {}
         self._held: dict[tuple[int, int], dict[bytes, int]] = {}  # (frame ID, counter) -> payload: its tag
-        self._tags: dict[tuple[int, int], dict[bytes, _Waiting]] = {}  # (stream, counter) -> tag frames held
+        self._tags: dict[tuple[int, int], dict[int, _Tagged]] = {}  # (stream, counter) -> FV -> tag frames held
         self._parts = {a: chunks(len(ids)) for a, ids in self.peer_sets.items()}  # the frames each tag frame names
+        # frame ID -> (which of its set's tag frames names it, its tag's shift in it, the tag's mask)
+        self._position = {i: (k // TAG_CHUNK, (k % TAG_CHUNK) * tag_bits(len(parts[k // TAG_CHUNK])),
+                              (1 << tag_bits(len(parts[k // TAG_CHUNK]))) - 1)
+                          for a, ids in self.peer_sets.items() for parts in (self._parts[a],)
+                          for k, i in enumerate(ids)}
+        self._exhausted: set[tuple[int, int, int]] = set()  # (stream, counter, FV) whose last try hit TRIES_MAX
+        self._check_failed: dict[tuple[int, int, int], None] = {}  # (stream, counter, FV) whose tag frame failed
+        # its check (the newest CHECK_FAILED_MAX): a MAC failure once a set, its authenticator's too
         self._tried: dict[tuple[int, int, int], set] = {}  # (stream, counter, FV) -> the sets tried for it
         self._auth_held: dict[tuple[int, int], dict[bytes, int]] = {}  # (stream, counter) -> authenticator: FV
         self._sets: dict[tuple[int, int], dict[tuple[int, bytes], tuple]] = {}  # (stream, counter) ->
@@ -602,37 +630,58 @@ class Verifier:
         if stream is None:  # (one of ours, not the peer's: never held)
             return []
         counter = self.protection.counter(data)
+        slot = (stream, counter)
         held = self._held.setdefault((frame_id, counter), {})
         if data in held:  # the same frame again (a retransmission of one still held): kept once; its set is tried
-            self.held_repeats += 1  # further if copies whose tags collide by chance held it back
-            return self._resolve_slot(stream, counter)
-        held[data] = int.from_bytes(self._tag(_tag_input(stream, frame_id, data)), "little")
+            self.held_repeats += 1  # further only if copies whose tags collide by chance held it back
+            return self._retry(stream, counter)
+        tag = held[data] = int.from_bytes(self._tag(_tag_input(stream, frame_id, data)), "little")
         if len(held) > HOLD_MAX:
             self._evict(stream, frame_id, counter, held)
-        return self._resolve_slot(stream, counter)
+        waiting = self._tags.get(slot)
+        if not waiting:
+            return []
+        j, shift, mask = self._position[frame_id]
+        want = tag & mask
+        for fv, tagged in list(waiting.items()):  # only a copy a tag frame names can complete a set (a forged one:
+            if any((w.tags >> shift) & mask == want for w in tagged.parts[j].values()):  # 2^-13), and only its FV's
+                released = self._resolve(stream, counter, fv, part=j)
+                if released:
+                    return released
+        return []
+
+    def _retry(self, stream: int, counter: int, fv: int | None = None, arriving: bytes | None = None
+               ) -> list[tuple[int, bytes]]:
+        """The slot's sets tried further, for the FVs (or `fv`) whose last try stopped at TRIES_MAX (copies whose
+        tags collide held them back): the work a repeat or an authenticator frame may cost, nothing otherwise."""
+        for key in [k for k in self._exhausted if k[:2] == (stream, counter) and (fv is None or k[2] == fv)]:
+            released = self._resolve(stream, counter, key[2], arriving=arriving)
+            if released:
+                return released
+        return []
+
+    def _protected(self, stream: int, frame_id: int) -> set[bytes]:
+        """The copies of `frame_id` a full hold must keep whatever else: those of a verified set that E2E refused (a
+        lockstep resend offers them again, :meth:`again`, and its tag frames are repeats, never held again)."""
+        out: set[bytes] = set()
+        for s, auth in self.refused:
+            if s == stream and auth in self.recent.get(s, {}):
+                out.update(p for i, p in self.recent[s][auth][2] if i == frame_id)
+        return out
 
     def _evict(self, stream: int, frame_id: int, counter: int, held: dict[bytes, int]) -> None:
         """The hold of (ID, counter) is full: the oldest copy that no tag frame held for its slot names goes (a
         forged copy carries a named tag only by chance, 2^-13), so a genuine copy whose tag frame came before it
-        (the sender sends tag frames first) is never the one evicted, whatever the flood around it; if every copy
-        is named, the newest (beyond HOLD_MAX named copies: some 2^19 forged ones, before the genuine)."""
-        i = self.peer_sets[stream].index(frame_id)
-        j, part = next((j, p) for j, p in enumerate(self._parts[stream]) if i in p)
-        bits = tag_bits(len(part))
-        mask = (1 << bits) - 1
-        shift = (i - part.start) * bits
-        wanted = {(w.tags >> shift) & mask for w in self._tags.get((stream, counter), {}).values() if w.part == j}
-        victim = next((c for c, t in held.items() if t & mask not in wanted), next(reversed(held)))
+        (the sender sends tag frames first) is never the one evicted, whatever the flood around it — nor one of a
+        verified set E2E refused, which a resend offers again; if every copy is named, the newest (beyond
+        HOLD_MAX named copies: some 2^19 forged ones, before the genuine)."""
+        j, shift, mask = self._position[frame_id]
+        wanted = {(w.tags >> shift) & mask for t in self._tags.get((stream, counter), {}).values()
+                  for w in t.parts[j].values()}
+        keep = self._protected(stream, frame_id) if self.refused else set()
+        victim = next((c for c, t in held.items() if t & mask not in wanted and c not in keep), next(reversed(held)))
         del held[victim]
         self.rejected["unauthenticated"] += 1
-
-    def _resolve_slot(self, stream: int, counter: int) -> list[tuple[int, bytes]]:
-        """:meth:`_resolve` for each FV whose tag frames are held on the slot (one, but on a bus that delays)."""
-        for fv in {w.fv: None for w in self._tags.get((stream, counter), {}).values()}:
-            released = self._resolve(stream, counter, fv)
-            if released:
-                return released
-        return []
 
     def is_recent(self, ident: int, data: bytes) -> bool:
         """`data` is one of the stream's last verified authenticators (or their tag frames), byte for byte."""
@@ -660,6 +709,7 @@ class Verifier:
             if not held:
                 del self._held[(i, counter)]
         self.released_by = (ident, data)
+        self.released_aux = [(ident, data)]
         return list(frames)
 
     def judged(self, accepted: bool) -> None:
@@ -696,25 +746,38 @@ class Verifier:
             return []
         slot = (stream, counter)
         if ident != stream:  # a tag frame: its check (a forgery fails it, a copy sent again under another FV too),
-            waiting = self._tags.setdefault(slot, {})  # then held, and the set it names looked for
-            if data in waiting:
+            part = data[0] >> AUTH_COUNTER_BITS  # then held, and the set it names looked for
+            waiting = self._tags.get(slot, {})
+            if any(data in t.parts[part] for t in waiting.values()):
                 self.held_repeats += 1
                 return []
             tags, check = tag_field(data)
             self.macs += 1
             if tag_check(self.mac, stream, fv, data[:1], tags) != check:
                 self.rejected["bad_mac"] += 1
-                if data[0] >> AUTH_COUNTER_BITS == 0:
-                    self.mac_failures += 1  # (once a set, by its first tag frame: another key, or forged)
+                key = (stream, counter, fv)
+                if key not in self._check_failed:  # (once a set, resent or not: another key, or forged)
+                    self.mac_failures += 1
+                    self._check_failed[key] = None
+                    if len(self._check_failed) > CHECK_FAILED_MAX:
+                        del self._check_failed[next(iter(self._check_failed))]
                 return []
-            waiting[data] = _Waiting(fv, data[0] >> AUTH_COUNTER_BITS, tags)
-            if len(waiting) > WAITING_MAX * len(self._parts[stream]):  # the oldest that names no held frames goes
-                # first (only a forgery whose check held by chance, 2^-14, or an old set's: a delayed one)
-                del waiting[next((t for t, w in waiting.items() if not w.named), next(iter(waiting)))]
+            waiting = self._tags.setdefault(slot, {})
+            tagged = waiting.get(fv)
+            if tagged is None:
+                tagged = waiting[fv] = _Tagged([{} for _ in self._parts[stream]])
+            tagged.parts[part][data] = _Waiting(fv, part, tags)
+            if sum(map(len, waiting.values())) > WAITING_MAX * len(self._parts[stream]):  # the oldest that names
+                # no held frames goes first (only a forgery whose check held by chance, 2^-14, or an old set's)
+                held = [(t, w) for f in waiting.values() for t, w in f.items()]
+                t, w = next(((t, w) for t, w in held if not w.named), held[0])
+                del waiting[w.fv].parts[w.part][t]
+                if not waiting[w.fv]:
+                    del waiting[w.fv]
                 self.rejected["incomplete"] += 1
-                if data not in waiting:  # it was this one (every other names held frames): given up, counted
+                if t == data:  # it was this one (every other names held frames): given up, counted
                     return []
-            return self._resolve(stream, counter, fv, fresh=True)
+            return self._resolve(stream, counter, fv, fresh=True, part=part)
         complete = self._sets.get(slot, {})
         found = complete.get((fv, data[3:8]))
         if found is not None:
@@ -722,53 +785,57 @@ class Verifier:
         if any(f == fv for f, _ in complete):
             self.mac_failures += 1  # its set is here, and the MAC is not its set's
             self._failed.add(data)
+        elif (stream, counter, fv) in self._check_failed:
+            self._failed.add(data)  # its set's tag frames failed their check (counted so once): another key
         pending = self._auth_held.setdefault(slot, {})
         if data in pending:  # the same authenticator again while it waits for its frames: kept once
             self.held_repeats += 1
-            return self._resolve(stream, counter, fv, by_auth=True)  # (tried further: copies whose tags collide
-            # held it back)
+            return self._retry(stream, counter, fv, arriving=data)
         pending[data] = fv
         if len(pending) > WAITING_MAX:
             self._give_up(next(iter(pending)))
             del pending[next(iter(pending))]
             if data not in pending:
                 return []
-        return self._resolve(stream, counter, fv, by_auth=True)
+        return self._retry(stream, counter, fv, arriving=data)
 
-    def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False, by_auth: bool = False
-                 ) -> list[tuple[int, bytes]]:
+    def _resolve(self, stream: int, counter: int, fv: int, fresh: bool = False, arriving: bytes | None = None,
+                 part: int | None = None) -> list[tuple[int, bytes]]:
         """What the tag frames held for FV `fv` name: each tag frame is marked as naming held frames as soon as all
         the frames it names are held (so that it outlives those that name none), and once every tag frame of the set
         is here, the sets they name are tried — one tag frame per part, each frame's copies those its part's tag
         frame names — their MAC computed (at most TRIES_MAX new sets a call) and kept for the authenticator; the set
-        released if that is held already (`by_auth`: it is the frame that just came)."""
+        released if that is held already (`arriving`: the authenticator frame that just came; `part`: a frame of that
+        part of the set came, so only its tag frames may name more than they did)."""
         slot = (stream, counter)
+        self._exhausted.discard((stream, counter, fv))
         waiting = self._tags.get(slot, {})
-        mine = {t: w for t, w in waiting.items() if w.fv == fv}
-        if not mine:
+        mine = waiting.get(fv)
+        if mine is None:
             return []
         reason = None if fresh else self.fresh(stream, fv, counter)  # (`fresh`: judged so just now)
         if reason is not None:  # fresh when they came, no longer (the receiver's tick moved on): never completed
-            for t in mine:
-                del waiting[t]
-                self.rejected[reason] += 1
+            del waiting[fv]
+            self.rejected[reason] += len(mine)
             for a in [a for a, f in self._auth_held.get(slot, {}).items() if f == fv]:
                 del self._auth_held[slot][a]
                 self.rejected[reason] += 1
             self._tried.pop((stream, counter, fv), None)
             return []
         ids, parts = self.peer_sets[stream], self._parts[stream]
-        complete = len({w.part for w in mine.values()}) == len(parts)  # every tag frame of the set is here
+        for j in range(len(parts)) if part is None else (part,):  # (only the tag frames of `part` can name more
+            for w in mine.parts[j].values():  # than they did: a frame of it came)
+                if not w.named and self._named(stream, counter, w) is not None:
+                    w.named = True  # every frame it names is held, with the tag it names
+                    mine.named.add(j)
+        if len(mine.named) < len(parts):
+            return []  # not every part of the set has a tag frame naming held frames yet: nothing to try
         naming: list[list[tuple[bytes, list[list[bytes]]]]] = [[] for _ in parts]  # per part: (tag frame, copies)
         for t, w in mine.items():
-            if w.named and not complete:
-                continue  # (known to name held frames; nothing to try yet)
-            named = self._named(stream, counter, w)
-            if named is None:
-                continue  # not all the frames it names are here yet (with the tags it names)
-            w.named = True
-            naming[w.part].append((t, named))
-        if not complete or not all(naming):
+            named = self._named(stream, counter, w) if w.named else None
+            if named is not None:
+                naming[w.part].append((t, named))
+        if not all(naming):
             return []
         kind = self.streams.ticked.get(stream)
         head = _head(counter, len(ids))
@@ -776,13 +843,14 @@ class Verifier:
         tries = 0
         for choice in itertools.product(*naming):  # one tag frame per part (almost always the one there is)
             copies: list[list[bytes]] = [[] for _ in ids]
-            for (_, named), part in zip(choice, parts, strict=True):
-                for i, c in zip(part, named, strict=True):
+            for (_, named), span in zip(choice, parts, strict=True):
+                for i, c in zip(span, named, strict=True):
                     copies[i] = c
             for combo in itertools.product(*copies):
                 if combo in tried:
                     continue
                 if tries == TRIES_MAX:
+                    self._exhausted.add((stream, counter, fv))  # (tried further by the next frame of the slot)
                     return []
                 tries += 1
                 tried.add(combo)
@@ -794,7 +862,7 @@ class Verifier:
                 self._sets.setdefault(slot, {})[(fv, mac)] = (frames, tag_frames)
                 for a, f in self._auth_held.get(slot, {}).items():
                     if f == fv and a[3:8] == mac:
-                        self.early += not by_auth  # its authenticator came first: the set arrived out of order
+                        self.early += a != arriving  # its authenticator came first: the set arrived out of order
                         return self._release(stream, counter, a, fv, frames, tag_frames)
         return []
 
@@ -838,13 +906,15 @@ class Verifier:
         for a in pending:  # others for this slot: never authentic
             self._give_up(a)
         waiting = self._tags.pop(slot, {})
+        mine = waiting.get(fv)
         for t in tag_frames:
-            if waiting.pop(t, None) is None:
+            if mine is None or mine.parts[t[0] >> AUTH_COUNTER_BITS].pop(t, None) is None:
                 self.rejected["incomplete"] -= 1  # counted when it was evicted: it was its set's after all
-        self.rejected["incomplete"] += len(waiting)
+        self.rejected["incomplete"] += sum(map(len, waiting.values()))
         self._sets.pop(slot, None)
         for key in [k for k in self._tried if k[:2] == slot]:
             del self._tried[key]
+        self._exhausted = {k for k in self._exhausted if k[:2] != slot}
         for i, payload in frames:  # (a frame evicted since its set's MAC was computed is released all the same)
             held = self._held.pop((i, counter), {})
             if held.pop(payload, None) is None:
@@ -872,16 +942,17 @@ class Verifier:
             for a in self._auth_held.pop(slot):
                 self._give_up(a)
         for slot in [k for k in self._tags if k[0] == stream and not recent(k[1], counter)]:
-            self.rejected["incomplete"] += len(self._tags.pop(slot))
+            self.rejected["incomplete"] += sum(map(len, self._tags.pop(slot).values()))
         for slot in [k for k in self._sets if k[0] == stream and not recent(k[1], counter)]:
             del self._sets[slot]
         for tried in [k for k in self._tried if k[0] == stream and not recent(k[1], counter)]:
             del self._tried[tried]
+        self._exhausted = {k for k in self._exhausted if k[0] != stream or recent(k[1], counter)}
 
     def pending(self) -> dict[str, int]:
         held = [a for v in self._auth_held.values() for a in v]
         failed = sum(a in self._failed for a in held)
-        tags = sum(len(v) for v in self._tags.values())
+        tags = sum(len(t) for v in self._tags.values() for t in v.values())
         return {"unauthenticated": sum(len(v) for v in self._held.values()), "bad_mac": failed,
                 "incomplete": len(held) - failed + tags}
 

@@ -158,7 +158,9 @@ def test_another_key_fails_the_mac(fd):
             assert receive_all(plant) == []
         v = plant.security.verifier
         assert v.mac_failures == 5 and v.verified == 0
-        assert plant.figures()["auth"]["rejected"]["bad_mac"] == 5
+        # classical CAN: each set's tag frame (its check fails) and its authenticator (its set's tag frames failed);
+        # CAN FD: each frame's trailer
+        assert plant.figures()["auth"]["rejected"]["bad_mac"] == (5 if fd else 10)
     finally:
         close(ctrl, plant)
 

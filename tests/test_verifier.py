@@ -279,14 +279,15 @@ def test_a_set_completed_late_is_still_refused_as_old():
 
 
 def _replayed_with_tag_copies(old: list[can.Message], signed: bool) -> tuple[list[can.Message], list[can.Message]]:
-    """Tick 4's sensor set replayed: its data frames, and WAITING_MAX + 2 copies of its tag frame, each with another
+    """Tick 4's sensor set replayed: its data frames, and more copies of its tag frame than a slot keeps (WAITING_MAX
+    per tag frame of a set, + 2), each with another
     FV of its counter (20, 36, …): as a third party can make them (its check left as it was), or `signed` with the
     key (as only the sender can: its tag frames of a set under another FV)."""
     tag = next(m for m in old if m.arbitration_id == secoc.ID_TAG_PLANT)
     data = [m for m in old if m.arbitration_id not in secoc.AUTH_IDS]
     tags, check = secoc.tag_field(bytes(tag.data))
     copies = []
-    for k in range(secoc.WAITING_MAX + 2):
+    for k in range(secoc.WAITING_MAX * len(secoc.chunks(len(data))) + 2):  # more than a slot keeps
         fv = 20 + 16 * k
         edited = bytearray(tag.data)
         edited[1:3] = fv.to_bytes(2, "little")  # the counter (byte 0) stays tick 4's
@@ -311,7 +312,11 @@ def test_tag_frames_beyond_the_slots_hold_are_given_up_never_a_crash():
     ticks[21] = ticks[21] + data + copies
     got, link, _ = deliver(codec, "sensors", ticks)
     assert got == clean
-    assert link.figures()["auth"]["rejected"]["incomplete"] >= 2
+    # the copy under FV 20 (tick 20's, verified already) is a replay; of the others, those beyond what the slot keeps
+    # are given up as they come, the rest when the node ends: all incomplete (each names the replayed frames, whose
+    # authenticator is long gone)
+    by = link.figures()["auth"]["rejected"]
+    assert by["replay"] == 1 and by["incomplete"] == len(copies) - 1, by
 
 
 def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_set():
@@ -333,7 +338,7 @@ def test_an_old_tag_frame_sent_again_under_other_fvs_cannot_crowd_out_a_genuine_
 
 
 @pytest.mark.parametrize("direction", ["sensors", "commands"])
-def test_a_large_set_has_a_tag_frame_per_three_frames_and_verifies_among_forged_copies(direction):
+def test_a_large_set_has_a_tag_frame_per_two_frames_and_verifies_among_forged_copies(direction):
     """Classical CAN, the free flyer's sets (SYNC + 15 sensor frames; 7 command frames): a tag frame per
     TAG_CHUNK frames, so each frame's tag keeps 13 bits whatever the set's size (with one tag frame a set it was 2
     bits each for the sensor set: enough forged candidates hid it). Before each genuine frame, forged copies of
@@ -447,20 +452,82 @@ def test_a_flood_of_forged_copies_in_the_gap_cannot_evict_a_genuine_frame(direct
 
 
 def test_two_sets_for_one_slot_never_mix_their_copies_and_a_key_mismatch_counts_once_a_set():
-    """Two sets signed for the same tick (another sender with the key, or a replay of a sender's first try): each
-    frame's copies come from its part's tag frame, never from the other set's (mixing them raised RuntimeError from
-    a generator); and under another key a set whose three tag frames all fail is one MAC failure, not three (three
-    make a start-up key mismatch)."""
+    """Two sets signed for the same tick (another sender with the key, or a replay of a sender's first try), their
+    tag frames and frames interleaved: each frame's copies come from its part's tag frame, never from the other
+    set's (mixing them raised RuntimeError from a generator); and under another key a set whose four tag frames all
+    fail their check, sent three times (lockstep resends), is one MAC failure, not twelve (three make a start-up
+    key mismatch), and its authenticator is bad_mac with them."""
     rng = np.random.default_rng(6)
     signer_a, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
     signer_b, _ = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids)
     v.expect(0, lockstep=True)
     a = signer_a.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
     b = signer_b.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
-    n = len(FREE_FLYER.command_msgs)
-    assert _feed(v, a[:n] + b[:n] + a[n:-1] + b[n:-1] + [a[-1]]) == 1
+    k = len(secoc.chunks(len(FREE_FLYER.command_msgs)))  # tag frames a set
+    assert {m.arbitration_id for m in a[:k]} == {secoc.ID_TAG_CTRL}
+    assert _feed(v, a[:k] + b[:k] + a[k:-1] + b[k:-1] + [a[-1]]) == 1
     other = secoc.Key("aes-cmac", bytes(range(1, 17)), "test")
     signer, v = _pair(FREE_FLYER, FREE_FLYER.ctrl_ids, verifier_key=other)
     v.expect(0, lockstep=True)
-    assert _feed(v, signer.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)) == 0
+    frames = signer.secure(FREE_FLYER.commands(0, rng.uniform(-50, 50, 14)), 0)
+    assert _feed(v, frames * 3) == 0
     assert v.mac_failures == 1
+    assert v.figures()["rejected"]["bad_mac"] == 3 * k + 1  # each tag frame each time; the authenticator, once
+
+
+def _as_link(v: secoc.Verifier, m: can.Message) -> list:
+    """One frame to the verifier as a link hands it: an authenticator or tag frame sent again unchanged to
+    :meth:`again`, another to :meth:`authenticator`, a protected frame held."""
+    data = bytes(m.data)
+    if v.is_authenticator(m.arbitration_id):
+        if v.is_recent(m.arbitration_id, data):
+            return v.again(m.arbitration_id, data)
+        return v.authenticator(m.arbitration_id, data)
+    return v.hold(m.arbitration_id, data)
+
+
+def test_a_resent_set_that_e2e_refused_keeps_its_frames_through_a_flood():
+    """A command set verifies but E2E refuses it (after a gap); the lockstep resend offers the same frames again
+    (its tag frames are repeats of a verified set's, never held again, so they name nothing), and right after its
+    frame come more forged copies (valid CRC, its counter) than the hold keeps: the resent frame is a verified
+    set's, kept, and the set is offered again. (It was evicted as the oldest unnamed copy: nothing was offered, at
+    every resend.)"""
+    codec = CODECS[False]
+    rng = np.random.default_rng(11)
+    signer, v = _pair(codec, codec.ctrl_ids)
+    v.expect(0, lockstep=True)
+    frames = signer.secure(codec.commands(0, np.array([3.0, 4.0])), 0)
+    got = [r for m in frames for r in _as_link(v, m)]
+    assert got and v.released_by is not None
+    v.judged(False)  # E2E refused it
+    data = [m for m in frames if m.arbitration_id not in secoc.AUTH_IDS]
+    flood = [f for f in genuine_like(codec, "commands", 0, rng, copies=secoc.HOLD_MAX + 8)
+             if f.arbitration_id == data[0].arbitration_id]
+    resent = []
+    for m in frames:
+        resent += _as_link(v, m)
+        if m is data[-1]:
+            for f in flood:
+                assert _as_link(v, f) == []
+    assert resent == got
+
+
+def test_repeats_and_authenticators_on_a_complete_slot_cost_no_search():
+    """The free flyer's sensor set, complete but for its authenticator, with forged copies held beside each frame:
+    copies of held frames sent again (a repeat each) and forged authenticator frames make the verifier look for
+    sets only where its last look stopped at TRIES_MAX — here never — so each costs a lookup, not a pass over
+    every tag frame and held copy (≈ 200 µs a frame, measured, when each one did)."""
+    codec = FREE_FLYER
+    rng = np.random.default_rng(12)
+    signer, v = _pair(codec, codec.plant_ids)
+    frames = signer.secure([codec.sync(0), *codec.sensors(0, rng.uniform(-1, 1, 14), rng.uniform(-1, 1, 14))], 0)
+    lies = genuine_like(codec, "sensors", 0, rng, copies=8)
+    assert _feed(v, lies + frames[:-1]) == 0
+    calls = []
+    original = v._resolve
+    v._resolve = lambda *a, **k: calls.append(a) or original(*a, **k)
+    forged_auth = [can.Message(arbitration_id=secoc.ID_AUTH_PLANT, is_extended_id=False,
+                               data=bytes(frames[-1].data[:3]) + rng.bytes(5)) for _ in range(50)]
+    assert _feed(v, lies + frames[:-1] + forged_auth) == 0
+    assert calls == []
+    assert _feed(v, [frames[-1]]) == 1  # and the genuine authenticator still verifies it
