@@ -13,6 +13,8 @@ where it has none), and writes all figures as JSON (``--json``). Nothing here as
   own counters (``per_tick``, summary.json's ``cost_us_per_tick``), and the nodes' peak RSS (``rss_kb``);
 - ``loop_14dof``: the same for the 14-DOF free-flyer of Example 2 (in-process and udp_multicast:
   ``realtime_factor_inproc_14dof``, ``realtime_factor_bus_14dof``, ``bus_over_inproc_14dof``);
+- ``loop_14dof_fd``: the same with ``bus.fd = true`` (4 frames a tick instead of 23), both runs with it
+  (``realtime_factor_inproc_14dof_fd``, ``realtime_factor_bus_14dof_fd``, ``bus_over_inproc_14dof_fd``);
 - ``around_loop``: a whole ``mtjsim run`` (a subprocess, as a user types it) minus its tick loop, with and
   without plots, and the peak RSS of its processes;
 - ``realtime``: a realtime run idle and with one core loaded: tick jitter, deadline misses, latency; beside
@@ -50,10 +52,12 @@ from mtjsim.engine.plan import load_scenario, make_plan
 
 SCENARIO = "example1"  # the 2-link arm: the around-the-loop, realtime and bus-load sections run it
 NODES = ("plant", "controller")
-# the loop sections: label → (scenario, how it is run); "inproc" is the in-process engine, the others bus
-# interfaces of the lockstep co-simulation
-LOOPS = {"2link": ("example1", ("inproc", "udp_multicast", "virtual")),
-         "14dof": ("example2", ("inproc", "udp_multicast"))}
+# the loop sections: label → (scenario, how it is run, settings of every run); "inproc" is the in-process engine,
+# the others bus interfaces of the lockstep co-simulation
+LOOPS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "2link": ("example1", ("inproc", "udp_multicast", "virtual"), ()),
+    "14dof": ("example2", ("inproc", "udp_multicast"), ()),
+    "14dof_fd": ("example2", ("inproc", "udp_multicast"), ("bus.fd=true",))}
 SHORT = {"inproc": "inproc", "udp_multicast": "bus", "virtual": "virtual"}
 
 
@@ -72,14 +76,14 @@ def loop(tmp: Path, label: str, ticks: int, repeat: int) -> dict:
     """Real-time factor of one scenario in-process and in lockstep over each bus interface, the runs
     interleaved, medians of the tick loops' wall times; where each node's tick goes over udp_multicast
     (the nodes' own counters, the median of the runs part by part) and the nodes' peak RSS (the largest)."""
-    scenario, kinds = LOOPS[label]
-    sim = ticks * load_scenario(scenario).timing.dt
+    scenario, kinds, sets = LOOPS[label]
+    sim = ticks * load_scenario(scenario, list(sets)).timing.dt
     walls: dict[str, list[float]] = {k: [] for k in kinds}
     parts: dict[str, dict[str, list[float]]] = {n: {} for n in NODES}
     rss = dict.fromkeys(NODES, 0)
     for r in range(repeat):
         for kind in kinds:
-            s = _run(scenario, tmp / f"loop-{label}-{kind}-{r}", *_engine(kind), f"timing.duration={sim}")
+            s = _run(scenario, tmp / f"loop-{label}-{kind}-{r}", *sets, *_engine(kind), f"timing.duration={sim}")
             walls[kind].append(s["wall_s"])
             if kind == "udp_multicast":
                 for n in NODES:
@@ -364,6 +368,9 @@ HEADLINES = (
     ("14-DOF in-process, × real time", ("loop_14dof", "realtime_factor_inproc_14dof"), None),
     ("14-DOF lockstep over udp_multicast, × real time", ("loop_14dof", "realtime_factor_bus_14dof"), (">=", 15)),
     ("14-DOF bus wall time / in-process", ("loop_14dof", "bus_over_inproc_14dof"), None),
+    ("14-DOF, bus.fd = true: lockstep over udp_multicast, × real time",
+     ("loop_14dof_fd", "realtime_factor_bus_14dof_fd"), None),
+    ("14-DOF, bus.fd = true: bus wall time / in-process", ("loop_14dof_fd", "bus_over_inproc_14dof_fd"), ("<=", 2)),
     ("realtime idle: tick jitter p99, ms", ("realtime", "idle", "tick_jitter_p99_ms"), ("<=", 0.5)),
     ("realtime idle: deadline misses", ("realtime", "idle", "deadline_misses"), ("==", 0)),
     ("  machine idle: 10 ms sleep overshoot p99, ms", ("realtime", "idle", "machine", "sleep_overshoot_p99_ms"),
@@ -445,6 +452,7 @@ def main() -> None:
         tmp = Path(name)
         steps = [("loop", lambda: loop(tmp, "2link", 200 if q else 2000, 1 if q else 3)),
                  ("loop_14dof", lambda: loop(tmp, "14dof", 100 if q else 1000, 1 if q else 3)),
+                 ("loop_14dof_fd", lambda: loop(tmp, "14dof_fd", 100 if q else 1000, 1 if q else 3)),
                  ("around_loop", lambda: around_loop(tmp, 100 if q else 1000)),
                  ("realtime", lambda: realtime(tmp, 200 if q else 6000)),
                  ("bus_load", lambda: bus_load(tmp)),

@@ -137,9 +137,18 @@ def test_a_loop_ratio_comes_from_the_runs_side_by_side_in_one_run(bench, monkeyp
     assert fig["rss_kb"] == {"plant": 3001, "controller": 3000}
 
 
+def test_the_14dof_fd_loop_runs_both_sides_with_bus_fd(bench, monkeypatch, tmp_path):
+    """The FD ratio is measured with bus.fd = true in-process and over the bus alike, side by side."""
+    calls = _loop_bench(bench, monkeypatch, {"inproc": [1.0, 1.0], "udp_multicast": [1.5, 3.0]})
+    fig = bench.loop(tmp_path, "14dof_fd", 100, 2)
+    assert [k for k, _ in calls] == ["inproc", "udp_multicast"] * 2
+    assert all("bus.fd=true" in sets for _, sets in calls)
+    assert fig["bus_over_inproc_14dof_fd"] == pytest.approx(2.25)
+
+
 def _sections(bench, monkeypatch, tmp_path):
     """Every section's figures, from constructed measurements (controller_cost on tiny sizes, for real)."""
-    walls = {k: [1.0, 1.0] for k in ("inproc", "udp_multicast", "virtual")}  # two loop sections
+    walls = {k: [1.0, 1.0, 1.0] for k in ("inproc", "udp_multicast", "virtual")}  # three loop sections
     _loop_bench(bench, monkeypatch, walls)
 
     def fake_mtjsim(argv):
@@ -160,6 +169,7 @@ def _sections(bench, monkeypatch, tmp_path):
                                                                     "sleep_deadline_misses": 0, "busy_gap_max_ms": 4.0})
     monkeypatch.setattr(bench, "_spin", lambda: None)
     figures = {"loop": bench.loop(tmp_path, "2link", 10, 1), "loop_14dof": bench.loop(tmp_path, "14dof", 10, 1),
+               "loop_14dof_fd": bench.loop(tmp_path, "14dof_fd", 10, 1),
                "around_loop": bench.around_loop(tmp_path, 10), "realtime": bench.realtime(tmp_path, 10),
                "controller_cost": bench.controller_cost(tmp_path, (2, 8, 16), 1)}
     return figures
