@@ -12,7 +12,7 @@ authenticator frame more per set, see ``wire``), best of ``--repeat`` runs. ``--
 with ``bridge/`` as it is at git revision REV (extracted to a temporary directory, first on PYTHONPATH), the two
 alternating layout by layout (``--rounds`` times each), and prints them side by side. Prints a table; asserts nothing.
 
-    python bench/frame_cost.py [--ticks 2000] [--repeat 5] [--against REV [--rounds 3]]
+    python bench/frame_cost.py [--ticks 2000] [--repeat 5] [--auth e2e|secoc] [--against REV [--rounds 3]]
 """
 
 from __future__ import annotations
@@ -194,6 +194,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="best of (the machine is shared)")
     ap.add_argument("--against", metavar="REV", help="also measure bridge/ at this git revision, alternating")
     ap.add_argument("--rounds", type=int, default=3, help="--against: rounds of the two, alternating, per cell")
+    ap.add_argument("--auth", choices=("e2e", "secoc"), help="only the cells with E2E only, or authenticated")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--cell", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -202,13 +203,14 @@ def main() -> None:
         return
     print(f"per-frame path, classical CAN, {MAC} for secoc, best of {args.repeat} × {args.ticks} ticks; "
           f"load average {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f}")
+    cells = [k for k, (_, auth) in enumerate(CELLS) if args.auth is None or auth == (args.auth == "secoc")]
     if args.against is None:
-        table(measure(args.ticks, args.repeat), None, None)
+        table(measure(args.ticks, args.repeat, [CELLS[k] for k in cells]), None, None)
     else:
         old_path = extract(args.against)
         best: list[dict] = []
         was: list[dict] = []
-        for cell in range(len(CELLS)):  # cell by cell, the two alternating: each figure the best of its rounds
+        for cell in cells:  # cell by cell, the two alternating: each figure the best of its rounds
             runs = {"old": [], "new": []}
             for _ in range(args.rounds):
                 runs["old"].append(run_child(old_path, args.ticks, args.repeat, cell))

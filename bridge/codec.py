@@ -51,6 +51,24 @@ class Decoded(NamedTuple):
 
 _new_decoded = tuple.__new__  # Decoded without its keyword handling: _new_decoded(Decoded, (all six fields))
 _clock = time.perf_counter
+_Message = can.Message
+_new_message = can.Message.__new__
+
+
+def _message(frame_id: int, data: bytes | bytearray, fd: bool) -> can.Message:
+    """``can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=fd, bitrate_switch=fd)``, its
+    fields set as the constructor sets them (data a bytearray, the DLC its length; tests/test_bridge.py checks every
+    field against the constructor's), without its keyword handling: one is made for every frame sent."""
+    m = _new_message(_Message)
+    m.timestamp = 0.0
+    m.arbitration_id = frame_id
+    m.is_extended_id = m.is_remote_frame = m.is_error_frame = m.error_state_indicator = False
+    m.channel = None
+    m.is_fd = m.bitrate_switch = fd
+    m.is_rx = True
+    m.data = data if type(data) is bytearray else bytearray(data)
+    m.dlc = len(m.data)
+    return m
 
 
 def _sender(compiled: CompiledMessage, index: dict[str, int], filled: dict, zero: int) -> tuple:
@@ -153,23 +171,21 @@ class Codec:
     def _protected(self, frame_id: int, payload: bytes, counter: int, e2e: bool, t: float) -> can.Message:
         data = self.protection.protect(frame_id, payload, counter) if e2e else payload
         self.costs.seconds["protection"] += _clock() - t
-        return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=self._fd,
-                           bitrate_switch=self._fd)
+        return _message(frame_id, data, self._fd)
 
     def _frames(self, tx: list, flat: list, tick: int, e2e: bool) -> list[can.Message]:
-        """The frames of `tx` (sensor or command frames: see __init__) with their signals' values from `flat`."""
-        seconds, protect, fd = self.costs.seconds, self.protection.protect, self._fd
-        out = []
-        for frame_id, packer, values in tx:
-            t = _clock()
-            payload = packer.compiled._pack(packer.encoding, values(flat), packer.base)  # (Packer.pack, inline)
-            now = _clock()
-            seconds["codec"] += now - t
-            data = protect(frame_id, payload, tick) if e2e else payload  # (_protected, inline)
+        """The frames of `tx` (sensor or command frames: see __init__) with their signals' values from `flat`:
+        packed, then protected, each step timed for the whole set."""
+        seconds, fd = self.costs.seconds, self._fd
+        t = _clock()
+        payloads = [(frame_id, packer.pack(values(flat))) for frame_id, packer, values in tx]
+        now = _clock()
+        seconds["codec"] += now - t
+        if e2e:
+            protect = self.protection.protect
+            payloads = [(frame_id, protect(frame_id, payload, tick)) for frame_id, payload in payloads]
             seconds["protection"] += _clock() - now
-            out.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_fd=fd,
-                                   bitrate_switch=fd))
-        return out
+        return [_message(frame_id, data, fd) for frame_id, data in payloads]
 
     def sync(self, tick: int) -> can.Message:
         return self._frame(self.sync_msg, {"Tick": tick}, tick)

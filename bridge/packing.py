@@ -8,9 +8,17 @@ signal, decoding the reverse. Strict as cantools' ``encode(strict=True)``: a val
 range (with cantools' tolerance of a millionth of a step) raises ``cantools.database.EncodeError``.
 ``tests/test_bridge.py`` checks encode and decode against cantools frame for frame, at and beyond
 every limit.
+
+Each message's decoding, and each packer's packing (:meth:`CompiledMessage.packer`), is also written out
+once as a function of its own, one line a signal (:func:`_straight`): the same operations on the same
+values, without the loop over the signals' tuples. The packing's runs only when every value is an int or
+a float within its signal's limits, else the loop above runs (and raises as before), so the two can differ
+in speed only.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 from cantools.database import EncodeError
 from cantools.database.conversion import (
@@ -40,7 +48,7 @@ def _rounding_divisor(conv):
 
 
 class CompiledMessage:
-    def __init__(self, message):
+    def __init__(self, message) -> None:
         self.name = message.name
         self.frame_id = message.frame_id
         self.length = message.length
@@ -58,6 +66,8 @@ class CompiledMessage:
                           for name, start, _length, mask, _signed, conv, lo, hi in self.signals]
         self._decoding = [(name, start, mask, 1 << (length - 1) if signed else 0, 1 << length, _scaling(conv), conv)
                           for name, start, length, mask, signed, conv, _lo, _hi in self.signals]
+        self.decode: Callable[[bytes], dict] = _decoder(self)  # (the loop's own: _decode)
+        self._ordered = _packer(Packer(self, {}))
 
     def check(self, name: str, value, lo, hi) -> None:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -83,7 +93,7 @@ class CompiledMessage:
 
     def encode_ordered(self, values) -> bytes:
         """:meth:`encode` of the signals' values given in the message's signal order (a sequence, one a signal)."""
-        return self._pack(self._encoding, values, 0)
+        return self._ordered(values)
 
     def _pack(self, encoding: list, values, packed: int) -> bytes:
         for (name, start, mask, lo, hi, divisor, to_raw), value in zip(encoding, values, strict=True):
@@ -108,7 +118,8 @@ class CompiledMessage:
         return Packer(self, constants)
 
 
-    def decode(self, data: bytes) -> dict:
+    def _decode(self, data: bytes) -> dict:
+        """The payload's signals (scaled): what :attr:`decode`, written out per message, does."""
         packed = int.from_bytes(data[: self.length], "little")
         out = {}
         for name, start, mask, sign, full, scaling, conv in self._decoding:
@@ -146,7 +157,73 @@ class Packer:
             constants = {}
         self.encoding = [e for e in compiled._encoding if e[0] not in constants]
         self.names = [e[0] for e in self.encoding]
+        self.pack: Callable[..., bytes] = _packer(self)
 
-    def pack(self, values) -> bytes:
-        """The payload, given the values of :attr:`names` in order."""
+    def _pack(self, values) -> bytes:
+        """The payload, given the values of :attr:`names` in order: what :attr:`pack`, written out, does."""
         return self.compiled._pack(self.encoding, values, self.base)
+
+
+def _straight(name: str, args: str, lines: list[str], names: dict):
+    """A function `name(args)` of `lines`, the values it refers to from `names` (never written into the code)."""
+    source = f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in lines)
+    scope = dict(names)
+    exec(compile(source, f"<bridge.packing {name}>", "exec"), scope)  # (our own text, of the DBC's layout)
+    return scope[name]
+
+
+def _packer(packer: Packer):
+    """:meth:`Packer._pack` written out: `values` (a sequence of len(names)) unpacked into one local each; when
+    each is an int or a float within its signal's limits, the payload as one expression (each signal's
+    ``(raw & mask) << start`` OR-ed onto the base, raw as the loop computes it); else the loop."""
+    compiled, encoding = packer.compiled, packer.encoding
+    names: dict = {"slow": packer._pack, "base": packer.base, "length": compiled.length, "_float": float,
+                   "_int": int, "_round": round}
+    if not encoding:
+        return _straight("pack", "values", ["return slow(values)"], names)
+    plain, terms = [], []
+    for k, (_name, start, mask, lo, hi, divisor, to_raw) in enumerate(encoding):
+        v = f"v{k}"
+        test = f"(type({v}) is _float or type({v}) is _int)"
+        if lo is not None:
+            names[f"lo{k}"] = lo
+            test += f" and {v} >= lo{k}"
+        if hi is not None:
+            names[f"hi{k}"] = hi
+            test += f" and {v} <= hi{k}"
+        plain.append(test)
+        if divisor is None:
+            names[f"raw{k}"] = to_raw
+            raw = f"raw{k}({v})"
+        else:
+            names[f"off{k}"], names[f"scale{k}"] = divisor
+            raw = f"_round(({v} - off{k}) / scale{k})"
+        terms.append(f"({raw} & {mask}) << {start}")
+    unpack = ", ".join(f"v{k}" for k in range(len(encoding)))
+    return _straight("pack", "values", [
+        "try:", f"    {unpack}, = values", "except (TypeError, ValueError):", "    return slow(values)",
+        f"if {' and '.join(f'({t})' for t in plain)}:",
+        f"    return (base | {' | '.join(terms)}).to_bytes(length, 'little')",
+        "return slow(values)"], names)
+
+
+def _decoder(compiled: CompiledMessage):
+    """:meth:`CompiledMessage._decode` written out: each signal's raw bits, its sign, its scaling (or its
+    conversion's own method), into the dict in the message's signal order."""
+    names: dict = {}
+    lines = [f"packed = int.from_bytes(data[:{compiled.length}], 'little')"]
+    items = []
+    for k, (name, start, mask, sign, full, scaling, conv) in enumerate(compiled._decoding):
+        lines.append(f"r{k} = (packed >> {start}) & {mask}")
+        if sign:
+            lines.append(f"if r{k} & {sign}:")
+            lines.append(f"    r{k} -= {full}")
+        names[f"n{k}"] = name
+        if scaling is None:
+            names[f"conv{k}"] = conv
+            items.append(f"n{k}: conv{k}.raw_to_scaled(r{k}, decode_choices=False)")
+        else:
+            names[f"scale{k}"], names[f"off{k}"] = scaling
+            items.append(f"n{k}: r{k} * scale{k} + off{k}")
+    lines.append(f"return {{{', '.join(items)}}}")
+    return _straight("decode", "data", lines, names)

@@ -243,6 +243,22 @@ def test_missing_socketcan_interface_says_how_to_create_it():
         busmod.open_bus(busmod.BusConfig(interface="socketcan", channel="vcan9"))
 
 
+def test_a_frame_made_is_what_python_cans_constructor_makes():
+    """bridge.codec makes its frames without can.Message's constructor: every field as the constructor sets it."""
+    import can
+
+    from bridge.codec import _message
+
+    fields = [f for f in can.Message.__slots__ if f != "__weakref__"]
+    for fd in (False, True):
+        for data in (bytearray(b"\x01\x02"), b"\x03" * 8, bytes(64), bytearray()):
+            made = _message(0x123, data, fd)
+            expected = can.Message(arbitration_id=0x123, data=data, is_extended_id=False, is_fd=fd, bitrate_switch=fd)
+            assert {f: getattr(made, f) for f in fields} == {f: getattr(expected, f) for f in fields}
+            assert all(type(getattr(made, f)) is type(getattr(expected, f)) for f in fields)
+            assert (made.data is data) == (expected.data is data)  # a bytearray kept, as the constructor keeps it
+
+
 def test_compiled_packing_is_cantools_frame_for_frame():
     """bridge.packing against cantools itself: every message, values inside, at and beyond the limits."""
     import cantools.database
@@ -256,6 +272,8 @@ def test_compiled_packing_is_cantools_frame_for_frame():
                                            strict=True)
         for message in db.messages:
             compiled = CompiledMessage(message)
+            header = {s.name: 0 for s in message.signals if s.name.startswith("E2E_")}
+            packer = compiled.packer(header)  # the header filled once: the rest written out, or the loop
             for trial in range(300):
                 values = {}
                 for s in message.signals:
@@ -270,6 +288,14 @@ def test_compiled_packing_is_cantools_frame_for_frame():
                     else:
                         v = rng.uniform(lo, hi) if rng.random() < 0.7 else (hi + (hi - lo) * rng.uniform(1e-9, 0.1))
                     values[s.name] = round(v) if s.conversion.scale == 1 and s.conversion.offset == 0 else v
+                rest = [values[name] for name in packer.names]
+                try:  # the packer's frame: the header 0, the other signals' values
+                    with_header = message.encode({**values, **header}, strict=True)
+                except cantools.database.EncodeError:
+                    with pytest.raises(cantools.database.EncodeError):
+                        packer.pack(rest)
+                else:
+                    assert packer.pack(rest) == packer._pack(rest) == packer.pack(tuple(rest)) == with_header
                 try:
                     expected = message.encode(values, strict=True)
                 except cantools.database.EncodeError:
@@ -278,7 +304,7 @@ def test_compiled_packing_is_cantools_frame_for_frame():
                     continue
                 data = compiled.encode(values)
                 assert data == expected, (message.name, values)
-                assert compiled.decode(data) == message.decode(data, decode_choices=False)
+                assert compiled.decode(data) == message.decode(data, decode_choices=False) == compiled._decode(data)
                 for s in message.signals:  # an encode and a decode, without the frame
                     assert compiled.quantiser(s.name)(values[s.name]) == message.decode(data, decode_choices=False)[
                         s.name]
