@@ -16,7 +16,7 @@ from pathlib import Path
 
 import can
 
-from bridge import rxguard
+from bridge import rxguard, udpwire
 from bridge.errors import RunFailed
 from bridge.loopback import drop_own
 
@@ -94,6 +94,7 @@ def open_bus(config: BusConfig, receive_ids: frozenset[int] | set[int] | None = 
             # bus unseen, and the receiver counts it (bridge.link: every frame of ours has the bus's format)
             bus = can.Bus(interface=kind, channel=config.channel, port=config.port, fd=True, hop_limit=1)
             drop_own(bus)  # its own frames no longer come back to it (bridge.loopback)
+            udpwire.install(bus)  # the same datagrams, written and read at less cost
             return bus
         if kind == "virtual":
             return can.Bus(interface=kind, channel=config.channel, receive_own_messages=False)
