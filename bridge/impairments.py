@@ -7,6 +7,7 @@ only where there are frames.
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 
 import can
@@ -87,11 +88,12 @@ class FrameFaultRates:
     reorder: float = 0.0  # this batch goes out in reverse order
     bus_off: tuple[int, int] | None = None  # ticks [start, stop) in which the node sends nothing at all
 
-    @property
+    # (worked out once: the rates never change, and every batch a node sends asks)
+    @functools.cached_property
     def per_batch(self) -> bool:
         return bool(self.burst or self.delay or self.reorder)
 
-    @property
+    @functools.cached_property
     def any(self) -> bool:
         return bool(self.corrupt or self.drop or self.duplicate or self.replay or self.per_batch
                     or self.bus_off is not None)
