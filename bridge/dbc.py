@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import cantools
 
+from bridge.errors import BadInput
 from bridge.secoc import (
     AUTH_SIGNALS,
     ID_AUTH_CTRL,
@@ -85,6 +86,11 @@ class NodeFault(enum.IntEnum):
     SENSOR_STUCK = 7  # the controller: a reading frozen while the arm must be moving (it sends no command)
 
 FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)
+MAX_FRAMES = 0x1F  # SENSOR_k and COMMAND_k frames a tick at most: k = 1 … 31 (their IDs and E2E data IDs)
+
+
+class LayoutTooLarge(BadInput, ValueError):
+    """A plant whose states or commands need more frames a tick than the DBC has IDs for."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +124,17 @@ class Layout:
 
     def tau_scale(self, i: int) -> float:
         return self.tau_range[i] / (2 ** (TAU_BITS - 1) - 1)
+
+    def __post_init__(self) -> None:
+        for what, frames, base in (("sensor", self.sensor_frames, ID_SENSOR), ("command", self.command_frames,
+                                                                                 ID_COMMAND)):
+            ids = f"{base + 1:#x}…{base + MAX_FRAMES:#x}"
+            if len(frames) > MAX_FRAMES:
+                raise LayoutTooLarge(
+                    f"a plant with nq = {self.nq}, nv = {self.nv} needs {len(frames)} {what} frames a tick on "
+                    f"{'CAN FD' if self.fd else 'classical CAN'}; the frame IDs have room for {MAX_FRAMES} "
+                    f"({ids}, each its own E2E data ID)" + ("" if self.fd else
+                                                            "; bus.fd = true carries more in each frame"))
 
 
 def data_id(frame_id: int) -> int:
@@ -217,7 +234,8 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
                 messages.append((tag_id, tag_name))
     lines.append(f'CM_ "{name}: plant <-> controller frames (nq={layout.nq}, nv={layout.nv}, '
                  f'{"CAN FD" if fd else "classical CAN"}); E2E: AUTOSAR profile 2 (CRC byte 0, counter byte 1 '
-                 f'low nibble = tick mod 16), data IDs SYNC 0x10, SENSOR_k 0x20+k, COMMAND_k 0x40+k, '
+                 f'low nibble = tick mod 16, a heartbeat\'s own count mod 16), data IDs SYNC 0x10, SENSOR_k 0x20+k, '
+                 f'COMMAND_k 0x40+k, '
                  f'PLANT_STATUS 0x70, CTRL_STATUS 0x71";')
     lines.append('BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","reserved","reserved",'
                  '"reserved","reserved","reserved","reserved","reserved","reserved","reserved","reserved",'

@@ -308,3 +308,17 @@ def test_compiled_packing_is_cantools_frame_for_frame():
                 for s in message.signals:  # an encode and a decode, without the frame
                     assert compiled.quantiser(s.name)(values[s.name]) == message.decode(data, decode_choices=False)[
                         s.name]
+
+
+def test_a_plant_too_large_for_the_frame_ids_is_bad_input_naming_its_size():
+    """SENSOR_k and COMMAND_k have IDs (and E2E data IDs) for k = 1 … 31: a plant that needs more frames a tick is
+    refused when its layout is made (exit 2), naming nq, nv and the frame format, not on its first frame."""
+    from bridge.dbc import MAX_FRAMES, Layout, LayoutTooLarge
+    from bridge.errors import BadInput
+
+    n = MAX_FRAMES  # classical CAN: one coordinate a sensor frame
+    assert len(Layout(n, n, False, (1.0,) * n).sensor_frames) == MAX_FRAMES
+    with pytest.raises(LayoutTooLarge, match=r"nq = 32, nv = 32 needs 32 sensor frames a tick on classical CAN"):
+        Layout(n + 1, n + 1, False, (1.0,) * (n + 1))
+    assert issubclass(LayoutTooLarge, BadInput)
+    assert len(Layout(n + 1, n + 1, True, (1.0,) * (n + 1)).sensor_frames) < MAX_FRAMES  # CAN FD carries more
