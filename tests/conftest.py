@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -30,6 +31,28 @@ def vcan0() -> str:
 
     require_interface("vcan0")
     return "vcan0"
+
+
+@pytest.fixture(scope="session")
+def unattacked_ticks(tmp_path_factory) -> Callable[[float], bytes]:
+    """ticks(duration): ticks.csv of Example 1's in-process run of `duration` s, made once a session for each
+    duration (no plots: under the VM's emulation they cost more than the run), the reference that runs over a
+    bus, attacked or not, are compared with byte for byte (the test files share it: in the VM stage each run is
+    tens of seconds)."""
+    made: dict[float, bytes] = {}
+
+    def ticks(duration: float) -> bytes:
+        if duration not in made:
+            from inproc_helpers import EXAMPLE1, run
+
+            from mtjsim.engine.plan import load_scenario
+
+            out = tmp_path_factory.mktemp("unattacked")
+            run(load_scenario(EXAMPLE1, ["engine=inproc", f"timing.duration={duration}"]), out, plots=False)
+            made[duration] = (out / "ticks.csv").read_bytes()
+        return made[duration]
+
+    return ticks
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ from pathlib import Path
 import adversary
 import can
 import pytest
-from inproc_helpers import EXAMPLE1, mtjsim, run, run_case
+from inproc_helpers import EXAMPLE1, mtjsim, run
 
 from bridge import framelog
 from bridge.bus import fresh_multicast
@@ -49,10 +49,8 @@ def attacked(out: Path, attack: str, n: int, *sets: str) -> tuple[dict, dict]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> bytes:
-    out = tmp_path_factory.mktemp("unattacked")
-    run_case(out, f"timing.duration={DURATION}")
-    return (out / "ticks.csv").read_bytes()
+def reference(unattacked_ticks) -> bytes:
+    return unattacked_ticks(float(DURATION))
 
 
 @pytest.fixture(scope="module")

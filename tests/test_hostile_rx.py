@@ -30,15 +30,14 @@ from bridge.link import Link
 from bridge.node import NodeShell
 from mtjsim.engine.plan import load_scenario
 
-DURATION = "timing.duration=2"
+SECONDS = 2
+DURATION = f"timing.duration={SECONDS}"
 TICKS = 200
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> bytes:
-    out = tmp_path_factory.mktemp("unattacked")
-    run(load_scenario(EXAMPLE1, ["engine=inproc", DURATION]), out, plots=False)  # (in the VM: no time for plots)
-    return (out / "ticks.csv").read_bytes()
+def reference(unattacked_ticks) -> bytes:
+    return unattacked_ticks(SECONDS)
 
 
 def scenario_file(tmp_path: Path, *sets: str, interface: str = "udp_multicast") -> tuple[Path, str, int]:

@@ -35,7 +35,8 @@ from bridge.secoc import new_key_file
 from mtjsim.engine.plan import load_scenario
 
 pytestmark = pytest.mark.vcan
-SHORT = ("timing.duration=2",)
+SHORT_S = 2
+SHORT = (f"timing.duration={SHORT_S}",)
 
 
 @pytest.fixture
@@ -77,11 +78,10 @@ class Capture:
 
 
 @pytest.fixture(scope="module")
-def inproc_short(tmp_path_factory) -> bytes:
-    """ticks.csv of the in-process run the vcan runs are compared with, byte for byte."""
-    out = tmp_path_factory.mktemp("inproc")
-    run(load_scenario(EXAMPLE1, ["engine=inproc", *SHORT]), out, plots=False)
-    return (out / "ticks.csv").read_bytes()
+def inproc_short(unattacked_ticks) -> bytes:
+    """ticks.csv of the in-process run the vcan runs are compared with, byte for byte (the VM stage's other test
+    files compare with the same one)."""
+    return unattacked_ticks(SHORT_S)
 
 
 def test_lockstep_over_vcan0_found_by_auto_is_identical_to_inproc_and_candump_sees_the_log(
@@ -194,14 +194,13 @@ def test_split_set_up_on_vcan1(tmp_path, vcan0):
 
 
 ROGUE_N = 2_500  # of each kind: the host suite's rogue sends 10^4 of each over 40 s (udp_multicast)
-ROGUE_SETS = ("timing.duration=10",)
+ROGUE_S = 10
+ROGUE_SETS = (f"timing.duration={ROGUE_S}",)
 
 
 @pytest.fixture(scope="module")
-def unattacked(tmp_path_factory):
-    out = tmp_path_factory.mktemp("unattacked")
-    run(load_scenario(EXAMPLE1, ["engine=inproc", *ROGUE_SETS]), out, plots=False)
-    return (out / "ticks.csv").read_bytes()
+def unattacked(unattacked_ticks):
+    return unattacked_ticks(ROGUE_S)
 
 
 def test_a_rogue_on_vcan0_never_gets_through_and_every_frame_is_counted(tmp_path, vcan0, unattacked):

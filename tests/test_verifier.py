@@ -23,14 +23,13 @@ from bridge.link import Link
 from mtjsim.engine.errors import RunFailed
 from mtjsim.engine.plan import load_scenario
 
-DURATION = "timing.duration=3"
+SECONDS = 3
+DURATION = f"timing.duration={SECONDS}"
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
-    out = tmp_path_factory.mktemp("unattacked")
-    run(load_scenario(EXAMPLE1, ["engine=inproc", DURATION]), out, plots=False)  # (in the VM: no time for plots)
-    return (out / "ticks.csv").read_bytes()
+def reference(unattacked_ticks):
+    return unattacked_ticks(SECONDS)
 
 
 def attacked(tmp_path, name: str, n: int, extra=(), lossy: bool = False, interface: str = "udp_multicast",
