@@ -1,8 +1,8 @@
 """A third node that floods the bus at the full rate the transport carries (tests/adversary.py ``flood``): frames on
-IDs outside the DBC and on the run's own IDs. Over udp_multicast the lockstep run completes with the unattacked
-``ticks.csv``, and what a flood could grow stays bounded (docs/security.md, "Floods"): the nodes' and the
-runner's peak memory and the output folder; the log holds every frame on the bus, or the summary says what it
-left out (``log_complete`` false, ``frames_not_logged`` by kind)."""
+IDs outside the DBC and on the run's own IDs. Over udp_multicast, and over SocketCAN vcan0 (the VM stage), the
+lockstep run completes with the unattacked ``ticks.csv``, and what a flood could grow stays bounded
+(docs/security.md, "Floods"): the nodes' and the runner's peak memory and the output folder; the log holds every
+frame on the bus, or the summary says what it left out (``log_complete`` false, ``frames_not_logged`` by kind)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import adversary
 import can
 import pytest
-from inproc_helpers import EXAMPLE1, mtjsim, run
+from inproc_helpers import EXAMPLE1, mtjsim, require_interface, run
 
 from bridge import framelog
 from bridge.bus import fresh_multicast
@@ -24,6 +24,13 @@ DURATION = "10"  # s of Example 1: 1000 ticks
 CAP = 1000  # bus.foreign_log_max for the flooded run: a small cap, exceeded within the first tenth of a second
 FLOOD_FRAMES = 100_000  # some 2-3 s at the rate one Python process sends on udp_multicast
 TRICKLE_FRAMES = 400
+# over vcan0, in the VM stage (software emulation: a process start costs tens of seconds, a tick tens of ms): a
+# 2 s run (the other VM tests' reference) and a flood that lasts some seconds there; the CLI's limit, and the
+# rogue's, far inside the VM's 600 s per test (two CLI runs: the trickle the flood is compared with, the flood)
+VCAN_DURATION = "2"
+VCAN_FLOOD_FRAMES = 30_000
+TIMEOUT_S = {"udp_multicast": 300, "socketcan": 180}
+ROGUE_END_S = {"udp_multicast": 120, "socketcan": 60}  # after the run: the rogue sees it end within RUN_OVER_S
 # the documented bounds (docs/security.md, "Floods")
 LOG_BYTES_PER_FRAME = 64  # a classical frame in bus.blf, at most (the writer's CAN_MESSAGE object; compressed)
 NODE_RSS_FLOOD_KB = 8 * 1024  # a flood adds at most this to a node's peak memory
@@ -35,15 +42,17 @@ def folder_bytes(path: Path) -> int:
     return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
-def attacked(out: Path, attack: str, n: int, *sets: str) -> tuple[dict, dict]:
+def attacked(out: Path, attack: str, n: int, *sets: str, interface: str = "udp_multicast") -> tuple[dict, dict]:
     """`mtjsim run` (the installed CLI: a process of its own, whose peak memory the summary gives) of Example 1 over
-    udp_multicast with the rogue `attack` on the same bus; (summary, what the rogue sent)."""
-    channel, port = fresh_multicast()
-    with adversary.beside(attack, EXAMPLE1, "udp_multicast", channel, port, n) as rogue:
-        r = mtjsim("run", str(EXAMPLE1), "--out", str(out), "--no-plots", "--set", "bus.interface=udp_multicast",
-                   "--set", f"bus.channel={channel}", "--set", f"bus.port={port}", "--set",
-                   f"timing.duration={DURATION}", *[a for s in sets for a in ("--set", s)], timeout=300)
-        sent = adversary.finish(rogue)
+    udp_multicast (a group of its own) or vcan0 (`interface` "socketcan") with the rogue `attack` on the same bus;
+    (summary, what the rogue sent)."""
+    channel, port, bus = adversary.bus_keys(interface)
+    duration = DURATION if interface == "udp_multicast" else VCAN_DURATION
+    with adversary.beside(attack, EXAMPLE1, interface, channel, port, n) as rogue:
+        r = mtjsim("run", str(EXAMPLE1), "--out", str(out), "--no-plots",
+                   *[a for s in (*bus, f"timing.duration={duration}", *sets) for a in ("--set", s)],
+                   timeout=TIMEOUT_S[interface])
+        sent = adversary.finish(rogue, ROGUE_END_S[interface])
     assert r.returncode == 0, r.stderr
     return json.loads((out / "summary.json").read_text()), sent
 
@@ -60,10 +69,21 @@ def trickled(tmp_path_factory, reference) -> tuple[Path, dict, dict]:
     return out, summary, sent
 
 
+@pytest.fixture(scope="module")
+def trickled_vcan(tmp_path_factory) -> tuple[Path, dict, dict]:
+    """The trickle over vcan0: the flood's run there is compared with it (the same CLI run, but for the flood)."""
+    require_interface("vcan0")
+    out = tmp_path_factory.mktemp("trickle-vcan") / "run"
+    summary, sent = attacked(out, "trickle", TRICKLE_FRAMES, interface="socketcan")
+    return out, summary, sent
+
+
 def test_a_third_party_s_frames_are_all_in_the_log_whatever_their_id(trickled, reference):
     """A few hundred frames of a third party (on IDs outside the DBC, extended and remote frames, and frames on
     the run's IDs that never verify), read by the nodes without loss: every one is in bus.blf and the log is
-    complete; the run is the unattacked one."""
+    complete; the run is the unattacked one. (udp_multicast only: on SocketCAN the nodes' kernel filters take
+    the standard frames of the run's IDs alone, so a third party's frames on other IDs, extended or remote ones
+    never reach a node nor the log, and what reaches them there is the flood's business below.)"""
     out, summary, sent = trickled
     assert (out / "ticks.csv").read_bytes() == reference
     assert sent["flood"] == TRICKLE_FRAMES and sent["outside_dbc"] > 100 and sent["on_run_ids"] > 100, sent
@@ -80,24 +100,49 @@ def test_a_third_party_s_frames_are_all_in_the_log_whatever_their_id(trickled, r
     assert summary["log_complete"] and not summary["degraded"], summary.get("log_incomplete_reason")
 
 
-def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bounded(tmp_path, trickled, reference):
-    base_out, base, _ = trickled
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
+def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bounded(tmp_path, interface, request,
+                                                                                     unattacked_ticks):
+    """Over udp_multicast (10 s, 10^5 frames) and over vcan0 in the VM stage (2 s, VCAN_FLOOD_FRAMES). What differs
+    on SocketCAN: the kernel's vcan has no bit rate, the flood goes as fast as the one rogue process sends, which
+    under the VM's software emulation is a fraction of the host's (so the rate asserted there is lower); the
+    nodes' kernel filters take the standard frames of the run's IDs alone, so the flood's half outside the DBC
+    never reaches a node (none of it to log nor to count); and a frame the kernel dropped at a node's full
+    receive buffer is not counted (SocketCAN does not say: ``dropped_by_kernel`` is udp_multicast's), so that
+    every frame of the flood being logged or counted is asserted over udp_multicast only — over vcan0, that the
+    frames on the run's IDs filled the plant's cap and the rest were counted as not logged."""
+    udp = interface == "udp_multicast"
+    base_out, base, _ = request.getfixturevalue("trickled" if udp else "trickled_vcan")
+    reference = unattacked_ticks(float(DURATION if udp else VCAN_DURATION))
     out = tmp_path / "run"
-    summary, sent = attacked(out, "flood", FLOOD_FRAMES, f"bus.foreign_log_max={CAP}")
+    summary, sent = attacked(out, "flood", FLOOD_FRAMES if udp else VCAN_FLOOD_FRAMES, f"bus.foreign_log_max={CAP}",
+                             interface=interface)
     print("flood sent", sent, "not logged", summary["frames_not_logged"], "wall", summary["run_wall_s"])
-    assert sent["flood"] > 50_000 and sent["rate_per_s"] > 10_000, sent
+    if udp:
+        assert sent["flood"] > 50_000 and sent["rate_per_s"] > 10_000, sent
+    else:  # emulated: a rate many times the run's own frames' (the trickled run's, frames a second of its wall time)
+        genuine_rate = base["frames_tx"] / base["run_wall_s"]
+        assert sent["flood"] > VCAN_FLOOD_FRAMES // 2 and sent["rate_per_s"] > 5 * genuine_rate, (sent, genuine_rate)
     # the run is the unattacked one, slower (the nodes' sockets overflow: lockstep resends what they lost)
     assert (out / "ticks.csv").read_bytes() == reference
-    assert not summary["partial"] and summary["ticks"] == 1000
+    assert not summary["partial"] and summary["ticks"] == base["ticks"] == 100 * int(DURATION if udp else VCAN_DURATION)
     # every frame of the flood is in the log, or counted as left out: beyond the cap, or dropped by the kernel
     # (a node's receive buffer full) before the node could read it
     plant, ctrl = summary["plant"], summary["controller"]
     left = summary["frames_not_logged"]
     assert plant["frame_records"]["foreign_logged"] == CAP and ctrl["frame_records"]["foreign_logged"] <= CAP
     assert summary["frames_foreign"] <= 2 * CAP
-    assert summary["frames_foreign"] + left["outside_dbc"] + left["unverified"] + left["dropped_by_kernel"] >= \
-        sent["flood"]
-    assert left["outside_dbc"] > 0 and summary["frames_not_logged_total"] == sum(left.values())
+    if udp:
+        assert summary["frames_foreign"] + left["outside_dbc"] + left["unverified"] + left["dropped_by_kernel"] >= \
+            sent["flood"]
+        assert left["outside_dbc"] > 0
+    else:  # the kernel's filters: nothing outside the DBC reached a node; what the plant read beyond its cap
+        assert left["outside_dbc"] == 0 and left["dropped_by_kernel"] == 0, left  # (the latter: not told)
+        malformed = {reason: k for reason, k in plant["malformed_rx"].items() if k}
+        assert set(malformed) == {"authenticator_length"}, malformed  # the short authenticators, on our IDs
+        assert plant["frame_records"]["not_logged"]["unverified"] > 0, plant["frame_records"]
+        assert CAP < summary["frames_foreign"] + left["unverified"] <= 2 * sent["on_run_ids"] + summary["frames_tx"]
+    assert summary["frames_not_logged_total"] == sum(left.values())
     assert not summary["log_complete"] and summary["log_incomplete_reason"].startswith("not logged: ")
     assert "bus.foreign_log_max = 1000" in summary["log_incomplete_reason"] and summary["degraded"]
     # bounded: the output folder grows by the capped third-party records (each in its node's record and in
