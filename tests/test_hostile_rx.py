@@ -3,8 +3,10 @@ datagrams and frames, frames on the nodes' own IDs at start-up, spoofed plant he
 security.scope = "commands") spoofed sensor frames. Each attack class of tests/adversary.py runs beside a short
 lockstep run over udp_multicast: the run completes with the unattacked ticks.csv (byte for byte the in-process
 run's), no node dies, and the counters name what was refused; the sensor spoof, which scope "commands" cannot
-refuse, marks the run as under attack (and fails it with --strict). Then the layer on its own (links on
-python-can's virtual bus, a udp socket), and one class on SocketCAN (vcan0: the VM stage)."""
+refuse, marks the run as under attack (and fails it with --strict). The classes that apply on SocketCAN run over
+vcan0 too (the VM stage): start-up frames, the heartbeat and sensor spoofs, and malformed frames (a test of its
+own: the kernel's filters change what arrives); malformed datagrams are udp_multicast's alone. Then the layer on
+its own (links on python-can's virtual bus, a udp socket)."""
 
 from __future__ import annotations
 
@@ -88,7 +90,8 @@ def counted(summary: dict, reason: str, expected: int, batch: int) -> None:
 def test_malformed_datagrams_are_counted_and_skipped(tmp_path, reference, mode):
     """Before: the first 2-byte datagram made both nodes exit (python-can's CanOperationError). In realtime (whose
     ticks.csv is the wall clock's, not the in-process run's) the controller polls at each deadline: a skipped
-    datagram must not hide the frames queued behind it."""
+    datagram must not hide the frames queued behind it. (udp_multicast only: on SocketCAN there are no datagrams,
+    the kernel hands a node whole CAN frames, and what a frame can get wrong is the malformed frames' test.)"""
     summary, sent, ticks = attacked(tmp_path, "malformed_datagrams", f"timing.mode={mode}", n=500)
     healthy(summary)
     assert mode == "realtime" or ticks == reference
@@ -140,10 +143,14 @@ def test_frames_on_the_nodes_own_ids_at_start_up_never_stop_them(tmp_path, refer
     assert summary["auth_rejected"] > 0 and summary["under_attack"] is False
 
 
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
 def test_spoofed_plant_heartbeats_under_scope_commands_neither_end_the_run_nor_crash_the_controller(
-        tmp_path, reference):
-    """Before: a forged PLANT_STATUS "DONE" ended the run; a State of 9 crashed the controller."""
-    summary, sent, ticks = attacked(tmp_path, "status_spoof", "security.scope=commands", n=2000)
+        tmp_path, reference, interface, request):
+    """Before: a forged PLANT_STATUS "DONE" ended the run; a State of 9 crashed the controller. Over vcan0 too (the
+    VM stage: the plant's status ID passes the nodes' kernel filters, the controller's and the plant's own)."""
+    if interface == "socketcan":
+        request.getfixturevalue("vcan0")
+    summary, sent, ticks = attacked(tmp_path, "status_spoof", "security.scope=commands", n=2000, interface=interface)
     healthy(summary)
     assert ticks == reference
     assert sent["done"] > 0 and sent["bad_enum"] > 0, sent
@@ -153,16 +160,24 @@ def test_spoofed_plant_heartbeats_under_scope_commands_neither_end_the_run_nor_c
     assert summary["under_attack"] is True and summary["sender_conflicts"].get("0x700", 0) > 0
 
 
-def test_spoofed_sensor_frames_under_scope_commands_mark_the_run_under_attack(tmp_path):
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
+def test_spoofed_sensor_frames_under_scope_commands_mark_the_run_under_attack(tmp_path, interface, request):
     """scope = "commands" leaves the plant's frames unauthenticated, so forged sensor frames can steer the arm;
     what it can do is notice a second sender on the plant's IDs. Before: the arm was steered with exit 0 and
-    nothing flagged."""
-    path, channel, port = scenario_file(tmp_path, "security.scope=commands")
-    with adversary.beside("sensor_spoof", path, "udp_multicast", channel, port, 10_000):
-        r = mtjsim("run", str(path), "--out", str(tmp_path / "run"), "--no-plots", "--strict", timeout=300)
-    assert r.returncode == 1, r.stderr
-    assert "under attack" in r.stderr
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    nothing flagged. Over udp_multicast through the CLI with --strict (exit 1); over vcan0 (the VM stage) the run
+    in this process, its summary checked alike: the exit status is the CLI's, not the transport's, and under the
+    VM's emulation the CLI's start costs more than the run."""
+    if interface == "socketcan":
+        request.getfixturevalue("vcan0")
+    path, channel, port = scenario_file(tmp_path, "security.scope=commands", interface=interface)
+    with adversary.beside("sensor_spoof", path, interface, channel, port, 10_000):
+        if interface == "udp_multicast":
+            r = mtjsim("run", str(path), "--out", str(tmp_path / "run"), "--no-plots", "--strict", timeout=300)
+            assert r.returncode == 1, r.stderr
+            assert "under attack" in r.stderr
+            summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+        else:
+            summary = run(load_scenario(path), tmp_path / "run", plots=False)
     healthy(summary)
     assert summary["under_attack"] is True and summary["degraded"] is True
     sensor_ids = {f"{0x100 + k:#x}" for k in range(1, 8)}
