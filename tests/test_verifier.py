@@ -101,11 +101,15 @@ def applied_commands_are_the_controllers(out) -> int:
     return applied
 
 
-def test_an_old_set_the_plant_never_received_is_never_applied_as_a_later_ticks(tmp_path):
+@pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
+def test_an_old_set_the_plant_never_received_is_never_applied_as_a_later_ticks(tmp_path, interface, request):
     """Realtime, each node's transport losing a share of what it receives (so the plant misses some command sets
-    for good): the rogue replays, right after each SYNC(n), the command set of tick n − 16 (the same counter)."""
+    for good): the rogue replays, right after each SYNC(n), the command set of tick n − 16 (the same counter).
+    Over vcan0 too (the VM stage; bus.rx_loss discards below the codec whatever the transport)."""
+    if interface == "socketcan":
+        request.getfixturevalue("vcan0")
     summary, sent = attacked(tmp_path, "old_set", 10_000, ("timing.mode=realtime", "bus.rx_loss=0.1"),
-                            lossy=True)
+                            lossy=True, interface=interface)
     assert sent["old_sets"] > 30, sent
     assert applied_commands_are_the_controllers(tmp_path) > 20
     by = summary["plant"]["auth"]["rejected"]
