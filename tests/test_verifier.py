@@ -101,19 +101,32 @@ def applied_commands_are_the_controllers(out) -> int:
     return applied
 
 
+VCAN_REALTIME = ("timing.dt=0.02", "timing.duration=8")  # 400 ticks, 8 s of wall time
+
+
 @pytest.mark.parametrize("interface", ["udp_multicast", pytest.param("socketcan", marks=pytest.mark.vcan)])
 def test_an_old_set_the_plant_never_received_is_never_applied_as_a_later_ticks(tmp_path, interface, request):
     """Realtime, each node's transport losing a share of what it receives (so the plant misses some command sets
     for good): the rogue replays, right after each SYNC(n), the command set of tick n − 16 (the same counter).
-    Over vcan0 too (the VM stage; bus.rx_loss discards below the codec whatever the transport)."""
+    Over vcan0 too (the VM stage; bus.rx_loss discards below the codec whatever the transport), where the ticks
+    are 20 ms (VCAN_REALTIME): under the VM's software emulation the nodes and the rogue do not keep a 10 ms
+    tick (the rogue, acting on the newest tick it saw, found the set of 16 ticks before 4 times in a 3 s run). With
+    longer ticks the copy, sent right after SYNC(n), comes more often before tick n's genuine set (due a quarter
+    tick later, timing.rt_phase): its tag frames, never completed, are given up when the genuine set verifies
+    (``incomplete``) rather than refused for their freshness, as the 10 ms tick mostly has them (on this host at
+    20 ms: 20 of 42 sets refused for their freshness, 15 more given up); there the refusals are counted with
+    those."""
+    slower = ()
     if interface == "socketcan":
         request.getfixturevalue("vcan0")
-    summary, sent = attacked(tmp_path, "old_set", 10_000, ("timing.mode=realtime", "bus.rx_loss=0.1"),
+        slower = VCAN_REALTIME
+    summary, sent = attacked(tmp_path, "old_set", 10_000, ("timing.mode=realtime", "bus.rx_loss=0.1", *slower),
                             lossy=True, interface=interface)
     assert sent["old_sets"] > 30, sent
     assert applied_commands_are_the_controllers(tmp_path) > 20
     by = summary["plant"]["auth"]["rejected"]
-    assert by["replay"] + by["stale_freshness"] >= sent["old_sets"] // 2, (by, sent)
+    refused = by["replay"] + by["stale_freshness"] + (by["incomplete"] if slower else 0)
+    assert refused >= sent["old_sets"] // 2, (by, sent)
 
 
 # -- the verifier on its own: a signer, a link over a list of frames, no processes ------------------------------
