@@ -102,11 +102,23 @@ def echoes_own(bus: object) -> bool:
     return multicast is not None and not hasattr(multicast, "own_filtered")
 
 
+SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55)  # Linux: a socket's memory figures, sk_drops among them
+SK_MEMINFO_DROPS = 8  # its index in SO_MEMINFO's array of 9 u32 (include/uapi/linux/sock_diag.h)
+
+
 def kernel_drops(bus: object) -> int | None:
-    """Datagrams the kernel dropped for the udp_multicast `bus`'s receiving socket other than the node's own
-    (its receive buffer full: a flood, or a node that could not read in time), from /proc/net/udp6 (udp),
-    whose count includes what the socket filter of :func:`drop_own` dropped; None for another bus or where
-    the kernel does not say."""
+    """Frames the kernel dropped for the `bus`'s receiving socket, unread (its receive buffer full: a flood, or a
+    node that could not read in time): for udp_multicast, datagrams other than the node's own, from
+    /proc/net/udp6 (udp), whose count includes what the socket filter of :func:`drop_own` dropped; for SocketCAN,
+    the socket's own drop count (``SO_MEMINFO``: the kernel's CAN filters are not drops, a full buffer is); None
+    for another bus or where the kernel does not say."""
+    can_socket = getattr(bus, "socket", None)  # python-can's SocketcanBus
+    if isinstance(can_socket, socket.socket) and can_socket.family == getattr(socket, "AF_CAN", -1):
+        try:
+            info = can_socket.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * (SK_MEMINFO_DROPS + 1))
+            return struct.unpack(f"{SK_MEMINFO_DROPS + 1}I", info[:4 * (SK_MEMINFO_DROPS + 1)])[SK_MEMINFO_DROPS]
+        except (OSError, struct.error):
+            return None
     multicast = getattr(bus, "_multicast", None)
     receiving = getattr(multicast, "_socket", None)
     own = getattr(multicast, "own_filtered", lambda: 0)

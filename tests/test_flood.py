@@ -107,10 +107,9 @@ def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bou
     on SocketCAN: the kernel's vcan has no bit rate, the flood goes as fast as the one rogue process sends, which
     under the VM's software emulation is a fraction of the host's (so the rate asserted there is lower); the
     nodes' kernel filters take the standard frames of the run's IDs alone, so the flood's half outside the DBC
-    never reaches a node (none of it to log nor to count); and a frame the kernel dropped at a node's full
-    receive buffer is not counted (SocketCAN does not say: ``dropped_by_kernel`` is udp_multicast's), so that
-    every frame of the flood being logged or counted is asserted over udp_multicast only — over vcan0, that the
-    frames on the run's IDs filled the plant's cap and the rest were counted as not logged."""
+    never reaches a node (none of it to log nor to count): every frame of the flood on the run's IDs is logged or
+    counted there (a frame the kernel dropped at a node's full receive buffer: ``dropped_by_kernel``, the socket's
+    drop count), and the frames on the run's IDs filled the plant's cap."""
     udp = interface == "udp_multicast"
     base_out, base, _ = request.getfixturevalue("trickled" if udp else "trickled_vcan")
     reference = unattacked_ticks(float(DURATION if udp else VCAN_DURATION))
@@ -138,7 +137,10 @@ def test_a_flood_at_full_rate_leaves_the_run_unchanged_and_memory_and_folder_bou
             sent["flood"]
         assert left["outside_dbc"] > 0
     else:  # the kernel's filters: nothing outside the DBC reached a node; what the plant read beyond its cap
-        assert left["outside_dbc"] == 0 and left["dropped_by_kernel"] == 0, left  # (the latter: not told)
+        assert left["outside_dbc"] == 0, left
+        assert summary["frames_foreign"] + left["unverified"] + left["dropped_by_kernel"] >= sent["on_run_ids"], \
+            (left, sent)
+        assert all(isinstance(summary[node]["kernel_dropped_rx"], int) for node in ("plant", "controller"))
         malformed = {reason: k for reason, k in plant["malformed_rx"].items() if k}
         assert set(malformed) == {"authenticator_length"}, malformed  # the short authenticators, on our IDs
         assert plant["frame_records"]["not_logged"]["unverified"] > 0, plant["frame_records"]
