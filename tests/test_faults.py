@@ -39,9 +39,9 @@ def test_bursts_of_drops_are_ticks_without_a_set_and_deterministic(tmp_path):
     s = cosim(tmp_path / "udp", *faults)
     plant, ctrl = s["faults_injected"]["plant"], s["faults_injected"]["controller"]
     assert plant["burst"] > 0 and ctrl["burst"] > 0 and not s["partial"]
-    # a burst loses whole sets: SYNC + 2 sensor frames + their tag and authenticator frames, or a command + its
-    # tag and authenticator frames
-    assert plant["burst_dropped"] == 5 * s["sensor_sets_lost"]
+    # a burst loses whole sets: SYNC + 2 sensor frames + their 2 tag frames and authenticator frame, or a command +
+    # its tag and authenticator frames
+    assert plant["burst_dropped"] == 6 * s["sensor_sets_lost"]
     assert ctrl["burst_dropped"] == 3 * s["no_command_ticks"]
     assert s["no_command_ticks"] + s["sensor_sets_lost"] <= 4 * (plant["burst"] + ctrl["burst"])
     assert s["longest_command_gap_ticks"] >= 4
