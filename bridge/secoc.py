@@ -813,6 +813,14 @@ class Verifier:
         mine = waiting.get(fv)
         if mine is None:
             return []
+        ids, parts = self.peer_sets[stream], self._parts[stream]
+        for j in range(len(parts)) if part is None else (part,):  # (only the tag frames of `part` can name more
+            for w in mine.parts[j].values():  # than they did: a frame of it came)
+                if not w.named and self._named(stream, counter, w) is not None:
+                    w.named = True  # every frame it names is held, with the tag it names
+                    mine.named.add(j)
+        if len(mine.named) < len(parts):
+            return []  # not every part of the set has a tag frame naming held frames yet: nothing to try
         reason = None if fresh else self.fresh(stream, fv, counter)  # (`fresh`: judged so just now)
         if reason is not None:  # fresh when they came, no longer (the receiver's tick moved on): never completed
             del waiting[fv]
@@ -822,14 +830,6 @@ class Verifier:
                 self.rejected[reason] += 1
             self._tried.pop((stream, counter, fv), None)
             return []
-        ids, parts = self.peer_sets[stream], self._parts[stream]
-        for j in range(len(parts)) if part is None else (part,):  # (only the tag frames of `part` can name more
-            for w in mine.parts[j].values():  # than they did: a frame of it came)
-                if not w.named and self._named(stream, counter, w) is not None:
-                    w.named = True  # every frame it names is held, with the tag it names
-                    mine.named.add(j)
-        if len(mine.named) < len(parts):
-            return []  # not every part of the set has a tag frame naming held frames yet: nothing to try
         naming: list[list[tuple[bytes, list[list[bytes]]]]] = [[] for _ in parts]  # per part: (tag frame, copies)
         for t, w in mine.items():
             named = self._named(stream, counter, w) if w.named else None
