@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import platform
 import socket
 import struct
 from typing import Any
@@ -102,7 +103,9 @@ def echoes_own(bus: object) -> bool:
     return multicast is not None and not hasattr(multicast, "own_filtered")
 
 
-SO_MEMINFO = getattr(socket, "SO_MEMINFO", 55)  # Linux: a socket's memory figures, sk_drops among them
+# Linux: a socket's memory figures, sk_drops among them (55 in the generic ABI; another number on a few
+# architectures, where it is not used)
+SO_MEMINFO = getattr(socket, "SO_MEMINFO", None if platform.machine().startswith(("parisc", "sparc")) else 55)
 SK_MEMINFO_DROPS = 8  # its index in SO_MEMINFO's array of 9 u32 (include/uapi/linux/sock_diag.h)
 
 
@@ -114,6 +117,8 @@ def kernel_drops(bus: object) -> int | None:
     for another bus or where the kernel does not say."""
     can_socket = getattr(bus, "socket", None)  # python-can's SocketcanBus
     if isinstance(can_socket, socket.socket) and can_socket.family == getattr(socket, "AF_CAN", -1):
+        if SO_MEMINFO is None:
+            return None
         try:
             info = can_socket.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * (SK_MEMINFO_DROPS + 1))
             return struct.unpack(f"{SK_MEMINFO_DROPS + 1}I", info[:4 * (SK_MEMINFO_DROPS + 1)])[SK_MEMINFO_DROPS]

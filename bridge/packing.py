@@ -201,7 +201,8 @@ def _packer(packer: Packer):
         terms.append(f"({raw} & {mask}) << {start}")
     unpack = ", ".join(f"v{k}" for k in range(len(encoding)))
     return _straight("pack", "values", [
-        "try:", f"    {unpack}, = values", "except (TypeError, ValueError):", "    return slow(values)",
+        "values = tuple(values)", "try:", f"    {unpack}, = values", "except (TypeError, ValueError):",
+        "    return slow(values)",
         f"if {' and '.join(f'({t})' for t in plain)}:",
         f"    return (base | {' | '.join(terms)}).to_bytes(length, 'little')",
         "return slow(values)"], names)

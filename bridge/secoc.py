@@ -785,8 +785,9 @@ class Verifier:
         if any(f == fv for f, _ in complete):
             self.mac_failures += 1  # its set is here, and the MAC is not its set's
             self._failed.add(data)
-        elif (stream, counter, fv) in self._check_failed:
-            self._failed.add(data)  # its set's tag frames failed their check (counted so once): another key
+        elif (stream, counter, fv) in self._check_failed and fv not in self._tags.get(slot, {}):
+            self._failed.add(data)  # its set's tag frames failed their check (counted so once), and none passed
+            # it: another key (a forged tag frame beside a genuine one makes no genuine authenticator a bad_mac)
         pending = self._auth_held.setdefault(slot, {})
         if data in pending:  # the same authenticator again while it waits for its frames: kept once
             self.held_repeats += 1

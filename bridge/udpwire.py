@@ -15,10 +15,12 @@ Receiving (:func:`install`): a receive that must not
 wait reads the socket without asking ``select`` first (``MSG_DONTWAIT``: one system call, not two), the
 kernel's timestamp is read as python-can reads it, and a datagram whose middle and tail are ones read before
 from a plain message (:data:`LEARNED_MAX` of them at most: a third party cannot grow the table beyond it), whose
-timestamp is a float and whose data is a ``bin`` of at most 64 bytes ending exactly at the datagram's end, is
-made into its ``can.Message`` directly, and checked by python-can's own ``Message._check`` as ``check=True``
-does (a failure there is python-can's ``could not unpack received message`` as before: bridge.rxguard counts
-it by the same reason). Any other datagram is unpacked as before (bridge.rxguard.unpack_guarded, msgpack).
+timestamp is a float and whose data is a ``bin`` of at most 64 bytes followed by a learned tail that ends exactly
+at the datagram's end, is made into its ``can.Message`` directly, and checked by python-can's own
+``Message._check`` as ``check=True`` does (a failure there is python-can's ``could not unpack received message``
+as before: bridge.rxguard counts it by the same reason). Any other datagram is unpacked as before
+(bridge.rxguard.unpack_guarded, msgpack). A third party that fills the table first (some 4096 frames of as many
+layouts) sends the genuine frames down that path from then on: slower (≈ 14 µs a frame instead of 8), never wrong.
 """
 
 from __future__ import annotations
