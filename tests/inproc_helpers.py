@@ -51,12 +51,19 @@ def user_env(**extra: str) -> dict:
 
 
 def resent(frames: list[tuple[int, bytes]]) -> list[bool]:
-    """For each (ID, bytes) of a bus log: is it a copy of the frame before it on its ID (a retransmission)?"""
-    last: dict[int, bytes] = {}
+    """For each (ID, bytes) of a bus log: is it a copy of a frame sent before it on its ID since that ID's previous
+    set (a retransmission)? A set has one frame on each data ID, and on its tag frames' ID one per two of its frames
+    (each tag frame carries its FV: never equal to another set's), so a copy is of the frame before it on a data ID,
+    of one of the last few on a tag frames' ID."""
+    from bridge import secoc
+
+    recent: dict[int, list[bytes]] = {}
     out = []
     for ident, data in frames:
-        out.append(last.get(ident) == data)
-        last[ident] = data
+        seen = recent.setdefault(ident, [])
+        out.append(data in seen)
+        seen.append(data)
+        del seen[:-(len(secoc.chunks(secoc.TAG_CHUNK * 16)) if ident in secoc.TAG_OF.values() else 1)]
     return out
 
 
