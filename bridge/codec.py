@@ -48,6 +48,11 @@ class Decoded(NamedTuple):
     def fault(self) -> dbc.NodeFault:
         return dbc.NodeFault(int(self.values["Fault"]))
 
+    @property
+    def version(self) -> int:
+        """A heartbeat's interface version (:data:`bridge.dbc.INTERFACE_VERSION`)."""
+        return int(self.values["Version"])
+
 
 _new_decoded = tuple.__new__  # Decoded without its keyword handling: _new_decoded(Decoded, (all six fields))
 _clock = time.perf_counter
@@ -198,10 +203,11 @@ class Codec:
         """Command frames answering sensor set n (the counter of tick n); tau within :attr:`tau_limit`."""
         return self._frames(self._command_tx, [*tau.tolist(), 0], tick, e2e)
 
-    def status(self, node: str, state: dbc.NodeState, fault: dbc.NodeFault, tick: int, counter: int) -> can.Message:
+    def status(self, node: str, state: dbc.NodeState, fault: dbc.NodeFault, tick: int, counter: int,
+               version: int = dbc.INTERFACE_VERSION) -> can.Message:
         """A heartbeat of `node` (plant | ctrl)."""
         return self._frame(self.status_msgs[node], {"State": int(state), "Fault": int(fault),
-                                                    "Tick": tick & 0xFFFFFFFF}, counter)
+                                                    "Tick": tick & 0xFFFFFFFF, "Version": version}, counter)
 
     def clamp_sensors(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """Readings limited to what the frames can carry; the flag says whether any was clipped."""

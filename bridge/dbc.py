@@ -8,8 +8,8 @@ message        ID         sender  signals (after the E2E header: CRC in byte 0, 
 SYNC           0x080      PLANT   Tick (32 bit): tick n, whose sensor frames follow
 SENSOR_k       0x100+k    PLANT   q_i (28 bit, 1 µrad or µm), qd_i (20 bit, 0.1 mrad/s or mm/s)
 COMMAND_k      0x200+k    CTRL    tau_i (24 bit, scaled so that ±tau_range fills the range)
-PLANT_STATUS   0x700      PLANT   State (4 bit), Fault (4 bit), Tick (32 bit)
-CTRL_STATUS    0x701      CTRL    State, Fault, Tick
+PLANT_STATUS   0x700      PLANT   State (4 bit), Fault (4 bit), Tick (32 bit), Version (8 bit)
+CTRL_STATUS    0x701      CTRL    State, Fault, Tick, Version
 =============  =========  ======  =====================================================================
 
 Signal names follow the contract: ``q1…qN``, ``qd1…qdN``, ``tau1…tauN``. The scaling is the channel's
@@ -52,6 +52,9 @@ Q_BITS, Q_SCALE = 28, 1e-6
 QD_BITS, QD_SCALE = 20, 1e-4
 TAU_BITS = 24
 E2E_HEADER = (("E2E_CRC", 0, 8), ("E2E_Counter", 8, 4))  # the default protection's (bridge.e2e)
+# The interface's version, in every heartbeat (``Version``): nodes of different versions refuse each other at
+# start-up (bridge.node). Raised whenever what travels on the bus changes meaning (docs/interface.md).
+INTERFACE_VERSION = 1
 
 
 
@@ -84,6 +87,9 @@ class NodeFault(enum.IntEnum):
     INTERNAL = 5
     NO_COMMAND = 6
     SENSOR_STUCK = 7  # the controller: a reading frozen while the arm must be moving (it sends no command)
+    VERSION_MISMATCH = 8  # ended at start-up: the peer's heartbeats carry another interface version
+    KEY_MISMATCH = 9  # ended at start-up: the peer's frames came but none verified under this node's key
+    STARTUP_TIMEOUT = 10  # ended at start-up: no peer in time (or another node of this role on the bus)
 
 FD_LENGTHS = (8, 12, 16, 20, 24, 32, 48, 64)
 MAX_FRAMES = 0x1F  # SENSOR_k and COMMAND_k frames a tick at most: k = 1 … 31 (their IDs and E2E data IDs)
@@ -212,7 +218,8 @@ def dbc_text(layout: Layout, units_q: list[str], units_qd: list[str], units_tau:
         message(frame_id, mname, sender, receiver,
                 [_signal("State", 16, 4, 1, "", receiver, signed=False),
                  _signal("Fault", 20, 4, 1, "", receiver, signed=False),
-                 _signal("Tick", 24, 32, 1, "", receiver, signed=False)], 56)
+                 _signal("Tick", 24, 32, 1, "", receiver, signed=False),
+                 _signal("Version", 56, 8, 1, "", receiver, signed=False)], 64)
 
     if auth is not None and not fd:
         for frame_id, mname, sender, receiver in (

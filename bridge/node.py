@@ -12,7 +12,10 @@ A node ends only by its own decision or its own fault, never because of what a t
 
 - at start-up it stops for another node of its role only on a heartbeat that verifies under its key and
   that it never sent (:mod:`bridge.twins`), and for a key mismatch only when its start-up time is up
-  (frames that fail authentication may be anyone's: a warning says so meanwhile);
+  (frames that fail authentication may be anyone's: a warning says so meanwhile), and for a peer of another
+  interface version (its heartbeats' ``Version``) at once where they are authenticated, else once no heartbeat
+  of this node's version has come for CLAIM_SILENCE_S after one of another (a forgery beside a live peer is
+  contradicted within HEARTBEAT_S);
 - the peer's word that it has ended (its heartbeat's State) is believed at once only where the peer's
   heartbeats are authenticated (:attr:`NodeShell.peer_trusted`); elsewhere (``security.auth = "none"``, and the
   plant's heartbeats under ``security.scope = "commands"``) only once the peer has then sent nothing for
@@ -30,7 +33,7 @@ from abc import ABC, abstractmethod
 from pathlib import Path
 
 from bridge.codec import Codec, Decoded
-from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, NodeFault, NodeState
+from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, INTERFACE_VERSION, NodeFault, NodeState
 from bridge.errors import RunFailed
 from bridge.link import STOP_SIGNAL, Link, NodeStop
 from bridge.nodelog import FLUSH_EVERY, ColumnLog, write_figures
@@ -62,6 +65,10 @@ class StartupTimeout(RunFailed, TimeoutError):
     """The peer did not show up in time, or another node of this role is on the bus."""
 
 
+class VersionMismatch(RunFailed):
+    """The peer speaks another version of the interface (its heartbeats' ``Version``)."""
+
+
 class NodeShell(ABC):
     role: str  # plant | ctrl
     peer_name: str  # for messages: "controller" | "plant"
@@ -78,6 +85,9 @@ class NodeShell(ABC):
         self._claim_at: float | None = None  # when the peer's heartbeats started to say it has ended
         self._key_warned = False
         self.status_count = 0
+        self.interface_version = INTERFACE_VERSION  # what this node's heartbeats say (a test may say another)
+        self.version_refused = 0  # the peer's heartbeats of another interface version (never taken)
+        self._other_version: tuple[int, float] | None = None  # (version, since): no heartbeat of ours since
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             self.log.stream(out / f"{name}_ticks.csv")
@@ -88,7 +98,7 @@ class NodeShell(ABC):
 
     def heartbeat(self, tick: int, fault: NodeFault | None = None) -> None:
         self.link.send([self.codec.status(self.role, self.state, self.fault if fault is None else fault, tick,
-                                          self.status_count)], inject=False)
+                                          self.status_count, self.interface_version)], inject=False)
         self.status_count += 1
 
     def drain(self, timeout: float = 0.0) -> bool:
@@ -99,7 +109,12 @@ class NodeShell(ABC):
         got = frame is not None
         while frame is not None:
             if frame.kind.endswith("status"):
-                if not frame.repeat:
+                if frame.version != self.interface_version:
+                    self.version_refused += 1
+                    if self._other_version is None:
+                        self._other_version = (frame.version, time.perf_counter())
+                elif not frame.repeat:
+                    self._other_version = None
                     self.peer_state, self.peer_fault, self.peer_tick = frame.state, frame.fault, frame.tick
                     self.peer_seen = True
                     if not frame.state.over:
@@ -149,6 +164,9 @@ class NodeShell(ABC):
         try:
             while not done():
                 now = time.perf_counter()
+                version = self.version_mismatch()
+                if version:
+                    raise VersionMismatch(version)
                 mismatch = self.key_mismatch()
                 if now > deadline:
                     if mismatch:
@@ -170,6 +188,18 @@ class NodeShell(ABC):
         finally:
             self.link.watch_twins = False
         self.link.costs.reset()  # the ticks' costs from here: the wait for the peer to start is none of them
+
+    def version_mismatch(self) -> str:
+        """Start-up: the peer's heartbeats carry another interface version — believed at once where they are
+        authenticated, else once none of this node's version has come for CLAIM_SILENCE_S since; "" if not so."""
+        if self._other_version is None:
+            return ""
+        version, since = self._other_version
+        if not self.peer_trusted and time.perf_counter() - since < CLAIM_SILENCE_S:
+            return ""
+        return (f"interface version mismatch: the {self.peer_name}'s heartbeats carry interface version {version}, "
+                f"this {self.name} speaks version {self.interface_version} (docs/interface.md §4.3); run both "
+                "nodes from one mtjsim release, or bring the other node to this version")
 
     def key_mismatch(self) -> str:
         """Start-up: the peer's frames arrive but none verifies, while several fail authentication — what two nodes
@@ -208,6 +238,7 @@ class NodeShell(ABC):
 
     def figures(self) -> dict:
         return {**self.link.figures(), "peer_status_authenticated": self.peer_trusted,
+                "status_other_version": self.version_refused,
                 "rows": self.log.rows, "state": self.state.name, "fault": self.fault.name,
                 "cost_us_per_tick": self.link.costs.per_tick_us(self.log.rows),
                 "max_rss_kb": peak_rss_kb(), "frame_records": self.link.records.figures()}
@@ -223,10 +254,12 @@ class NodeShell(ABC):
             STOP_SIGNAL.ending()
             ending = f"stopped at tick {self.progress_tick}"
             self.state = NodeState.STOPPED
-        except (StartupTimeout, KeyMismatch) as exc:
+        except (StartupTimeout, KeyMismatch, VersionMismatch) as exc:
             STOP_SIGNAL.ending()
             ending = f"startup: {exc}"
             self.state = NodeState.FAULT
+            self.fault = (NodeFault.VERSION_MISMATCH if isinstance(exc, VersionMismatch) else
+                          NodeFault.KEY_MISMATCH if isinstance(exc, KeyMismatch) else NodeFault.STARTUP_TIMEOUT)
         with contextlib.suppress(Exception):  # the bus may be gone already: the logs matter more
             for _ in range(END_REPEATS):
                 self.heartbeat(self.progress_tick)
