@@ -4,12 +4,15 @@ at start-up, each saying why, and a forged heartbeat of another version cannot s
 from __future__ import annotations
 
 import itertools
+import json
 import time
 
 import pytest
 from test_hostile_rx import _links, _Shell
+from test_security import _split
 
 from bridge import node as nodemod
+from bridge import secoc
 from bridge.dbc import INTERFACE_VERSION, NodeFault, NodeState
 from bridge.nodelog import ColumnLog
 
@@ -109,3 +112,25 @@ def test_a_heartbeat_of_another_version_never_moves_a_running_node(auth):
     finally:
         ctrl.bus.shutdown()
         plant.bus.shutdown()
+
+
+# a controller that speaks interface version 2: the product's controller, the version patched before it starts
+_VERSION_2 = ("-c", "import sys; import bridge.node; bridge.node.INTERFACE_VERSION = 2; from mtjsim.cli import main; "
+                    "sys.argv[0] = 'mtjsim'; sys.exit(main())")
+
+
+def test_nodes_of_two_interface_versions_both_stop_at_start_up_naming_the_mismatch(tmp_path):
+    """A real plant process (version 1) and a controller process speaking version 2 (authenticated heartbeats):
+    each ends at start-up, FAULT / VERSION_MISMATCH, naming both versions — long before the start-up time."""
+    k = str(secoc.new_key_file(tmp_path / "run.key"))
+    t = time.perf_counter()
+    plant, ctrl_rc, ctrl_err = _split(tmp_path, k, k, startup="60", ctrl_python=_VERSION_2)
+    assert time.perf_counter() - t < 50, "ended by the start-up timeout, not by the version"
+    for rc, err, mine, theirs in ((plant.returncode, plant.stderr, 1, 2), (ctrl_rc, ctrl_err, 2, 1)):
+        assert rc == 1, err
+        assert f"carry interface version {theirs}, " in err and f"speaks version {mine} " in err, err
+    for side in ("p/plant.json", "c/controller.json"):
+        figures = json.loads((tmp_path / side).read_text())
+        assert figures["fault"] == "VERSION_MISMATCH" and figures["status_other_version"] >= 1, figures
+        assert figures["ending"].startswith("startup: interface version mismatch")
+    assert json.loads((tmp_path / "p/plant.json").read_text())["rows"] == 0  # the FMU never stepped

@@ -364,7 +364,10 @@ def test_without_authentication_the_same_rogue_moves_the_arm(tmp_path, attack_re
 # -- keys for nodes started by hand ----------------------------------------------------------------------
 
 
-def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5", startup="20"):
+def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, duration="0.5", startup="20",
+           ctrl_python=("-m", "mtjsim")):
+    """`mtjsim controller` and `mtjsim plant` as two processes over udp_multicast (the controller started as
+    `python CTRL_PYTHON… controller …`); returns (the plant's CompletedProcess, the controller's status, stderr)."""
     channel, port = fresh_multicast()
     sets = ["--set", "bus.interface=udp_multicast", "--set", f"bus.channel={channel}", "--set", f"bus.port={port}",
             "--set", f"timing.duration={duration}", "--set", f"timing.startup_timeout={startup}"]
@@ -373,7 +376,7 @@ def _split(tmp_path, ctrl_key: str | None, plant_key: str | None, env=None, dura
         return ["--set", f'security.key_file="{k}"'] if k else []
 
     e = user_env(**(env or {}))
-    ctrl = subprocess.Popen([sys.executable, "-m", "mtjsim", "controller", str(EXAMPLE1), *sets, *key_sets(ctrl_key),
+    ctrl = subprocess.Popen([sys.executable, *ctrl_python, "controller", str(EXAMPLE1), *sets, *key_sets(ctrl_key),
                              "--node-out", str(tmp_path / "c")], env=e, stderr=subprocess.PIPE, text=True)
     plant = subprocess.run([sys.executable, "-m", "mtjsim", "plant", str(EXAMPLE1), *sets, *key_sets(plant_key),
                             "--node-out", str(tmp_path / "p")], env=e, capture_output=True, text=True, timeout=120)
