@@ -11,7 +11,12 @@ The model (all in task space, about an operating point at rest):
   factor of eq. 15b linearised at e = 0 is its value there, k = 1, as δk multiplies F = 0; with
   ``accel_term`` a second memory state ė_{n−1} for eq. 12a); CT F = M̂ (Kp e + Kd ė) with the model's
   M̂ (Ĉ and J̇q̇ vanish at rest).
-- optionally one tick of transport delay (the real-time CAN path with ``rt_wait = 0``).
+- optionally one tick of transport delay (the real-time CAN path with ``rt_wait = 0``), or any input delay τ
+  (``tau``, seconds: the command computed at t_n acts from t_n + τ, the one before held until then — the time its
+  frames take on the bus, :mod:`bridge.wiretime`). With τ = d·dt + f (0 ≤ f < dt) the plant is
+  x_{n+1} = Φ x_n + Γ₁ u_{n−d−1} + Γ₀ u_{n−d}, Γ₀ = ∫₀^{dt−f} e^{As} ds B, Γ₁ = e^{A(dt−f)} ∫₀^{f} e^{As} ds B
+  (the ZOH discretisation with the input switching at f within the period), the commands u_{n−1} … in memory
+  states; τ = 0 is the plain ZOH plant and τ = dt the one-tick delay, exactly.
 
 Built analytically rather than by ``nlsys(...).linearize``: at rest the linearisation is exactly
 H(q0)⁻¹, which the controller's model gives, and the laws are already linear maps of the samples,
@@ -24,6 +29,7 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
+import scipy.linalg
 
 from controller.law import LinearForm
 
@@ -53,23 +59,67 @@ def controller_matrices(law: LinearForm, n: int, dt: float) -> tuple[np.ndarray,
     return law.matrices(n, dt)
 
 
-def _plant(minv: np.ndarray, dt: float, delay: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Ap, Bp, Cp): the sampled plant, with one tick of input delay if asked; Cp gives [y, ẏ]."""
+def delay_seconds(dt: float, delay: bool = False, tau: float | None = None) -> float:
+    """The input delay a caller asks for: `tau` seconds if given, else one tick (`delay`) or none."""
+    if tau is None:
+        return dt if delay else 0.0
+    if not (np.isfinite(tau) and tau >= 0):
+        raise ValueError(f"an input delay must be a finite number of seconds ≥ 0, not {tau!r}")
+    return float(tau)
+
+
+def delay_split(dt: float, tau: float) -> tuple[int, float]:
+    """τ = d·dt + f with 0 ≤ f < dt (f within 1e-9 of dt counts as a whole tick: float noise, not a delay)."""
+    d = int(np.floor(tau / dt + 1e-9))
+    f = tau - d * dt
+    return d, (0.0 if abs(f) <= 1e-9 * dt else f)
+
+
+def _zoh_gain(a: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """(e^{At}, ∫₀^t e^{As} ds B): one matrix exponential of the augmented [[A, B], [0, 0]]·t."""
+    n, m = b.shape
+    e = scipy.linalg.expm(np.block([[a, b], [np.zeros((m, n + m))]]) * t)
+    return e[:n, :n], e[:n, n:]
+
+
+def _plant(minv: np.ndarray, dt: float, tau: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ap, Bp, Cp): the sampled plant with an input delay of `tau` seconds (module docstring), its state
+    [x, u_{n−1}, …, u_{n−k}] (k = d, or d + 1 where the delay has a fraction f of a tick); Cp gives [y, ẏ]."""
+    n = minv.shape[0]
+    d, f = delay_split(dt, tau)
     p = plant_zoh(minv, dt)
-    n2, n = p.A.shape[0], p.B.shape[1]
-    if not delay:
-        return p.A, p.B, np.eye(n2)
-    a = np.block([[p.A, p.B], [np.zeros((n, n2)), np.zeros((n, n))]])
-    b = np.vstack([np.zeros((n2, n)), np.eye(n)])
-    return a, b, np.hstack([np.eye(n2), np.zeros((n2, n))])
+    if d == 0 and f == 0.0:
+        return p.A, p.B, np.eye(2 * n)
+    phi, gamma_late, gamma_old = p.A, p.B, np.zeros_like(p.B)  # a whole number of ticks: python-control's ZOH
+    if f > 0:
+        ac = np.block([[np.zeros((n, n)), np.eye(n)], [np.zeros((n, n)), np.zeros((n, n))]])
+        bc = np.vstack([np.zeros((n, n)), minv])
+        e_late, gamma_late = _zoh_gain(ac, bc, dt - f)  # the newer command, over the period's last dt − f
+        gamma_old = e_late @ _zoh_gain(ac, bc, f)[1]  # the older one over [0, f), carried to the period's end
+    k = d + (1 if f > 0 else 0)  # memory blocks m_j = u_{n−j}, j = 1 … k
+    n2 = 2 * n
+    a = np.zeros((n2 + k * n, n2 + k * n))
+    b = np.zeros((n2 + k * n, n))
+    a[:n2, :n2] = phi
+    # x⁺ = Φ x + Γ₀ u_{n−d} + Γ₁ u_{n−d−1}: u_n is the input itself (d = 0), else memory block d
+    if d == 0:
+        b[:n2] = gamma_late
+    else:
+        a[:n2, n2 + (d - 1) * n:n2 + d * n] = gamma_late
+    if f > 0:
+        a[:n2, n2 + d * n:n2 + (d + 1) * n] = gamma_old
+    b[n2:n2 + n] = np.eye(n)  # m_1⁺ = u_n
+    for j in range(1, k):  # m_{j+1}⁺ = m_j
+        a[n2 + j * n:n2 + (j + 1) * n, n2 + (j - 1) * n:n2 + j * n] = np.eye(n)
+    return a, b, np.hstack([np.eye(n2), np.zeros((n2, k * n))])
 
 
-def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int | None, plant=None):
+def _loop(minv: np.ndarray, law: LinearForm, dt: float, tau: float, broken: int | None, plant=None):
     """The loop's matrices. Plant x⁺ = Ap x + Bp u; law ξ⁺ = Ac ξ + Bc w, F = Cc ξ + Dc w with
     w = [e, ė] = R r − Cp x − noise. Closed: u = F. Broken at channel j: u = S F + e_j v.
     `plant`: (Ap, Bp, Cp) already sampled (:func:`_plant`), to reuse over many laws."""
     n = minv.shape[0]
-    ap, bp, cp = plant if plant is not None else _plant(minv, dt, delay)
+    ap, bp, cp = plant if plant is not None else _plant(minv, dt, tau)
     ac, bc, cc, dc = controller_matrices(law, n, dt)
     npl, nc = ap.shape[0], ac.shape[0]
     rr = np.vstack([np.eye(n), np.zeros((n, n))])
@@ -85,31 +135,36 @@ def _loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, broken: int
     return a, b, f_state, f_in, bp, npl, nc
 
 
-def closed_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> LoopModel:
+def closed_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False,
+                tau: float | None = None) -> LoopModel:
+    """The closed loop, with one tick of input delay (`delay`) or `tau` seconds of it (module docstring)."""
     n = minv.shape[0]
-    a, b, f_state, f_in, _bp, npl, _nc = _loop(minv, law, dt, delay, None)
+    tau = delay_seconds(dt, delay, tau)
+    a, b, f_state, f_in, _bp, _npl, _nc = _loop(minv, law, dt, tau, None)
     size = a.shape[0]
-    # outputs: e = r − y (true position), and the force the plant gets (delayed by a tick with `delay`)
+    # outputs: e = r − y (true position), and the force the plant gets by the period's end (u_{n−d})
     c_e = np.zeros((n, size))
     c_e[:, :n] = -np.eye(n)
     d_e = np.hstack([np.eye(n), np.zeros((n, 2 * n))])
-    if delay:
+    d, _ = delay_split(dt, tau)
+    if d:
         c_f = np.zeros((n, size))
-        c_f[:, 2 * n:npl] = np.eye(n)
+        c_f[:, 2 * n + (d - 1) * n:2 * n + d * n] = np.eye(n)
         d_f = np.zeros((n, 3 * n))
     else:
         c_f, d_f = f_state, f_in
     closed = control.ss(a, b, np.vstack([c_e, c_f]), np.vstack([d_e, d_f]), dt)
     model = LoopModel(closed, n, dt, law)
-    model.loops = [open_loop(minv, law, dt, delay, j) for j in range(n)]
+    model.loops = [open_loop(minv, law, dt, j=j, tau=tau) for j in range(n)]
     return model
 
 
-def open_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool, j: int) -> control.StateSpace:
+def open_loop(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, j: int = 0,
+              tau: float | None = None) -> control.StateSpace:
     """L_j: the loop broken at force channel j, the others closed, in the negative-feedback sign
     convention of python-control's margins (closing it means v = computed F_j)."""
     n = minv.shape[0]
-    a, _, f_state, _, bp, _npl, nc = _loop(minv, law, dt, delay, j)
+    a, _, f_state, _, bp, _npl, nc = _loop(minv, law, dt, delay_seconds(dt, delay, tau), j)
     ej = np.eye(n)[j]
     b = np.concatenate([bp @ ej, np.zeros(nc)])[:, None]
     c = (ej @ f_state)[None, :]
@@ -221,20 +276,22 @@ def equivalent_continuous_gains(kp: np.ndarray, kd: np.ndarray, dt: float) -> di
 _PLANTS: dict = {}
 
 
-def _plant_cached(minv: np.ndarray, dt: float, delay: bool):
-    key = (minv.tobytes(), minv.shape, float(dt), bool(delay))
+def _plant_cached(minv: np.ndarray, dt: float, tau: float):
+    key = (minv.tobytes(), minv.shape, float(dt), float(tau))
     if key not in _PLANTS:
         if len(_PLANTS) > 256:
             _PLANTS.clear()
-        _PLANTS[key] = _plant(minv, dt, delay)
+        _PLANTS[key] = _plant(minv, dt, tau)
     return _PLANTS[key]
 
 
-def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
+def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False,
+                         tau: float | None = None) -> float:
     """ρ of the sampled closed loop from its state matrix alone (no python-control system, no open
     loops, the sampled plant reused: much faster than ``spectral_radius(closed_loop(...))``, for maps
     and sweeps)."""
-    a = _loop(minv, law, dt, delay, None, _plant_cached(np.asarray(minv, dtype=float), dt, delay))[0]
+    tau = delay_seconds(dt, delay, tau)
+    a = _loop(minv, law, dt, tau, None, _plant_cached(np.asarray(minv, dtype=float), dt, tau))[0]
     return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
 
 

@@ -138,3 +138,82 @@ def test_fast_spectral_radius_and_k_boundary_equal_the_full_ones(delay):
         kb = an.k_boundary_fast(np.array([[0.5]]), form("mtj", [30], [60], k=0.5), DT)
         below, above = (independent_mtj_radius(2.0, 30, 60, kb + d, DT) for d in (-1e-6, 1e-6))
         assert below < 1 < above
+
+
+# -- an input delay τ within (or beyond) the period: the command lands at τ (bridge/wiretime's bus) -------------
+
+
+def _hand_stepped(minv: np.ndarray, x0: np.ndarray, commands: list[np.ndarray], tau: float, dt: float) -> list:
+    """The double integrator ÿ = M⁻¹ u stepped by hand, in closed form: over each period the command computed d
+    periods before acts from t_n + f (the one before it until then), τ = d·dt + f; piecewise-constant
+    acceleration, x ← x + v s + a s²/2, v ← v + a s. States at t_1, t_2, …"""
+    n = minv.shape[0]
+    d = int(np.floor(tau / dt + 1e-9))
+    f = tau - d * dt
+    y, v = x0[:n].copy(), x0[n:].copy()
+    zero = np.zeros(n)
+    out = []
+    for i in range(len(commands)):
+        old = commands[i - d - 1] if i - d - 1 >= 0 else zero
+        new = commands[i - d] if i - d >= 0 else zero
+        for u, s in ((old, f), (new, dt - f)):
+            a = minv @ u
+            y, v = y + v * s + a * s * s / 2, v + a * s
+        out.append(np.concatenate([y, v]))
+    return out
+
+
+@pytest.mark.parametrize("tau", [0.0, 0.0013, 0.0047, 0.0099, 0.01, 0.0172, 0.025])
+def test_the_plant_with_an_input_delay_is_the_double_integrator_stepped_by_hand(tau):
+    minv = np.array([[0.95, 0.02], [0.02, 0.23]])
+    ap, bp, cp = an._plant(minv, DT, tau)
+    rng = np.random.default_rng(3)
+    commands = [rng.normal(size=2) * 10 for _ in range(12)]
+    x0 = np.array([0.1, -0.2, 0.3, 0.05])
+    z = np.concatenate([x0, np.zeros(ap.shape[0] - 4)])  # no command before t_0: the memory states hold zeros
+    expected = _hand_stepped(minv, x0, commands, tau, DT)
+    for u, want in zip(commands, expected, strict=True):
+        z = ap @ z + bp @ u
+        np.testing.assert_allclose(cp @ z, want, rtol=1e-11, atol=1e-13)
+
+
+def test_a_delay_of_none_or_one_tick_is_exactly_todays_model_and_a_fraction_lies_between():
+    minv = np.array([[0.95, 0.02], [0.02, 0.23]])
+    for law in (form("tj", [30, 30], [60, 60]), form("mtj", [30, 30], [60, 60], k=0.9),
+                form("ct", [30, 30], [60, 60], m_hat=np.linalg.inv(minv))):
+        for tau, delay in ((0.0, False), (DT, True)):
+            a_new, a_old = an.closed_loop(minv, law, DT, tau=tau), an.closed_loop(minv, law, DT, delay)
+            np.testing.assert_array_equal(a_new.closed.A, a_old.closed.A)
+            np.testing.assert_array_equal(a_new.closed.C, a_old.closed.C)
+        # continuous in τ at both ends (the fraction's memory state adds a pole at 0 that τ → 0 shrinks onto)
+        r0, r1 = (an.loop_spectral_radius(minv, law, DT, tau=t) for t in (0.0, DT))
+        assert an.loop_spectral_radius(minv, law, DT, tau=1e-7) == pytest.approx(r0, abs=1e-4)
+        assert an.loop_spectral_radius(minv, law, DT, tau=DT - 1e-7) == pytest.approx(r1, abs=1e-4)
+        assert an.loop_spectral_radius(minv, law, DT, tau=0.3 * DT) == pytest.approx(
+            an.spectral_radius(an.closed_loop(minv, law, DT, tau=0.3 * DT)), abs=1e-12)
+
+
+def test_the_delayed_loops_decay_is_a_simulation_of_the_loop_with_the_command_landing_at_tau():
+    """TJ on a 1-DOF mass, the command computed from the sample at t_n acting from t_n + τ (τ = 0.37 dt): the
+    error simulated by hand decays at the analysis' spectral radius."""
+    m, kp, kd, tau = 2.0, 400.0, 300.0, 0.37 * DT
+    minv = np.array([[1 / m]])
+    rho = an.spectral_radius(an.closed_loop(minv, form("tj", [kp], [kd]), DT, tau=tau))
+    y, v, old = 1.0, 0.0, 0.0
+    errors = []
+    for _ in range(400):
+        new = -kp * y - kd * v  # r = 0: e = −y, ė = −v
+        for u, s in ((old, tau), (new, DT - tau)):
+            y, v = y + v * s + u / m * s * s / 2, v + u / m * s
+        old = new
+        errors.append(np.hypot(y, v))
+    late = np.array(errors[200:])
+    measured = np.exp(np.polyfit(np.arange(late.size), np.log(late), 1)[0])  # the decay per period
+    assert measured == pytest.approx(rho, rel=2e-3)
+    assert rho > an.spectral_radius(an.closed_loop(minv, form("tj", [kp], [kd]), DT))  # the delay costs margin
+
+
+def test_an_input_delay_that_is_no_time_is_refused():
+    for bad in (-1e-3, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="input delay"):
+            an.closed_loop(np.array([[0.5]]), form("tj", [30], [60]), DT, tau=bad)
