@@ -8,7 +8,12 @@ priority: whenever it falls idle it takes the lowest ID among the frames queued 
 frame queued while another is on the wire waits for it (:func:`schedule`). Times are seconds from any origin.
 
 :func:`worst_bits` is a frame's bound (the most stuff bits its length can have, as Linux's ``can/length.h`` counts):
-what an analysis that must hold for any payload uses.
+what an analysis that must hold for any payload uses. :meth:`Wire.duration` times the frames of the rig: at their
+exact bits, except the classical tag and authenticator frames (:data:`bridge.secoc.AUTH_IDS`), whose bits are MAC
+bits, at their bound — a run's key is random, and the time its frames take must not depend on it.
+
+:func:`tick_timing` is one lockstep tick on such a bus: the plant's set queued at t_n, the controller's command set
+queued `compute` seconds after the set has arrived; when each arrives.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import NamedTuple
 import can
 
 from bridge.recorder import TAIL_BITS, wire_bits
+from bridge.secoc import AUTH_IDS
 
 # a CAN FD frame's arbitration phase (SOF, 11-bit ID, RRS, IDE, FDF, res, BRS: 17 bits, with the module's 1.2
 # stuffing estimate) and its tail after the CRC (delimiter, ACK, EOF, intermission) go at the nominal bitrate
@@ -45,6 +51,13 @@ class Wire:
         return self.seconds_of(wire_bits(msg.arbitration_id, bytes(msg.data), extended=msg.is_extended_id,
                                          remote=msg.is_remote_frame, fd=msg.is_fd, dlc=msg.dlc),
                                msg.is_fd and msg.bitrate_switch)
+
+    def duration(self, msg: can.Message) -> float:
+        """How long the rig's `msg` is taken to occupy the bus: :meth:`seconds`, at :func:`worst_bits` for a
+        classical tag or authenticator frame (module docstring)."""
+        if msg.arbitration_id in AUTH_IDS and not msg.is_fd:
+            return self.seconds_of(worst_bits(len(msg.data), extended=msg.is_extended_id), False)
+        return self.seconds(msg)
 
     def seconds_of(self, bits: int, switched: bool) -> float:
         """Seconds for a frame of `bits` bits; `switched`: a CAN FD frame with bit-rate switching."""
@@ -98,3 +111,25 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
         out.append(OnWire(msg, at, now, now + times[i]))
         now += times[i]
     return out
+
+
+class TickTiming(NamedTuple):
+    """A lockstep tick on the wire, in seconds after t_n: when the plant's set has arrived (its last frame's end),
+    when the command set has (its last frame's, authenticator included), and every frame's time on the bus."""
+
+    sensors: float
+    commands: float
+    frames: list[OnWire]
+
+
+def tick_timing(plant_set: list[can.Message], command_set: list[can.Message], wire: Wire,
+                compute: float) -> TickTiming:
+    """The plant's set queued at 0 (all at once, as the plant sends it), the command set `compute` seconds after
+    the last frame of the set arrived, each frame timed by :meth:`Wire.duration`."""
+    if not (math.isfinite(compute) and compute >= 0):
+        raise ValueError(f"the controller's compute time must be a finite number of seconds ≥ 0, not {compute!r}")
+    sent = schedule([(0.0, m) for m in plant_set], wire, durations=[wire.duration(m) for m in plant_set])
+    arrived = max((o.end for o in sent), default=0.0)
+    answered = schedule([(arrived + compute, m) for m in command_set], wire, busy_until=arrived,
+                        durations=[wire.duration(m) for m in command_set])
+    return TickTiming(arrived, max((o.end for o in answered), default=arrived + compute), sent + answered)

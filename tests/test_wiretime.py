@@ -13,7 +13,7 @@ from test_security import key, make_codec
 
 from bridge import secoc
 from bridge.recorder import wire_bits
-from bridge.wiretime import FD_NOMINAL_HEAD, Wire, schedule, worst_bits
+from bridge.wiretime import FD_NOMINAL_HEAD, Wire, schedule, tick_timing, worst_bits
 
 
 def _plant_set(fd: bool = False) -> list[can.Message]:
@@ -86,3 +86,28 @@ def test_a_bitrate_that_is_no_rate_is_refused_naming_it(bad):
         Wire(bad)
     with pytest.raises(ValueError, match="data_bitrate"):
         Wire(1e6, bad)
+
+
+def test_a_lockstep_tick_the_command_set_lands_after_the_set_the_compute_time_and_its_own_frames():
+    codec = make_codec()
+    plant = _plant_set()
+    signer = secoc.Signer(secoc.Mac(key()), codec.auth, codec.protection)
+    commands = signer.secure(codec.commands(1234, np.array([12.5, -3.0])), tick=1234)
+    assert [m.arbitration_id for m in commands] == [0x1FF, 0x201, 0x2F0]
+    wire, compute = Wire(250_000), 0.4e-3
+    t = tick_timing(plant, commands, wire, compute)
+    # by hand: the data frames at their exact bits, the tag and authenticator frames at 8 bytes' bound, 135 bits
+    def bits(m):
+        return 135 if m.arbitration_id in (0x07F, 0x1F0, 0x1FF, 0x2F0) else bitlist_reference.frame_bits(m)
+    sensors = sum(map(bits, plant)) / 250_000
+    assert t.sensors == pytest.approx(sensors, rel=1e-12)
+    assert t.commands == pytest.approx(sensors + compute + sum(map(bits, commands)) / 250_000, rel=1e-12)
+    assert [o.frame.arbitration_id for o in t.frames] == [0x07F, 0x07F, 0x080, 0x101, 0x102, 0x1F0,
+                                                           0x1FF, 0x201, 0x2F0]
+    # the key decides a tag frame's bits, never its time: another key, the same timing
+    other = secoc.Signer(secoc.Mac(key(b"Q" * 16)), codec.auth, codec.protection)
+    again = tick_timing(other.secure(list(plant[2:5])), other.secure(codec.commands(1234, np.array([12.5, -3.0])),
+                                                                     tick=1234), wire, compute)
+    assert again.commands == t.commands
+    with pytest.raises(ValueError, match="compute time"):
+        tick_timing(plant, commands, wire, -1.0)
