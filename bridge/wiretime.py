@@ -13,7 +13,10 @@ exact bits, except the classical tag and authenticator frames (:data:`bridge.sec
 bits, at their bound — a run's key is random, and the time its frames take must not depend on it.
 
 :func:`tick_timing` is one lockstep tick on such a bus: the plant's set queued at t_n, the controller's command set
-queued `compute` seconds after the set has arrived; when each arrives.
+queued `compute` seconds after the set has arrived; when each arrives. :class:`WireModel` is that for a run's codec,
+tick after tick, from the values the frames carry (the plant node and the in-process engine build the same frames
+from the same values, so they time them alike); frames that run past the tick's end keep the bus busy into the next.
+Heartbeats (every tenth tick, after the command) are not on the modelled wire.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import can
+import numpy as np
 
+from bridge import secoc
 from bridge.recorder import TAIL_BITS, wire_bits
 from bridge.secoc import AUTH_IDS
 
@@ -122,14 +127,64 @@ class TickTiming(NamedTuple):
     frames: list[OnWire]
 
 
-def tick_timing(plant_set: list[can.Message], command_set: list[can.Message], wire: Wire,
-                compute: float) -> TickTiming:
-    """The plant's set queued at 0 (all at once, as the plant sends it), the command set `compute` seconds after
-    the last frame of the set arrived, each frame timed by :meth:`Wire.duration`."""
+def _check_compute(compute: float) -> None:
     if not (math.isfinite(compute) and compute >= 0):
         raise ValueError(f"the controller's compute time must be a finite number of seconds ≥ 0, not {compute!r}")
-    sent = schedule([(0.0, m) for m in plant_set], wire, durations=[wire.duration(m) for m in plant_set])
+
+
+def tick_timing(plant_set: list[can.Message], command_set: list[can.Message], wire: Wire, compute: float,
+                busy_until: float = 0.0, durations: tuple[list[float], list[float]] | None = None) -> TickTiming:
+    """The plant's set queued at 0 (all at once, as the plant sends it) on a bus busy until `busy_until`, the
+    command set `compute` seconds after the last frame of the set arrived, each frame timed by
+    :meth:`Wire.duration` (or by `durations`, seconds per frame of each set)."""
+    _check_compute(compute)
+    plant_s, command_s = durations or ([wire.duration(m) for m in plant_set], [wire.duration(m) for m in command_set])
+    sent = schedule([(0.0, m) for m in plant_set], wire, busy_until=busy_until, durations=plant_s)
     arrived = max((o.end for o in sent), default=0.0)
     answered = schedule([(arrived + compute, m) for m in command_set], wire, busy_until=arrived,
-                        durations=[wire.duration(m) for m in command_set])
+                        durations=command_s)
     return TickTiming(arrived, max((o.end for o in answered), default=arrived + compute), sent + answered)
+
+
+class WireModel:
+    """A run's lockstep ticks on the wire: tick n's plant set and command set built from the values they carry
+    (the codec's frames, with the tag and authenticator frames of its authentication, timed at their bound), the
+    bus busy into tick n from tick n − 1's frames that ran past t_n. `dt` is the tick, `compute` the controller's
+    modelled time from the set's arrival to its command set's queueing."""
+
+    def __init__(self, codec, wire: Wire, compute: float, dt: float):
+        _check_compute(compute)
+        codec = codec.for_node()  # its own cost counters: building frames to time them is no node's sending
+        self.codec, self.wire, self.compute, self.dt = codec, wire, compute, dt
+        self.busy = 0.0  # how far into the coming tick the bus is still busy (s after its t_n)
+        self.late = 0  # ticks whose command set arrived at or after the tick's end
+        nq, nv = codec.layout.nq, codec.layout.nv
+        self._plant_extra = self._extras([codec.sync(0), *codec.sensors(0, np.zeros(nq), np.zeros(nv))], None)
+        self._command_extra = self._extras(codec.commands(0, np.zeros(nv)), 0)
+        self._plant_extra_s = [wire.duration(m) for m in self._plant_extra]
+        self._command_extra_s = [wire.duration(m) for m in self._command_extra]
+
+    def _extras(self, frames: list[can.Message], tick: int | None) -> list[can.Message]:
+        """The frames authentication adds to a set (the tag and authenticator frames; none on CAN FD, whose
+        trailer is inside each frame): their IDs and lengths, from the set secured once under a throwaway key."""
+        if self.codec.auth is None:
+            return []
+        signer = secoc.Signer(secoc.Mac(secoc.Key("aes-cmac", bytes(16), "wire timing")), self.codec.auth,
+                              self.codec.protection)
+        return [m for m in signer.secure(list(frames), tick=tick) if m.arbitration_id in AUTH_IDS]
+
+    def tick(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None) -> TickTiming:
+        """Tick n: its set carrying readings (q, q̇), its command set `tau` (None: there is none, nothing is sent
+        back). The bus's carry into tick n + 1 and the late count are updated."""
+        codec, wire = self.codec, self.wire
+        data = [codec.sync(n), *codec.sensors(n, q, qd)]
+        commands = [] if tau is None else codec.commands(n, tau)
+        plant_set, command_set = data + self._plant_extra, ([*commands, *self._command_extra] if commands else [])
+        durations = ([*map(wire.seconds, data), *self._plant_extra_s],
+                     [*map(wire.seconds, commands), *self._command_extra_s] if commands else [])
+        timing = tick_timing(plant_set, command_set, wire, self.compute, self.busy, durations)
+        end = max((o.end for o in timing.frames), default=0.0)
+        self.busy = max(0.0, end - self.dt)
+        if commands and timing.commands >= self.dt:
+            self.late += 1
+        return timing

@@ -13,7 +13,7 @@ from test_security import key, make_codec
 
 from bridge import secoc
 from bridge.recorder import wire_bits
-from bridge.wiretime import FD_NOMINAL_HEAD, Wire, schedule, tick_timing, worst_bits
+from bridge.wiretime import FD_NOMINAL_HEAD, Wire, WireModel, schedule, tick_timing, worst_bits
 
 
 def _plant_set(fd: bool = False) -> list[can.Message]:
@@ -111,3 +111,42 @@ def test_a_lockstep_tick_the_command_set_lands_after_the_set_the_compute_time_an
     assert again.commands == t.commands
     with pytest.raises(ValueError, match="compute time"):
         tick_timing(plant, commands, wire, -1.0)
+
+
+@pytest.mark.parametrize("fd", [False, True])
+def test_the_wire_model_times_the_frames_the_nodes_send(fd):
+    """WireModel builds tick n's frames from the values alone: its timing is the timing of the frames a plant and a
+    controller with a real key send (any key), and without authentication of the bare sets."""
+    codec = make_codec(fd)
+    q, qd, tau = np.array([0.5, -1.25]), np.array([0.125, 0.0]), np.array([12.5, -3.0])
+    wire = Wire(500_000, 2_000_000)
+    model = WireModel(codec, wire, 0.2e-3, 0.01)
+    plant = secoc.Signer(secoc.Mac(key(b"P" * 16)), codec.auth, codec.protection)
+    ctrl = secoc.Signer(secoc.Mac(key(b"P" * 16)), codec.auth, codec.protection)
+    for n in (0, 1, 77):
+        sent = plant.secure([codec.sync(n), *codec.sensors(n, q, qd)])
+        answer = ctrl.secure(codec.commands(n, tau), tick=n)
+        assert model.tick(n, q, qd, tau)[:2] == tick_timing(sent, answer, wire, 0.2e-3)[:2]
+    # no command for the tick: the set only
+    t = model.tick(5, q, qd, None)
+    assert t.commands == t.sensors + 0.2e-3 and len(t.frames) == len(sent)
+
+
+def test_frames_that_run_past_the_tick_keep_the_bus_busy_into_the_next_and_a_late_command_is_counted():
+    codec = make_codec()
+    q, qd, tau = np.array([0.5, -1.25]), np.array([0.125, 0.0]), np.array([12.5, -3.0])
+    wire = Wire(125_000)
+    one = tick_timing(*_sets(codec, q, qd, tau), wire, 0.0)
+    dt = one.commands * 0.75  # a tick shorter than its frames: each tick's frames run a quarter past its end
+    model = WireModel(codec, wire, 0.0, dt)
+    first = model.tick(0, q, qd, tau)
+    assert first.commands == pytest.approx(one.commands) and model.late == 1
+    assert model.busy == pytest.approx(one.commands - dt)
+    second = model.tick(1, q, qd, tau)  # its set waits for the bus: everything a carry later
+    assert second.frames[0].start == pytest.approx(one.commands - dt)
+    assert second.commands > first.commands and model.late == 2
+
+
+def _sets(codec, q, qd, tau):
+    signer = secoc.Signer(secoc.Mac(key()), codec.auth, codec.protection)
+    return signer.secure([codec.sync(0), *codec.sensors(0, q, qd)]), signer.secure(codec.commands(0, tau), tick=0)
