@@ -100,6 +100,13 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
     times = durations if durations is not None else [wire.seconds(m) for _, m in queued]
     if len(times) != len(queued):
         raise ValueError(f"{len(times)} durations for {len(queued)} frames")
+    if queued and all(at == queued[0][0] for at, _ in queued):  # one set queued at once: by ID, back to back
+        now = max(queued[0][0], busy_until)
+        at_once = []
+        for i in sorted(range(len(queued)), key=lambda j: queued[j][1].arbitration_id):  # (stable: queue order)
+            at_once.append(OnWire(queued[i][1], queued[i][0], now, now + times[i]))
+            now += times[i]
+        return at_once
     waiting = sorted(range(len(queued)), key=lambda i: (queued[i][0], i))  # by queue time, then queue order
     pending: list[int] = []
     out: list[OnWire] = []
@@ -116,6 +123,15 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
         out.append(OnWire(msg, at, now, now + times[i]))
         now += times[i]
     return out
+
+
+class Arrivals(NamedTuple):
+    """When a lockstep tick's sets have arrived, in seconds after t_n: the plant's set (its last frame's end) and
+    the command set (its last frame's, authenticator included; without a command set, when it would have been
+    queued)."""
+
+    sensors: float
+    commands: float
 
 
 class TickTiming(NamedTuple):
@@ -173,18 +189,40 @@ class WireModel:
                               self.codec.protection)
         return [m for m in signer.secure(list(frames), tick=tick) if m.arbitration_id in AUTH_IDS]
 
-    def tick(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None) -> TickTiming:
-        """Tick n: its set carrying readings (q, q̇), its command set `tau` (None: there is none, nothing is sent
-        back). The bus's carry into tick n + 1 and the late count are updated."""
+    def tick_bound(self) -> float:
+        """The most time one tick's frames (set and command set) can occupy the bus: every frame at its bound."""
+        codec, nq, nv = self.codec, self.codec.layout.nq, self.codec.layout.nv
+        frames = [codec.sync(0), *codec.sensors(0, np.zeros(nq), np.zeros(nv)), *self._plant_extra,
+                  *codec.commands(0, np.zeros(nv)), *self._command_extra]
+        return sum(self.wire.seconds_of(worst_bits(len(m.data), m.is_fd, m.is_extended_id),
+                                        m.is_fd and m.bitrate_switch) for m in frames)
+
+    def sets(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None
+             ) -> tuple[list[can.Message], list[can.Message], tuple[list[float], list[float]]]:
+        """Tick n's plant set (readings q, q̇) and command set (`tau`; None: there is none, an empty set) as the
+        model times them, and each frame's time on the wire."""
         codec, wire = self.codec, self.wire
         data = [codec.sync(n), *codec.sensors(n, q, qd)]
         commands = [] if tau is None else codec.commands(n, tau)
-        plant_set, command_set = data + self._plant_extra, ([*commands, *self._command_extra] if commands else [])
         durations = ([*map(wire.seconds, data), *self._plant_extra_s],
                      [*map(wire.seconds, commands), *self._command_extra_s] if commands else [])
-        timing = tick_timing(plant_set, command_set, wire, self.compute, self.busy, durations)
-        end = max((o.end for o in timing.frames), default=0.0)
-        self.busy = max(0.0, end - self.dt)
-        if commands and timing.commands >= self.dt:
+        return data + self._plant_extra, ([*commands, *self._command_extra] if commands else []), durations
+
+    def tick(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None) -> Arrivals:
+        """Tick n's arrivals (:meth:`sets`); the bus's carry into tick n + 1 and the late count updated. Each set is
+        queued at once onto a bus free from `busy` (the set) or from the set's arrival (the command set, queued
+        `compute` after it): each arrives when the sum of its frames' times has passed — what :func:`tick_timing`
+        gives frame by frame, without scheduling them (:meth:`timeline` does, for a figure)."""
+        _, commands, (plant_s, command_s) = self.sets(n, q, qd, tau)
+        sensors = self.busy + sum(plant_s)
+        answered = sensors + self.compute + sum(command_s)
+        self.busy = max(0.0, (answered if commands else sensors) - self.dt)
+        if commands and answered >= self.dt:
             self.late += 1
-        return timing
+        return Arrivals(sensors, answered)
+
+    def timeline(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None,
+                 busy: float = 0.0) -> TickTiming:
+        """Tick n frame by frame on a bus busy until `busy` (the model's state unchanged): for a figure."""
+        plant_set, command_set, durations = self.sets(n, q, qd, tau)
+        return tick_timing(plant_set, command_set, self.wire, self.compute, busy, durations)

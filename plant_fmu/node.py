@@ -51,6 +51,7 @@ from bridge.impairments import Saturation, SensorNoise
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
+from bridge.wiretime import Wire
 from plant_fmu.stepper import FmuStepper, PlantError
 
 RESEND_MAX_S = 0.5
@@ -78,6 +79,8 @@ class PlantNodeConfig:
     out: Path | None = None
     quaternions: tuple[int, ...] = ()  # where a unit quaternion starts in q: its noise is a small rotation
     actuation: Actuation = IDENTITY  # the command signals → the FMU's generalised forces (bridge.actuation)
+    wire: Wire | None = None  # bus.timing = wire: the frames' bit timing (None: the ideal bus, commands act at t_n)
+    compute: float = 0.0  # bus.timing = wire: the controller's modelled compute time (timing.compute), s
 
 
 class LivenessError(RunFailed):

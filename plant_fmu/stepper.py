@@ -198,10 +198,27 @@ class FmuStepper:
 
     def do_step(self, k: int) -> None:
         """Steps from t = k·dt to (k+1)·dt."""
+        self._advance(k * self.dt, self.dt)
+
+    def _advance(self, t: float, h: float) -> None:
         logged = self._logged
-        status = self._do_step_fn(self._fmu.component, k * self.dt, self.dt, 1)
+        status = self._do_step_fn(self._fmu.component, t, h, 1)
         if status > 1:
             raise self._error("fmi2DoStep", status, logged)
+
+    def do_step_switched(self, k: int, at: float, first: Mapping[str, object], then: Mapping[str, object]) -> None:
+        """Steps tick k with the inputs `first` over its first `at` seconds and `then` over the rest: two doSteps,
+        H₁ = at and H₂ = dt − at (a command that lands within the tick); `at` ≤ 0 is `then` throughout, `at` ≥ dt
+        `first` throughout (one doStep)."""
+        if at <= 0.0 or at >= self.dt:
+            self.set_inputs(**(then if at <= 0.0 else first))
+            self.do_step(k)
+            return
+        t = k * self.dt
+        self.set_inputs(**first)
+        self._advance(t, at)
+        self.set_inputs(**then)
+        self._advance(t + at, self.dt - at)
 
     def get(self, name: str) -> np.ndarray:
         """The current values of one variable group (a copy)."""

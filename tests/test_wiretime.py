@@ -126,10 +126,11 @@ def test_the_wire_model_times_the_frames_the_nodes_send(fd):
     for n in (0, 1, 77):
         sent = plant.secure([codec.sync(n), *codec.sensors(n, q, qd)])
         answer = ctrl.secure(codec.commands(n, tau), tick=n)
-        assert model.tick(n, q, qd, tau)[:2] == tick_timing(sent, answer, wire, 0.2e-3)[:2]
+        assert model.tick(n, q, qd, tau) == pytest.approx(tick_timing(sent, answer, wire, 0.2e-3)[:2], rel=1e-12)
+        assert model.timeline(n, q, qd, tau)[:2] == pytest.approx(tick_timing(sent, answer, wire, 0.2e-3)[:2])
     # no command for the tick: the set only
     t = model.tick(5, q, qd, None)
-    assert t.commands == t.sensors + 0.2e-3 and len(t.frames) == len(sent)
+    assert t.commands == t.sensors + 0.2e-3 and len(model.timeline(5, q, qd, None).frames) == len(sent)
 
 
 def test_frames_that_run_past_the_tick_keep_the_bus_busy_into_the_next_and_a_late_command_is_counted():
@@ -142,9 +143,11 @@ def test_frames_that_run_past_the_tick_keep_the_bus_busy_into_the_next_and_a_lat
     first = model.tick(0, q, qd, tau)
     assert first.commands == pytest.approx(one.commands) and model.late == 1
     assert model.busy == pytest.approx(one.commands - dt)
-    second = model.tick(1, q, qd, tau)  # its set waits for the bus: everything a carry later
-    assert second.frames[0].start == pytest.approx(one.commands - dt)
-    assert second.commands > first.commands and model.late == 2
+    frames = model.timeline(1, q, qd, tau, busy=model.busy)  # its set waits for the bus: everything a carry later
+    assert frames.frames[0].start == pytest.approx(one.commands - dt)
+    second = model.tick(1, q, qd, tau)
+    assert second == pytest.approx(frames[:2], rel=1e-12) and model.late == 2
+    assert second.commands > first.commands + 0.2 * dt
 
 
 def _sets(codec, q, qd, tau):

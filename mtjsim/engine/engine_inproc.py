@@ -18,6 +18,11 @@ evaluations ago (:class:`controller.delay_line.MemoryDelayLine`: MTJ's F(t − �
 default ``memory_delay = dt`` that is the last tick's, as in the controller node. ``ticks.csv`` keeps one
 row per tick (the state at t_n and the command computed from it); with several evaluations a tick the
 energy and the peak torques are taken at the law's step (``TickLog.fine``).
+
+``bus.timing = "wire"`` (sampled, lockstep): tick n's frames are timed on the modelled wire
+(:class:`bridge.wiretime.WireModel`, built from the values they carry, as the plant node times the frames it
+exchanges) and the command acts from its set's arrival, the tick before's command until then (the FMU's step split
+there, :meth:`plant_fmu.stepper.FmuStepper.do_step_switched`); ticks.csv gains the timeline columns.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import numpy as np
 
 from bridge.hold import CommandHold
 from bridge.impairments import Saturation, SensorNoise
+from bridge.wiretime import WireModel
 from controller.delay_line import MemoryDelayLine
 from mtjsim.engine.plan import RunPlan
 from mtjsim.engine.results import TickLog
@@ -55,7 +61,9 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     dt = s.timing.dt
     timing = plan.law_timing
     per_tick, step = timing.per_tick, timing.step
-    log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt)
+    wire = WireModel(codec, rig.wire, rig.compute, dt) if rig.wire is not None and codec is not None else None
+    log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt, timeline=wire is not None)
+    applied = np.zeros(spec.nv)  # the torque on the plant at the end of the tick before (wire: until one lands)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,
                      "nonfinite_commands": 0, "nonfinite_first_tick": None, "nonfinite_since_tick": None}
     hold = CommandHold(spec.nv, s.timing.watchdog_ticks * per_tick)  # the same watchdog time at any step
@@ -102,8 +110,14 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                         log.record(n, t=t, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
                                    k=cmd.k, cmd_age=age // per_tick)
                         figures["ct_ill_conditioned_ticks"] += cmd.ill_conditioned
-                    plant.set_inputs(tau=actuation.to_generalised(q, tau))
-                    plant.do_step(i)
+                    if wire is None:
+                        plant.set_inputs(tau=actuation.to_generalised(q, tau))
+                        plant.do_step(i)
+                    else:
+                        landed = wire_tick(wire, log, n, q_meas, qd_meas, fresh)
+                        plant.do_step_switched(i, landed, {"tau": actuation.to_generalised(q, applied)},
+                                               {"tau": actuation.to_generalised(q, tau)})
+                        applied = tau
                     out = plant.outputs()
                     if fine is not None:
                         fine.add(n, tau_cmd, tau, qd, out["qd"])
@@ -120,7 +134,28 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
         fine.finish(log)
         figures["law_evaluations_per_tick"] = per_tick
     figures["watchdog_trips"] = hold.trips
+    if wire is not None:
+        figures.update(wire_figures(wire, log))
     return log, figures
+
+
+def wire_tick(wire: WireModel, log, n: int, q: np.ndarray, qd: np.ndarray, fresh: np.ndarray | None) -> float:
+    """Tick n on the modelled wire, its arrivals recorded in row n; when the command acts (s after t_n: 0 without a
+    fresh command, the hold policy acting from t_n; ≥ dt for a set too late for its tick: the next tick's start)."""
+    timing = wire.tick(n, q, qd, fresh)
+    log.data["sensors_at"][n] = timing.sensors
+    log.data["command_at"][n] = timing.commands if fresh is not None else np.nan
+    return timing.commands if fresh is not None else 0.0
+
+
+def wire_figures(wire: WireModel, log) -> dict:
+    """The summary's figures of the modelled wire: latency (command arrival after t_n) and late command sets."""
+    at = log.data["command_at"][:log.rows]
+    at = at[np.isfinite(at)]
+    return {"bus_timing": "wire", "late_commands": wire.late, "compute_s": wire.compute,
+            "latency_s": {"mean": float(at.mean()), "max": float(at.max()), "min": float(at.min())} if at.size
+            else None,
+            "sensors_at_s": float(np.nanmax(log.data["sensors_at"][:log.rows])) if log.rows else None}
 
 
 class _FineFigures:

@@ -25,6 +25,7 @@ from bridge.dbc import ID_COMMAND, ID_SENSOR, Layout, dbc_text
 from bridge.impairments import FrameFaultRates
 from bridge.params import params_of
 from bridge.protection import make_protection
+from bridge.wiretime import Wire, WireModel
 from controller.errors import ConfigError
 from controller.law import DT as DEFAULT_DT
 from controller.law import ControlLaw, LawConfig
@@ -481,6 +482,42 @@ def law_timing(s: scn.Scenario) -> LawTiming:
     return LawTiming(t.control, step, per_tick, steps, delay)
 
 
+def wire(s: scn.Scenario) -> Wire | None:
+    """The wire's bit timing with ``bus.timing = "wire"`` (None: the ideal bus)."""
+    if s.bus.timing != "wire":
+        return None
+    return Wire(s.bus.bitrate, s.bus.data_bitrate if s.bus.fd else None)
+
+
+def check_wire(s: scn.Scenario, frames: Codec) -> None:
+    """What ``bus.timing = "wire"`` cannot be combined with, and a layout whose tick cannot fit its bus."""
+    b, t = s.bus, s.timing
+    if b.timing != "wire":
+        return
+    if t.mode != "lockstep":
+        raise scenario_error(s, "bus.timing", "wire models the frames' time in a lockstep tick (engine = can or "
+                                              "inproc); a realtime run is timed by its transport")
+    for bad, key, why in ((t.control != "sampled", "timing.control", "continuous evaluates the law every substep: "
+                                                                      "there is no tick's command set on a wire"),
+                          (b.ideal, "bus.ideal", "an ideal channel has no frames to time"),
+                          (t.delay_ticks > 0, "timing.delay_ticks", "a modelled transport delay in ticks: "
+                                                                      "bus.timing = wire models it from the frames")):
+        if bad:
+            raise scenario_error(s, key, f"cannot be combined with bus.timing = wire: {why}")
+    if b.fd and b.data_bitrate < b.bitrate:
+        raise scenario_error(s, "bus.data_bitrate", f"{b.data_bitrate} bit/s is below bus.bitrate = {b.bitrate}: "
+                                                    "CAN FD's data phase is at least as fast as its arbitration")
+    on_wire = wire(s)
+    assert on_wire is not None
+    busy = WireModel(frames, on_wire, t.compute, t.dt).tick_bound()
+    if busy >= t.dt and not b.spill:
+        raise scenario_error(s, "bus.bitrate", f"{b.bitrate} bit/s: one tick's frames take up to {busy * 1e3:.3g} ms "
+                                               f"on the wire, {busy / t.dt:.0%} of the {t.dt * 1e3:g} ms tick (bus "
+                                               "load ≥ 100 %, worst-case stuffing); give a faster bus.bitrate, "
+                                               "bus.fd = true, a longer timing.dt, or bus.spill = true to let the "
+                                               "frames spill into the next ticks")
+
+
 def check_timing(s: scn.Scenario) -> LawTiming:
     """The law's timing, and what the CAN engine (the rig: a controller sampled at dt) cannot do."""
     timing = law_timing(s)
@@ -554,7 +591,7 @@ def plant_node_config(s: scn.Scenario, spec: PlantSpec, act: Actuation) -> Plant
                            watchdog_ticks=t.watchdog_ticks, cmd_timeout=t.cmd_timeout,
                            resend_after=t.resend_after, startup_timeout=t.startup_timeout,
                            kill_at=s.faults.kill_plant_at, out=None, quaternions=spec.quaternions,
-                           actuation=act, **plant_fault_config(s))
+                           actuation=act, wire=wire(s), compute=t.compute, **plant_fault_config(s))
 
 
 def controller_node_config(s: scn.Scenario, act: Actuation) -> ControllerNodeConfig:
@@ -603,6 +640,7 @@ def make_plan(s: scn.Scenario, *, build: bool = True) -> RunPlan:
                                                        f"plant has {spec.nq} (1-based; 0: none)")
     act = actuation(s, spec)
     frames = codec(s, spec)
+    check_wire(s, frames)
     truth = truth_model(s, spec)
     window = frames.protection.counter_window
     if (s.faults.sensor_delay or s.faults.command_delay) and s.faults.delay_ticks >= window:

@@ -24,12 +24,21 @@ if TYPE_CHECKING:
 BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline_misses", "bus_load")
 
 
+# bus.timing = wire's columns: the sensor set's and the command set's arrival (its last frame's end), seconds after
+# t_n (the command's latency; NaN: no command set that tick). tau is the tick's command from command_at on, the
+# tick before's until then.
+TIMELINE = {"sensors_at": 0, "command_at": 0}
+
+
 class TickLog(ColumnLog):
     """The run's ticks.csv columns (the contract in docs/architecture.md), one row per tick."""
 
-    def __init__(self, ticks: int, nq: int, nv: int, ntask: int, dt: float):
-        super().__init__(ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "x": ntask, "x_des": ntask,
-                                 "e": ntask, "tau_cmd": nv, "tau": nv, "k": ntask, "cmd_age": 0}, ints=("cmd_age",))
+    def __init__(self, ticks: int, nq: int, nv: int, ntask: int, dt: float, timeline: bool = False):
+        columns = {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "x": ntask, "x_des": ntask,
+                   "e": ntask, "tau_cmd": nv, "tau": nv, "k": ntask, "cmd_age": 0}
+        if timeline:  # bus.timing = wire: when the tick's sensor set and command set arrived, s after t_n
+            columns.update(TIMELINE)
+        super().__init__(ticks, columns, ints=("cmd_age",))
         self.ticks, self.nq, self.nv, self.ntask, self.dt = ticks, nq, nv, ntask, dt
         self.final_qd: np.ndarray | None = None  # q̇ at t_N, after the last step (for the energy integral)
         # timing.control = continuous: the law ran several times a row; the engine integrates the energy and
@@ -55,6 +64,9 @@ def column_units(log: TickLog, units_q, units_qd, units_tau) -> dict[str, str]:
         for i, u in enumerate(units):
             out[f"{name}[{i + 1}]"] = u or "1"
     out["cmd_age"] = "ticks"
+    for name in TIMELINE:
+        if name in log.data:
+            out[name] = "s"
     return out
 
 
@@ -76,7 +88,12 @@ def summarize(log: TickLog, *, law: str, t_settle: float, wall_s: float, partial
     if n:
         after = log.final_qd if log.final_qd is not None else qd[-1]  # a partial run: the last sample
         qd_next = np.vstack([qd[1:], after[None, :]])
-        energy = float(np.sum(0.5 * log.dt * (np.abs(tau * qd) + np.abs(tau * qd_next))))
+        power = 0.5 * (np.abs(tau * qd) + np.abs(tau * qd_next))
+        if "command_at" in d:  # bus.timing = wire: the tick before's torque until the command landed
+            landed = np.clip(np.nan_to_num(d["command_at"][:n], nan=0.0) / log.dt, 0.0, 1.0)[:, None]
+            before = np.vstack([np.zeros((1, tau.shape[1])), tau[:-1]])
+            power = landed * 0.5 * (np.abs(before * qd) + np.abs(before * qd_next)) + (1 - landed) * power
+        energy = float(np.sum(log.dt * power))
     peak_tau = np.abs(tau).max(axis=0).tolist() if n else []
     peak_tau_cmd = np.abs(d["tau_cmd"][:n]).max(axis=0).tolist() if n else []
     if log.fine is not None:  # integrated and taken at the law's own step, finer than the rows

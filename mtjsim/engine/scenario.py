@@ -170,6 +170,10 @@ class Timing:
     substep: float = _key(0.0, "float", low=0.0, unit="s",
                           doc="continuous: the step at which the law is evaluated and the FMU stepped (0: plant.h); "
                               "divides dt. Ignored when sampled")
+    compute: float = _key(2e-4, "float", low=0.0, unit="s",
+                          doc="bus.timing = wire: the controller's modelled time from the arrival of a tick's sensor "
+                              "set to its command set's queueing (a constant, never a measured time: runs must not "
+                              "differ; the law's measured cost is in the summary beside it)")
 
 
 @dataclass
@@ -177,7 +181,20 @@ class Bus:
     interface: str = _key("auto", "str", doc="auto | virtual | udp_multicast | socketcan | <any python-can interface>")
     channel: str = _key("", "str", doc="vcan0, an ff11:: group, … (default: chosen per run)")
     port: int = _key(0, "int", low=0.0, high=65535.0, doc="udp_multicast port (0: chosen per run)")
-    bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True, doc="nominal bitrate, bit/s (for bus load)")
+    bitrate: int = _key(1_000_000, "int", low=0.0, low_open=True,
+                        doc="nominal (arbitration) bitrate, bit/s: the bus load, and the frames' time with bus.timing "
+                            "= wire")
+    data_bitrate: int = _key(2_000_000, "int", low=0.0, low_open=True,
+                             doc="CAN FD's data-phase bitrate, bit/s (the rig's FD frames switch to it), at least "
+                                 "bus.bitrate; classical CAN ignores it")
+    timing: str = _key("ideal", "str", choices=("ideal", "wire"),
+                       doc="ideal: a lockstep tick's command acts from t_n, as if the frames took no time; wire: "
+                           "each frame takes its bit time at bus.bitrate (stuffing included, arbitration by ID), "
+                           "the controller timing.compute, and the command acts from its last frame's arrival "
+                           "(the FMU's step split there); lockstep and in process alike (docs/bus-timing.md)")
+    spill: bool = _key(False, "bool",
+                       doc="bus.timing = wire: a layout whose tick's frames cannot fit the tick at bus.bitrate runs, "
+                           "its frames spilling into the next ticks (else it is refused)")
     fd: bool = _key(False, "bool", doc="CAN FD frames (more per frame)")
     tau_range: list = _key([0.0], "floats", size="nv", low=0.0,
                            doc="command frame range ±tau_range (0: twice actuators.tau_max, or 1000)")
