@@ -40,7 +40,7 @@ from bridge.dbc import Q_SCALE, NodeFault, NodeState
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
-from controller.law import ControlLaw
+from controller.law import ControlLaw, LawOutput
 from controller.trajectory import Trajectory
 
 AFTER_LAST_S = 2.0  # lockstep: after answering the last tick, wait this long for the plant to ask again
@@ -74,6 +74,65 @@ class SensorSet:
         return self.tick >= 0 and len(self.frames) == n_frames
 
 
+@dataclass
+class Command:
+    """What the controller makes of one sensor set (:class:`LawStep`): the law's output (``out``: its τ, k, e), and
+    the command it sends — ``tau``, limited to the command frames' range (``clipped``: it had to be), or None: none
+    is sent (``stuck``: the reading is frozen; else the command was not finite, dropped on the real-time path)."""
+
+    out: LawOutput
+    tau: np.ndarray | None
+    clipped: bool = False
+    stuck: bool = False
+
+
+class LawStep:
+    """The controller's computation of one tick's command from one sensor set, without the bus: the reference at
+    t_n = n·dt, the law with its memory (the memory of the set before), the actuation map, the frozen-sensor
+    check, non-finite commands dropped, the command limited to the frames' range. The controller node runs every
+    set through it, and so does an open-loop replay of a recorded run (:mod:`mtjsim.engine.replay`), so that the
+    same sets give the same commands, bit for bit."""
+
+    def __init__(self, codec: Codec, law: ControlLaw, trajectory: Trajectory, dt: float,
+                 actuation: Actuation = IDENTITY):
+        self.codec, self.law, self.trajectory, self.dt, self.actuation = codec, law, trajectory, dt, actuation
+        self.memory = law.initial_memory()
+        self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
+        self._same = np.zeros(0, dtype=int)  # per coordinate: consecutive sets with an identical reading
+        self.stuck_detected_at: int | None = None
+
+    def __call__(self, n: int, q: np.ndarray, qd: np.ndarray) -> Command:
+        """The command for sensor set n (the readings q, q̇ as decoded from its frames)."""
+        ref = self.trajectory.sample(n * self.dt)
+        out, self.memory = self.law.compute(n * self.dt, q, qd, ref, self.memory)
+        command = self.actuation.to_actuators(q, out.tau)
+        if self.sensor_stuck(n, q, qd):
+            return Command(out, None, stuck=True)
+        if not np.isfinite(command).all():
+            return Command(out, None)
+        tau, clipped = self.codec.clamp_commands(command)
+        return Command(out, tau, clipped)
+
+    def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> bool:
+        """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
+        its own velocity reading says it moves (|q̇_i|·dt above two steps of the position's resolution): the
+        two disagree, a frozen sensor. An arm at rest reads constant legitimately and is never flagged (so the
+        check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
+        q̇_i = 0 cannot be told from rest, and is not flagged either."""
+        last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
+        if last is None:
+            self._same = np.zeros(len(q), dtype=int)
+            return False
+        nv = len(qd)
+        same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
+        self._same = np.where(same, self._same + 1, 0)
+        moves = 2 * Q_SCALE / self.dt
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and abs(qd[i]) > moves for i in range(len(q)))
+        if stuck and self.stuck_detected_at is None:
+            self.stuck_detected_at = n
+        return stuck
+
+
 class ControllerNode(NodeShell):
     role, peer_name = "ctrl", "plant"
 
@@ -86,7 +145,7 @@ class ControllerNode(NodeShell):
         self.sets: dict[int, SensorSet] = {}  # by counter
         self.newest: SensorSet | None = None
         self.state = NodeState.READY
-        self.memory = law.initial_memory()
+        self.law_step = LawStep(codec, law, trajectory, cfg.dt, cfg.actuation)
         self.last_tick = -1
         self.answer: list | None = None  # the clean command frames of last_tick (None: no command)
         self.asked_again = False
@@ -103,11 +162,8 @@ class ControllerNode(NodeShell):
         self.compute: list[float] = []
         self.deadline_misses = 0
         self.skipped = 0
-        self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
-        self._same = np.zeros(0, dtype=int)  # per coordinate: consecutive sets with an identical reading
         self.stuck_ticks = 0
         self.bus_off_ticks = 0
-        self.stuck_detected_at: int | None = None
         self.active_at = time.perf_counter()  # the last set run or answer resent: the plant's last sign of going on
 
     def handle(self, frame: Decoded) -> None:
@@ -157,12 +213,10 @@ class ControllerNode(NodeShell):
         self.link.faults.tick = n  # bus-off spans are in ticks
         q, qd = self.codec.sensor_values(list(sensors.frames.values()))
         t = time.perf_counter()
-        ref = self.trajectory.sample(n * self.cfg.dt)
-        out, self.memory = self.law.compute(n * self.cfg.dt, q, qd, ref, self.memory)
+        c = self.law_step(n, q, qd)
         self.link.costs.add("law", t)
-        command = self.cfg.actuation.to_actuators(q, out.tau)
         self.last_tick = n
-        if self.sensor_stuck(n, q, qd, ref):
+        if c.stuck:
             self.stuck_ticks += 1  # no command from a frozen reading: the plant holds, then its watchdog acts
             self.fault = NodeFault.SENSOR_STUCK
             self.answer = None
@@ -170,7 +224,7 @@ class ControllerNode(NodeShell):
             return
         if self.fault == NodeFault.SENSOR_STUCK:
             self.fault = NodeFault.NONE  # the reading moves again: commands resume
-        if not np.isfinite(command).all():
+        if c.tau is None:
             self.nonfinite += 1  # dropped on the real-time path: the plant holds, then its watchdog acts
             self.nonfinite_first = n if self.nonfinite_first is None else self.nonfinite_first
             self.nonfinite_since = n if self.nonfinite_since is None else self.nonfinite_since
@@ -178,9 +232,8 @@ class ControllerNode(NodeShell):
             self.say_no_command(n)
             return
         self.nonfinite_since = None
-        tau, clipped = self.codec.clamp_commands(command)
-        self.cmd_clipped += clipped
-        frames = self.codec.commands(n, tau)
+        self.cmd_clipped += c.clipped
+        frames = self.codec.commands(n, c.tau)
         damaged = self.link.send(frames, tick=n)  # tick n's set: its freshness is n
         self.answer = self.link.last_sent  # as secured: answered again byte for byte
         if damaged and self.cfg.mode == "lockstep":
@@ -190,26 +243,11 @@ class ControllerNode(NodeShell):
         self.sample_age.append(time.time() - sensors.arrived)
         r = self.log.rows
         if r < self.cfg.ticks:
-            self.record(r, tick=n, tau_cmd=tau, k=out.k, e_meas=out.e)
+            self.record(r, tick=n, tau_cmd=c.tau, k=c.out.k, e_meas=c.out.e)
 
-    def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray, ref) -> bool:
-        """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
-        its own velocity reading says it moves (|q̇_i|·dt above two steps of the position's resolution): the
-        two disagree, a frozen sensor. An arm at rest reads constant legitimately and is never flagged (so the
-        check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
-        q̇_i = 0 cannot be told from rest, and is not flagged either."""
-        last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
-        if last is None:
-            self._same = np.zeros(len(q), dtype=int)
-            return False
-        nv = len(qd)
-        same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
-        self._same = np.where(same, self._same + 1, 0)
-        moves = 2 * Q_SCALE / self.cfg.dt
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and abs(qd[i]) > moves for i in range(len(q)))
-        if stuck and self.stuck_detected_at is None:
-            self.stuck_detected_at = n
-        return stuck
+    @property
+    def stuck_detected_at(self) -> int | None:
+        return self.law_step.stuck_detected_at
 
     def say_no_command(self, n: int) -> None:
         if self.cfg.mode == "lockstep":

@@ -84,6 +84,59 @@ class LivenessError(RunFailed):
     """Lockstep cannot go on: the controller does not answer (or has ended)."""
 
 
+class Rig:
+    """What the plant node does each tick between the FMU and the frames, without the bus: the readings it sends
+    (the seeded sensor noise, a stuck sensor of ``faults.stuck_*``, clamped to what the frames carry) and what it
+    applies (the hold policy over tick n's fresh command or its absence, the saturation, the actuation map into
+    the FMU's generalised forces, one FMU step). The plant node runs every tick through it, and so does an
+    open-loop replay of a recorded run (:mod:`mtjsim.engine.replay`): the same commands give the same frames."""
+
+    def __init__(self, cfg: PlantNodeConfig, codec: Codec):
+        self.cfg, self.codec = cfg, codec
+        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
+        self.hold = CommandHold(codec.layout.nv, cfg.watchdog_ticks)
+        self.saturate = Saturation(cfg.tau_max)
+        self._stuck_value: tuple[float, float] | None = None
+
+    def open_fmu(self) -> FmuStepper:
+        """The plant's FMU, instantiated as the plant node instantiates it (PlantError if it cannot be)."""
+        return FmuStepper(self.cfg.fmu, self.cfg.dt, start_values=self.cfg.start_values, instance_name="plant")
+
+    def readings(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """What tick n's sensor frames carry of the true state (q, q̇), and whether a reading had to be clipped."""
+        qn, qdn = self.noise.apply(q, qd)
+        qn, qdn = self.stuck(n, qn, qdn)
+        return self.codec.clamp_sensors(qn, qdn)
+
+    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
+        if self.cfg.stuck_sensor is None:
+            return q, qd
+        i, at, ticks = self.cfg.stuck_sensor
+        if n < at or (ticks > 0 and n >= at + ticks):
+            return q, qd
+        if self._stuck_value is None:
+            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
+        q, qd = q.copy(), qd.copy()
+        q[i] = self._stuck_value[0]
+        if i < len(qd):
+            qd[i] = self._stuck_value[1]
+        return q, qd
+
+    def command(self, n: int, fresh: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(the command held over tick n, the torque applied after saturation, the command's age in ticks), given
+        tick n's fresh command (None: there is none)."""
+        tau_cmd, age = self.hold.update(n, fresh)
+        return tau_cmd, self.saturate(tau_cmd), age
+
+    def step(self, plant: FmuStepper, n: int, q: np.ndarray, tau: np.ndarray) -> dict:
+        """Applies `tau` (the command signals, saturated) at the true configuration `q` and steps the FMU from t_n
+        to t_n+1; its outputs."""
+        plant.set_inputs(tau=self.cfg.actuation.to_generalised(q, tau))
+        plant.do_step(n)
+        return plant.outputs()
+
+
 class PlantNode(NodeShell):
     role, peer_name = "plant", "controller"
 
@@ -95,9 +148,7 @@ class PlantNode(NodeShell):
         self.cfg = cfg
         self.counter = codec.protection  # the counter arithmetic of the protection in use
         self.final_qd: np.ndarray | None = None
-        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
-        self.hold = CommandHold(nv, cfg.watchdog_ticks)
-        self.saturate = Saturation(cfg.tau_max)
+        self.rig = Rig(cfg, codec)
         self.pending: dict[int, dict[int, Decoded]] = {}  # command counter -> frames by index
         self.newest_cmd = np.zeros(nv)
         self.newest_cmd_tick = -1  # the sensor tick the newest complete command set answers
@@ -115,7 +166,6 @@ class PlantNode(NodeShell):
         self.loop_wall = 0.0
         self.controller_bus_off_ticks = 0
         self.longest_gap = 0
-        self._stuck_value: tuple[float, float] | None = None
 
     # -- frames -----------------------------------------------------------------------------------
 
@@ -154,9 +204,7 @@ class PlantNode(NodeShell):
     def publish(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[list, bool, tuple[np.ndarray, np.ndarray]]:
         """Sends tick n's frames; returns them (clean, for a resend), whether the modelled bus damaged
         them, and what the controller receives: the quantised readings, decoded from these frames."""
-        qn, qdn = self.noise.apply(q, qd)
-        qn, qdn = self.stuck(n, qn, qdn)
-        qn, qdn, clipped = self.codec.clamp_sensors(qn, qdn)
+        qn, qdn, clipped = self.rig.readings(n, q, qd)
         self.sensor_clipped += clipped
         frames = [self.codec.sync(n), *self.codec.sensors(n, qn, qdn)]
         self._sync_sent[n] = time.perf_counter()
@@ -166,21 +214,6 @@ class PlantNode(NodeShell):
         # a resend sends the frames exactly as they first went out (secured: authenticators included)
         decoded = [d for f in frames[1:] if (d := self.codec.decode(f)) is not None]  # (ours: each one decodes)
         return self.link.last_sent, damaged, self.codec.sensor_values(decoded)
-
-    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
-        if self.cfg.stuck_sensor is None:
-            return q, qd
-        i, at, ticks = self.cfg.stuck_sensor
-        if n < at or (ticks > 0 and n >= at + ticks):
-            return q, qd
-        if self._stuck_value is None:
-            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
-        q, qd = q.copy(), qd.copy()
-        q[i] = self._stuck_value[0]
-        if i < len(qd):
-            qd[i] = self._stuck_value[1]
-        return q, qd
 
     def answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
@@ -241,7 +274,7 @@ class PlantNode(NodeShell):
     def main(self) -> str:
         """Runs all ticks; returns how it ended: done | plant_error: … | liveness: …"""
         try:
-            fmu = FmuStepper(self.cfg.fmu, self.cfg.dt, start_values=self.cfg.start_values, instance_name="plant")
+            fmu = self.rig.open_fmu()
         except PlantError as exc:
             self.fault, self.state = NodeFault.PLANT_ERROR, NodeState.FAULT
             return f"plant_error: {exc}"
@@ -276,18 +309,15 @@ class PlantNode(NodeShell):
                     fresh = self.answer_lockstep(n, frames, damaged)
                 else:
                     fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
-                tau_cmd, age = self.hold.update(n, fresh)
+                tau_cmd, tau, age = self.rig.command(n, fresh)
                 self.longest_gap = max(self.longest_gap, age)
-                self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
-                tau = self.saturate(tau_cmd)
+                self.fault = NodeFault.WATCHDOG if self.rig.hold.tripped else NodeFault.NONE
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
                             cmd_age=age, cmd_tick=self.newest_cmd_tick)
                 if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
                 t = time.perf_counter()
-                plant.set_inputs(tau=cfg.actuation.to_generalised(q, tau))
-                plant.do_step(n)
-                out = plant.outputs()
+                out = self.rig.step(plant, n, q, tau)
                 self.link.costs.add("fmu", t)
             self.final_qd = out["qd"]
         except PlantError as exc:
@@ -307,7 +337,7 @@ class PlantNode(NodeShell):
             "loop_wall_s": self.loop_wall,
             "deadline_misses": self.deadline_misses,
             "sensor_clipped_ticks": self.sensor_clipped,
-            "watchdog_trips": self.hold.trips,
+            "watchdog_trips": self.rig.hold.trips,
             "late_commands": self.late_commands,
             "no_command_ticks": self.no_command_ticks,
             "sensor_sets_lost": self.sensor_sets_lost,
