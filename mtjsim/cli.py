@@ -129,6 +129,22 @@ def _neutral_sets() -> list[str]:
             "actuators.tau_max=inf", "trajectory.kind=hold", "trajectory.point=0"]
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Replays a recorded run (mtjsim.engine.replay): prints the outcome; 0 within tolerance, 1 beyond it."""
+    from mtjsim.engine.replay import default_out, parse_tolerance, replay
+
+    log = Path(args.log)
+    out = Path(args.out) if args.out else default_out(log, args.role)
+    r = replay(log, args.role, scenario=args.scenario, overrides=args.set, tolerance=parse_tolerance(args.tolerance),
+               out=out, plots=not args.no_plots)
+    print("\n".join(r.lines()), flush=True)
+    if not r.ok:
+        div = r.divergence
+        assert div is not None
+        print(f"mtjsim: replay diverged: tick {div.tick}, signal {div.signal}", file=sys.stderr)
+    return r.exit_status
+
+
 def cmd_study(args: argparse.Namespace) -> None:
     """Any registered study (mtjsim.studies.registry): its outcome through the kit's one printer."""
     from mtjsim.studies import registry
@@ -199,6 +215,25 @@ def _parser() -> argparse.ArgumentParser:
         node.add_argument("--node-out", metavar="DIR", help="write this node's logs and figures here")
         node.add_argument("--quiet", action="store_true", help="no start and end lines on stderr")
         node.set_defaults(func=func)
+
+    rp = sub.add_parser("replay", help="replay a recorded run open loop: one side again from the other's frames",
+                        description="Feeds a recorded run's plant frames to a fresh controller (--role controller) "
+                        "or its commands to a fresh plant (--role plant) and compares what it sends with the recorded "
+                        "frames, signal by signal. Exit 0 within tolerance, 1 beyond it, 2 for a log that is not a "
+                        "run of the scenario (docs/replay.md).")
+    rp.add_argument("log", metavar="LOG", help="the run's CAN log (bus.blf, bus.asc, ...), its ticks.csv (an "
+                                               "in-process run), or its folder")
+    rp.add_argument("--role", required=True, choices=["controller", "plant"], help="the side run again")
+    rp.add_argument("--scenario", metavar="FILE", help="the run's scenario (default: scenario.json beside the log)")
+    rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help=SET_HELP + " (e.g. a changed gain of the replayed controller)")
+    rp.add_argument("--tolerance", action="append", default=[], metavar="[SIGNAL=]NUMBER",
+                    help="largest |replayed - recorded| taken as equal, in the signal's DBC unit: one NUMBER for "
+                         "every signal or SIGNAL=NUMBER (repeatable); default: each signal's resolution (DBC scale)")
+    rp.add_argument("--out", metavar="DIR", help="write replay.md, replay.json, replay.png here (default: "
+                                                 "replay-ROLE/ beside the log)")
+    rp.add_argument("--no-plots", action="store_true", help="skip replay.png")
+    rp.set_defaults(func=cmd_replay)
 
     dbc = sub.add_parser("dbc", help="the CAN database (DBC) of a model or a scenario")
     dbc.add_argument("name", metavar="NAME", help="model name, or a scenario (its actuators, bus.fd)")
