@@ -1,7 +1,7 @@
 """mtjsim: co-simulation and hardware-in-the-loop toolkit for Jacobian-transpose style robot control.
 
 The Python API (:mod:`mtjsim.api`, docs/python-api.md): :func:`run`, :func:`analyze`, :func:`sweep`,
-:func:`paper` return results as objects; bad input raises :class:`ScenarioError` (a :class:`BadInput`),
+:func:`paper`, :func:`replay` return results as objects; bad input raises :class:`ScenarioError` (a :class:`BadInput`),
 every error mtjsim raises on purpose is an :class:`MtjsimError`. The ``mtjsim`` command (:mod:`mtjsim.cli`)
 is a thin layer over the engine (:mod:`mtjsim.engine`) and the studies built on it (:mod:`mtjsim.studies`);
 see docs/architecture.md.
@@ -16,7 +16,7 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "disable")
 
 from bridge.errors import BadInput, MtjsimError, RunFailed
-from mtjsim.api import StudyResult, analyze, load, paper, run, sweep
+from mtjsim.api import StudyResult, analyze, load, paper, replay, run, sweep
 
 try:
     __version__ = version("mtjsim")
@@ -24,7 +24,7 @@ except PackageNotFoundError:  # running from a checkout that was never installed
     __version__ = "0+unknown"
 
 __all__ = ["BadInput", "MtjsimError", "RunFailed", "RunResult", "ScenarioError", "StudyResult", "analyze", "load",
-           "paper", "run", "sweep"]
+           "paper", "replay", "run", "sweep"]
 
 
 def __getattr__(name: str) -> Any:  # these live with the engine, whose imports are heavy

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 from bridge.errors import RunFailed
 
 if TYPE_CHECKING:
+    from mtjsim.engine.replay import ReplayResult
     from mtjsim.engine.results import RunResult
     from mtjsim.engine.scenario import Scenario
 
@@ -80,6 +81,24 @@ def run(scenario: str | Path | Scenario, *, set: dict[str, Any] | None = None,
         return r
     exc.result = r  # type: ignore[attr-defined]
     raise exc
+
+
+def replay(log: str | Path, role: str = "controller", *, scenario: str | Path | None = None,
+           set: dict[str, Any] | None = None, tolerance: dict[str, float] | float | None = None,
+           out: str | Path | None = None, plots: bool | None = None) -> ReplayResult:
+    """Replays a recorded run open loop (``mtjsim replay``, docs/replay.md): `log` is its CAN log, its ticks.csv or
+    its folder; `role` the side run again from the other side's recorded frames (``controller`` or ``plant``);
+    `scenario` the run's (default: scenario.json beside the log), with the ``--set`` keys of `set` (a changed
+    gain of the replayed controller); `tolerance` one number for every signal or a dict by signal name (default:
+    each signal's resolution). Returns a :class:`~mtjsim.engine.replay.ReplayResult` (``.ok``, ``.divergence``,
+    ``.data``: replay.json's dict; with `out`, the report written there, plots unless ``plots=False``); a
+    divergence is a result, not an error. A log that is not a run of the scenario raises
+    :class:`~mtjsim.engine.replay.ReplayLogError` (a BadInput: exit 2 at the command line)."""
+    from mtjsim.engine import scenario as scn
+    from mtjsim.engine.replay import replay as run_replay
+
+    return run_replay(log, role, scenario=scenario, overrides=scn.overrides_of(set), tolerance=tolerance, out=out,
+                      plots=out is not None if plots is None else plots)
 
 
 def analyze(scenario: str | Path | Scenario, *, set: dict[str, Any] | None = None,
