@@ -190,10 +190,12 @@ def read_bus_log(path: Path, plan: RunPlan) -> Record:
     command_sets: dict[int, dict[int, Decoded]] = {}
     no_command: set[int] = set()
     tick = -1
+    first_refused: str | None = None
     n_sensor, n_command = len(codec.sensor_msgs), len(codec.command_msgs)
     for i, m in enumerate(frames):
         ident = m.arbitration_id
-        what = f"{path}: frame {i + 1} (ID {ident:#x}, {_where(tick)})"
+        frame = f"frame {i + 1} (ID {ident:#x}, {_where(tick)})"
+        what = f"{path}: {frame}"
         if ident not in ours or m.is_extended_id or m.is_remote_frame or m.is_error_frame:
             kind = ("an extended" if m.is_extended_id else "a remote" if m.is_remote_frame else
                     "an error" if m.is_error_frame else "a")
@@ -223,30 +225,32 @@ def read_bus_log(path: Path, plan: RunPlan) -> Record:
             elif d.kind == "ctrl_status" and d.fault == NodeFault.NO_COMMAND:
                 no_command.add(d.tick)
         refused = refusals[id(link)].new()
-        if refused:
+        if refused and first_refused is None:
             reasons = ", ".join(f"{k} ({v})" for k, v in sorted(refused.items()))
-            raise ReplayLogError(f"{what}: a {side} frame refused by the checks of its receiver{key}: {reasons}; "
-                                 "not a genuine frame of this scenario's run (another layout, another key, or "
-                                 "damaged)")
+            first_refused = f"{frame}: a {side} frame refused by the checks of its receiver{key}: {reasons}"
+    held_at_end = ""
     for link in (plant_side, ctrl_side):
-        if link.security is not None:
-            held = {k: v for k, v in link.security.verifier.pending().items() if v}
-            if held:
-                side = "plant" if link is plant_side else "controller"
-                raise ReplayLogError(f"{path}: the {side}'s frames at the end of the log never verified{key}: "
-                                     f"{', '.join(f'{k} ({v})' for k, v in held.items())} (the log is cut short, or "
-                                     "its frames are another key's)")
+        held = {k: v for k, v in link.security.verifier.pending().items() if v} if link.security is not None else {}
+        if held and not held_at_end:
+            held_at_end = (f"the {'plant' if link is plant_side else 'controller'}'s frames at the end of the log "
+                           f"never verified{key}: {', '.join(f'{k} ({v})' for k, v in held.items())}")
     sensors: list[tuple[np.ndarray, np.ndarray]] = []
     commands: list[np.ndarray | None] = []
     sensor_ids = [m.frame_id for m in codec.sensor_msgs]
     command_ids = [m.frame_id for m in codec.command_msgs]
+    if first_refused:
+        why = f"missing, or refused: the first frame refused is {first_refused}"
+    elif held_at_end:
+        why = f"missing: the log ends there; {held_at_end}"
+    else:
+        why = "missing: the log is cut short or frames are missing"
     for n in range(s.ticks):
         got = sensor_sets.get(n, {})
         if len(got) < n_sensor or n not in sensor_sets:
             missing = [f"{fid:#x}" for k, fid in enumerate(sensor_ids) if k not in got]
             what = "SYNC and sensor frames" if n not in sensor_sets else f"sensor frames {', '.join(missing)}"
-            raise ReplayLogError(f"{path}: tick {n}: the plant's {what} are missing (the run has {s.ticks} ticks; "
-                                 f"the log is cut short or frames are missing)")
+            raise ReplayLogError(f"{path}: tick {n} (of the run's {s.ticks}): no verified {what} of the plant's "
+                                 f"({why})")
         sensors.append(codec.sensor_values(list(got.values())))
         answer = command_sets.get(n, {})
         if len(answer) == n_command:
@@ -255,8 +259,12 @@ def read_bus_log(path: Path, plan: RunPlan) -> Record:
             commands.append(None)
         else:
             missing = [f"{fid:#x}" for k, fid in enumerate(command_ids) if k not in answer]
-            raise ReplayLogError(f"{path}: tick {n}: the controller's command frames {', '.join(missing)} are missing "
-                                 "(nor did it say it had no command; the log is cut short or frames are missing)")
+            raise ReplayLogError(f"{path}: tick {n} (of the run's {s.ticks}): no verified command frames "
+                                 f"{', '.join(missing)} of the controller's, nor its word that it had no command "
+                                 f"({why})")
+    if first_refused or held_at_end:  # every tick complete, and a frame refused (or never verified) besides
+        raise ReplayLogError(f"{path}: {first_refused or held_at_end}; not a genuine frame of this scenario's run "
+                             "(another layout, another key, or damaged)")
     data_ids = frozenset(ours - _status_ids(codec))
     return Record(path, "bus", sensors, commands, _distinct(frames, data_ids), len(frames))
 
