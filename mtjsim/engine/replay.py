@@ -44,7 +44,7 @@ import can
 import numpy as np
 
 from bridge.codec import Codec, Decoded
-from bridge.dbc import NodeFault
+from bridge.dbc import INTERFACE_VERSION, NodeFault
 from bridge.errors import BadInput
 from bridge.link import Link
 from controller.node import LawStep
@@ -222,8 +222,13 @@ def read_bus_log(path: Path, plan: RunPlan) -> Record:
                 sensor_sets.setdefault(codec.protection.tick_of(d.counter, tick), {})[d.index] = d
             elif d.kind == "command":
                 command_sets.setdefault(codec.protection.tick_of(d.counter, tick), {})[d.index] = d
-            elif d.kind == "ctrl_status" and d.fault == NodeFault.NO_COMMAND:
-                no_command.add(d.tick)
+            elif d.kind in ("plant_status", "ctrl_status"):
+                if d.version != INTERFACE_VERSION:
+                    raise ReplayLogError(f"{what}: a heartbeat of interface version {d.version}; this mtjsim's is "
+                                         f"{INTERFACE_VERSION} (docs/interface.md): a log recorded by another version "
+                                         "of the rig's interface (record it again)")
+                if d.kind == "ctrl_status" and d.fault == NodeFault.NO_COMMAND:
+                    no_command.add(d.tick)
         refused = refusals[id(link)].new()
         if refused and first_refused is None:
             reasons = ", ".join(f"{k} ({v})" for k, v in sorted(refused.items()))
