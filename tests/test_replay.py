@@ -246,3 +246,26 @@ def test_the_shipped_regression_example_passes_and_its_canary_fails_as_meant():
                           capture_output=True, text=True, timeout=300, check=False,
                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, cwd=EXAMPLES)
     assert proc.returncode == 0 and "2 passed" in proc.stdout, proc.stdout + proc.stderr
+
+
+def test_a_heartbeat_of_another_interface_version_is_bad_input(runs, tmp_path):
+    from bridge.dbc import ID_PLANT_STATUS, NodeFault, NodeState
+
+    run = runs["virtual-none"]  # E2E only: a heartbeat made again by the codec passes its CRC
+    codec = make_plan(load_scenario(run / "scenario.json")).codec
+    frames = list(can.LogReader(str(run / "bus.blf")))
+    i = next(k for k, m in enumerate(frames) if m.arbitration_id == ID_PLANT_STATUS)
+    d = codec.decode(frames[i])
+    assert d is not None and d.version == 1
+    frames[i] = codec.status("plant", NodeState(d.values["State"]), NodeFault(d.values["Fault"]), d.tick, d.counter,
+                             version=2)
+    log = _copy_run(run, tmp_path / "v2", frames)
+    with pytest.raises(ReplayLogError, match=rf"{log}: frame {i + 1} \(ID 0x700, .*interface version 2; this "
+                                             r"mtjsim's is 1"):
+        mtjsim.replay(log, "controller")
+
+
+def test_the_report_never_replaces_the_run_s_folder(runs):
+    with pytest.raises(mtjsim.BadInput, match="the folder of the log itself"):
+        mtjsim.replay(runs["udp-none"] / "bus.blf", "controller", out=runs["udp-none"])
+    assert (runs["udp-none"] / "bus.blf").is_file()

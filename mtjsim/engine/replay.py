@@ -37,14 +37,15 @@ import json
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
 
+from bridge import secoc
 from bridge.codec import Codec, Decoded
-from bridge.dbc import INTERFACE_VERSION, NodeFault
+from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS, INTERFACE_VERSION, NodeFault
 from bridge.errors import BadInput
 from bridge.link import Link
 from controller.node import LawStep
@@ -146,11 +147,8 @@ class _Refusals:
         return delta
 
 
-def _status_ids(codec: Codec) -> frozenset[int]:
+def _status_ids() -> frozenset[int]:
     """The heartbeats' IDs and their authenticators' (not compared: a heartbeat is no data)."""
-    from bridge import secoc
-    from bridge.dbc import ID_CTRL_STATUS, ID_PLANT_STATUS
-
     return frozenset({ID_PLANT_STATUS, ID_CTRL_STATUS, secoc.ID_AUTH_PLANT_STATUS, secoc.ID_AUTH_CTRL_STATUS,
                       *secoc.STATUS_TAG_IDS})
 
@@ -270,7 +268,7 @@ def read_bus_log(path: Path, plan: RunPlan) -> Record:
     if first_refused or held_at_end:  # every tick complete, and a frame refused (or never verified) besides
         raise ReplayLogError(f"{path}: {first_refused or held_at_end}; not a genuine frame of this scenario's run "
                              "(another layout, another key, or damaged)")
-    data_ids = frozenset(ours - _status_ids(codec))
+    data_ids = frozenset(ours - _status_ids())
     return Record(path, "bus", sensors, commands, _distinct(frames, data_ids), len(frames))
 
 
@@ -314,9 +312,13 @@ def find_log(log: Path) -> Path:
     return log
 
 
+def is_ticks_csv(log: Path) -> bool:
+    """A run's ticks.csv (a CAN log may be CSV too: bus.csv)."""
+    return log.suffix == ".csv" and log.name.startswith("ticks")
+
+
 def read_record(log: Path, plan: RunPlan) -> Record:
-    return read_ticks_csv(log, plan) if log.suffix == ".csv" and log.name.startswith("ticks") else \
-        read_bus_log(log, plan)
+    return read_ticks_csv(log, plan) if is_ticks_csv(log) else read_bus_log(log, plan)
 
 
 def check_replayable(plan: RunPlan, record_kind: str, log: Path) -> None:
@@ -335,8 +337,6 @@ def check_replayable(plan: RunPlan, record_kind: str, log: Path) -> None:
         why = "timing.delay_ticks: a modelled transport delay"
     elif s.bus.ideal:
         why = "bus.ideal = true: an ideal channel carries no frames to compare"
-    elif s.bus.rx_loss > 0 and record_kind == "ticks":
-        why = "bus.rx_loss"
     if why is not None:
         raise ReplayLogError(f"{log}: not replayable open loop: {why}")
     if record_kind == "bus" and s.security.auth == "secoc" and key_source(s) is None:
@@ -533,7 +533,7 @@ class ReplayResult:
         return {
             "role": self.role, "log": str(self.log), "scenario": str(self.scenario), "overrides": self.overrides,
             "ticks": len(c.recorded), "ok": self.ok,
-            "first_divergence": None if div is None else div.__dict__,
+            "first_divergence": None if div is None else asdict(div),
             "max_error": c.max_error(),
             "resolution": dict(zip(c.names, c.resolution.tolist(), strict=True)),
             "tolerance": dict(zip(c.names, c.tolerance.tolist(), strict=True)),
@@ -583,7 +583,7 @@ def replay(log: str | Path, role: str, *, scenario: str | Path | None = None, ov
     if scenario is None and not scenario_path.is_file():
         raise ReplayLogError(f"{found}: no scenario.json beside the log; give the run's scenario with --scenario FILE")
     plan = make_plan(load_scenario(scenario_path, list(overrides)))
-    record_kind = "ticks" if found.suffix == ".csv" else "bus"
+    record_kind = "ticks" if is_ticks_csv(found) else "bus"
     check_replayable(plan, record_kind, found)
     record = read_record(found, plan)
     signals = signal_table(plan.codec, role)
@@ -610,6 +610,10 @@ def replay(log: str | Path, role: str, *, scenario: str | Path | None = None, ov
                           difference, overrides=list(overrides))
     if out is not None:
         from mtjsim.engine.replay_report import write_replay_report
+
+        here = Path(out).resolve()
+        if here == found.parent.resolve() or found.resolve().is_relative_to(here):
+            raise BadInput(f"--out {out}: the folder of the log itself (it would be replaced); give another")
 
         result.out = Path(out)
         write_replay_report(result, Path(out), plots=plots)
