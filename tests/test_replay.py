@@ -36,6 +36,10 @@ RUNS = {  # name -> the run's keys beyond BASE (security.key_file: the module's 
     "udp-secoc-noise": {"bus.interface": "udp_multicast", "security.key_file": None, "noise.q_std": 1e-5,
                         "noise.qd_std": 1e-4, "noise.seed": 7},
     "udp-none": {"bus.interface": "udp_multicast", "security.auth": "none"},
+    "virtual-fd-secoc": {"bus.interface": "virtual", "bus.fd": True, "security.key_file": None},
+    # a reading frozen for 20 ticks: the controller sends no command at most of them (its word instead)
+    "virtual-none-stuck": {"bus.interface": "virtual", "security.auth": "none", "faults.stuck_sensor": 1,
+                           "faults.stuck_at": 30, "faults.stuck_ticks": 20},
 }
 
 
@@ -92,6 +96,10 @@ def first_moved_command(run: Path, sets: list[str]) -> tuple[int, str]:
 def test_an_unchanged_controller_replays_without_divergence(runs, name):
     r = mtjsim.replay(runs[name], "controller")
     assert r.ok and r.divergence is None, r.lines()
+    if "stuck" in name:  # ticks without a command on both sides: as many as the run's controller withheld
+        withheld = json.loads((runs[name] / "summary.json").read_text())["no_command_ticks"]
+        assert withheld > 0 and r.comparison.presence_mismatch.sum() == 0
+        assert np.isnan(r.comparison.recorded).any(axis=1).sum() == withheld
     assert r.data["ticks"] == 100 and set(r.data["max_error"]) == {"tau1", "tau2"}
     assert all(v == 0.0 for v in r.data["max_error"].values())
     if name == "inproc":  # ticks.csv: no frames to compare
@@ -141,7 +149,8 @@ def test_the_command_line_exits_1_naming_the_tick_and_the_signal(runs, tmp_path)
     assert f"| {tick} | {signal} |" in (tmp_path / "r" / "replay.md").read_text()
 
 
-@pytest.mark.parametrize("name", ["inproc", "udp-secoc-noise", "virtual-none"])
+@pytest.mark.parametrize("name", ["inproc", "udp-secoc-noise", "virtual-none", "virtual-fd-secoc",
+                                  "virtual-none-stuck"])
 def test_a_plant_replay_reproduces_the_sensor_frames_exactly(runs, name):
     r = mtjsim.replay(runs[name], "plant")
     assert r.ok, r.lines()

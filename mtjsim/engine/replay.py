@@ -56,7 +56,10 @@ from plant_fmu.stepper import PlantError
 
 ROLES = ("controller", "plant")
 TOLERANCE_SLACK = 1e-9  # relative: a difference of one resolution step is within a tolerance of one step
-RESEND_DEPTH = 16  # a retransmission repeats one of the last frames on its ID (a tag frames' ID: several a set)
+# a retransmission repeats the last frame on its ID, or on a tag frames' ID one of the last few (several a set; each
+# carries its set's FV, so no later set's is equal): on a data frame's ID only the last (an equal frame comes back
+# with the counter, every 16 ticks, when the values stand still)
+TAG_RESEND_DEPTH = 16
 
 
 class ReplayLogError(BadInput):
@@ -154,14 +157,15 @@ def _status_ids() -> frozenset[int]:
 
 
 def _distinct(frames: Sequence[can.Message], ids: frozenset[int]) -> dict[int, list[bytes]]:
-    """Per ID of `ids`, its payloads in order without retransmissions (a copy of one of the last on its ID)."""
+    """Per ID of `ids`, its payloads in order without retransmissions (see TAG_RESEND_DEPTH)."""
     out: dict[int, list[bytes]] = {}
+    tags = frozenset(secoc.TAG_OF.values())
     for m in frames:
         if m.arbitration_id not in ids:
             continue
         seen = out.setdefault(m.arbitration_id, [])
         data = bytes(m.data)
-        if data not in seen[-RESEND_DEPTH:]:
+        if data not in seen[-(TAG_RESEND_DEPTH if m.arbitration_id in tags else 1):]:
             seen.append(data)
     return out
 
