@@ -23,8 +23,8 @@ try:
 except PackageNotFoundError:  # running from a checkout that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["BadInput", "MtjsimError", "RunFailed", "RunResult", "ScenarioError", "StudyResult", "analyze", "load",
-           "paper", "replay", "run", "sweep"]
+__all__ = ["BadInput", "MtjsimError", "ReplayLogError", "ReplayResult", "RunFailed", "RunResult", "ScenarioError",
+           "StudyResult", "analyze", "load", "paper", "replay", "run", "sweep"]
 
 
 def __getattr__(name: str) -> Any:  # these live with the engine, whose imports are heavy
@@ -36,4 +36,8 @@ def __getattr__(name: str) -> Any:  # these live with the engine, whose imports 
         from mtjsim.engine.results import RunResult
 
         return RunResult
+    if name in ("ReplayResult", "ReplayLogError"):
+        from mtjsim.engine import replay
+
+        return getattr(replay, name)
     raise AttributeError(f"module 'mtjsim' has no attribute {name!r}")
