@@ -32,6 +32,11 @@ from bridge import secoc
 from bridge.recorder import TAIL_BITS, wire_bits
 from bridge.secoc import AUTH_IDS
 
+# ticks.csv's columns with bus.timing = wire: the sensor set's and the command set's arrival (their last frame's end),
+# seconds after t_n (command_at is the command's latency; NaN: no command set that tick). The row's tau acts from
+# command_at on, the tick before's until then.
+TIMELINE = {"sensors_at": 0, "command_at": 0}
+
 # a CAN FD frame's arbitration phase (SOF, 11-bit ID, RRS, IDE, FDF, res, BRS: 17 bits, with the module's 1.2
 # stuffing estimate) and its tail after the CRC (delimiter, ACK, EOF, intermission) go at the nominal bitrate
 FD_NOMINAL_HEAD = math.ceil(17 * 1.2)
@@ -220,6 +225,24 @@ class WireModel:
         if commands and answered >= self.dt:
             self.late += 1
         return Arrivals(sensors, answered)
+
+    def land(self, n: int, q: np.ndarray, qd: np.ndarray, fresh: np.ndarray | None) -> tuple[float, float, float]:
+        """Tick n as the plant applies it: (the set's arrival, the command set's — NaN without a fresh command —,
+        and when tick n's command acts, s after t_n: 0 without a fresh command, the hold policy acting from t_n;
+        ≥ dt for a set too late for its tick, which then acts from the next tick's start)."""
+        arrived = self.tick(n, q, qd, fresh)
+        if fresh is None:
+            return arrived.sensors, math.nan, 0.0
+        return arrived.sensors, arrived.commands, arrived.commands
+
+    def figures(self, sensors_at: np.ndarray, command_at: np.ndarray) -> dict:
+        """The summary's ``wire``: the bus modelled, and the arrivals over the run's rows (s after t_n)."""
+        def spread(x: np.ndarray) -> dict | None:
+            x = x[np.isfinite(x)]
+            return {"mean": float(x.mean()), "min": float(x.min()), "max": float(x.max())} if x.size else None
+
+        return {"bitrate": self.wire.bitrate, "data_bitrate": self.wire.data_bitrate, "compute_s": self.compute,
+                "sensors_at_s": spread(sensors_at), "latency_s": spread(command_at), "late_commands": self.late}
 
     def timeline(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None,
                  busy: float = 0.0) -> TickTiming:

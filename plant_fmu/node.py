@@ -51,7 +51,7 @@ from bridge.impairments import Saturation, SensorNoise
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
-from bridge.wiretime import Wire
+from bridge.wiretime import TIMELINE, Wire, WireModel
 from plant_fmu.stepper import FmuStepper, PlantError
 
 RESEND_MAX_S = 0.5
@@ -100,6 +100,10 @@ class Rig:
         self.hold = CommandHold(codec.layout.nv, cfg.watchdog_ticks)
         self.saturate = Saturation(cfg.tau_max)
         self._stuck_value: tuple[float, float] | None = None
+        # bus.timing = wire (lockstep): each tick's frames timed on the modelled wire, its command acting from then
+        self.wire = WireModel(codec, cfg.wire, cfg.compute, cfg.dt) if cfg.wire is not None else None
+        self.applied = np.zeros(codec.layout.nv)  # the torque on the plant at the end of the tick before
+        self._landed = 0.0  # when tick n's command acts, s after t_n (wire; 0: from t_n)
 
     def open_fmu(self) -> FmuStepper:
         """The plant's FMU, instantiated as the plant node instantiates it (PlantError if it cannot be)."""
@@ -132,11 +136,27 @@ class Rig:
         tau_cmd, age = self.hold.update(n, fresh)
         return tau_cmd, self.saturate(tau_cmd), age
 
+    def timeline(self, n: int, q_meas: np.ndarray, qd_meas: np.ndarray, fresh: np.ndarray | None) -> dict:
+        """``bus.timing = "wire"``: tick n on the modelled wire (:class:`bridge.wiretime.WireModel`) from the readings
+        its set carried and its fresh command (None: none), the row's timeline columns; when the command lands is
+        kept for :meth:`step`. {} on the ideal bus."""
+        if self.wire is None:
+            return {}
+        sensors_at, command_at, self._landed = self.wire.land(n, q_meas, qd_meas, fresh)
+        return {"sensors_at": sensors_at, "command_at": command_at}
+
     def step(self, plant: FmuStepper, n: int, q: np.ndarray, tau: np.ndarray) -> dict:
         """Applies `tau` (the command signals, saturated) at the true configuration `q` and steps the FMU from t_n
-        to t_n+1; its outputs."""
-        plant.set_inputs(tau=self.cfg.actuation.to_generalised(q, tau))
-        plant.do_step(n)
+        to t_n+1 — on the wire from when tick n's command landed (:meth:`timeline`), the tick before's torque until
+        then; its outputs."""
+        to_generalised = self.cfg.actuation.to_generalised
+        if self._landed <= 0.0:
+            plant.set_inputs(tau=to_generalised(q, tau))
+            plant.do_step(n)
+        else:
+            plant.do_step_switched(n, self._landed, {"tau": to_generalised(q, self.applied)},
+                                   {"tau": to_generalised(q, tau)})
+        self.applied, self._landed = tau, 0.0
         return plant.outputs()
 
 
@@ -145,8 +165,11 @@ class PlantNode(NodeShell):
 
     def __init__(self, cfg: PlantNodeConfig, codec: Codec, link: Link):
         nq, nv = codec.layout.nq, codec.layout.nv
-        log = ColumnLog(cfg.ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv,
-                                    "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
+        columns = {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv, "tau": nv, "cmd_age": 0,
+                   "cmd_tick": 0}
+        if cfg.wire is not None:
+            columns.update(TIMELINE)
+        log = ColumnLog(cfg.ticks, columns, ints=("cmd_age", "cmd_tick"))
         super().__init__(codec, link, log, cfg.out, "plant")
         self.cfg = cfg
         self.counter = codec.protection  # the counter arithmetic of the protection in use
@@ -315,8 +338,9 @@ class PlantNode(NodeShell):
                 tau_cmd, tau, age = self.rig.command(n, fresh)
                 self.longest_gap = max(self.longest_gap, age)
                 self.fault = NodeFault.WATCHDOG if self.rig.hold.tripped else NodeFault.NONE
+                timeline = self.rig.timeline(n, q_meas, qd_meas, fresh)
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
-                            cmd_age=age, cmd_tick=self.newest_cmd_tick)
+                            cmd_age=age, cmd_tick=self.newest_cmd_tick, **timeline)
                 if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
                 t = time.perf_counter()
@@ -334,6 +358,12 @@ class PlantNode(NodeShell):
             self.state = NodeState.FAULT
         return ending
 
+    def _wire_figures(self) -> dict:
+        if self.rig.wire is None:
+            return {}
+        rows = self.log.rows
+        return {"wire": self.rig.wire.figures(self.log.data["sensors_at"][:rows], self.log.data["command_at"][:rows])}
+
     def figures(self) -> dict:
         return {
             **super().figures(),
@@ -347,6 +377,7 @@ class PlantNode(NodeShell):
             "resends": self.resends,
             "controller_bus_off_ticks": self.controller_bus_off_ticks,
             "longest_command_gap_ticks": self.longest_gap,
+            **self._wire_figures(),
             "latency_us": percentiles_us(self.latency),
             "tick_lateness_us": percentiles_us(self.lateness),
             "final_qd": None if self.final_qd is None else self.final_qd.tolist(),

@@ -32,7 +32,7 @@ def test_each_command_lands_at_its_arrival_the_fmu_stepped_by_hand_agrees(wire_r
     rows = summary["ticks"]
     tau = np.column_stack([ticks["tau[1]"], ticks["tau[2]"]])
     at = ticks["command_at"]
-    assert np.all((at > 0) & (at < 0.01)) and summary["late_commands"] == 0
+    assert np.all((at > 0) & (at < 0.01)) and summary["wire"]["late_commands"] == 0
     with FmuStepper(plan.spec.fmu, plan.dt, start_values=plan.plant_node.start_values) as fmu:
         before = np.zeros(2)
         for n in range(rows - 1):
@@ -61,16 +61,32 @@ def test_the_timeline_is_the_frames_timed_by_hand(wire_run):
         assert ticks["command_at"][n] == pytest.approx(timed.commands, rel=1e-12)
         ids = [o.frame.arbitration_id for o in timed.frames]
         assert ids == [0x07F, 0x07F, 0x080, 0x101, 0x102, 0x1F0, 0x1FF, 0x201, 0x2F0]
-    assert summary["latency_s"]["mean"] == pytest.approx(float(np.mean(ticks["command_at"])))
-    assert summary["compute_s"] == plan.scenario.timing.compute
+    wire = summary["wire"]
+    assert wire["latency_s"]["mean"] == pytest.approx(float(np.mean(ticks["command_at"])))
+    assert wire["latency_s"]["max"] == float(np.max(ticks["command_at"]))
+    assert wire["sensors_at_s"]["min"] == float(np.min(ticks["sensors_at"]))
+    assert wire["compute_s"] == plan.scenario.timing.compute and wire["bitrate"] == 250_000
+
+
+@pytest.mark.parametrize("sets", [(), ("bus.fd=true",), ("security.auth=none",)])
+def test_wire_over_every_transport_is_the_in_process_run_byte_for_byte(tmp_path, sets):
+    """The plant node times the frames it exchanged, the in-process engine the frames it would have: the same
+    values, the same frames, the same ticks.csv over virtual, udp_multicast and in process."""
+    ticks = {}
+    for engine in ("inproc", "virtual", "udp_multicast"):
+        where = ["engine=inproc"] if engine == "inproc" else [f"bus.interface={engine}"]
+        run_case(tmp_path / engine, "bus.timing=wire", "timing.duration=0.3", "bus.bitrate=250000", *where, *sets)
+        ticks[engine] = (tmp_path / engine / "ticks.csv").read_bytes()
+    assert ticks["virtual"] == ticks["inproc"] and ticks["udp_multicast"] == ticks["inproc"]
+    assert b"command_at" in ticks["inproc"].split(b"\n", 1)[0]
 
 
 def test_the_ideal_bus_is_unchanged_and_the_wire_costs_the_loop_margin(tmp_path):
     ideal, ticks0 = run_case(tmp_path / "ideal", "engine=inproc", "timing.duration=0.3")
-    assert "command_at" not in ticks0 and "latency_s" not in ideal
+    assert "command_at" not in ticks0 and "wire" not in ideal
     slow, _ = run_case(tmp_path / "slow", *WIRE, "bus.bitrate=125000")
     fast, _ = run_case(tmp_path / "fast", *WIRE, "bus.bitrate=1000000")
-    assert slow["latency_s"]["mean"] > fast["latency_s"]["mean"] > 0
+    assert slow["wire"]["latency_s"]["mean"] > fast["wire"]["latency_s"]["mean"] > 0
 
 
 @pytest.mark.parametrize("sets,key", [
@@ -99,4 +115,4 @@ def test_a_tick_whose_frames_cannot_fit_its_bus_exits_2_naming_the_bitrate_and_t
                 "--out", str(tmp_path / "spill"))
     assert ok.returncode in (0, 1), ok.stderr  # (the free flyer's law may or may not survive a spilling bus)
     summary = json.loads((tmp_path / "spill" / "summary.json").read_text())
-    assert summary["late_commands"] == summary["ticks"]
+    assert summary["wire"]["late_commands"] == summary["ticks"]

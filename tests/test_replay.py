@@ -37,6 +37,9 @@ RUNS = {  # name -> the run's keys beyond BASE (security.key_file: the module's 
                         "noise.qd_std": 1e-4, "noise.seed": 7},
     "udp-none": {"bus.interface": "udp_multicast", "security.auth": "none"},
     "virtual-fd-secoc": {"bus.interface": "virtual", "bus.fd": True, "security.key_file": None},
+    # bus.timing = wire at 250 kbit/s: each command lands 2.7 ms into its tick (the plant's step split there)
+    "virtual-wire-secoc": {"bus.interface": "virtual", "bus.timing": "wire", "bus.bitrate": 250000,
+                           "security.key_file": None},
     # a reading frozen for 20 ticks: the controller sends no command at most of them (its word instead)
     "virtual-none-stuck": {"bus.interface": "virtual", "security.auth": "none", "faults.stuck_sensor": 1,
                            "faults.stuck_at": 30, "faults.stuck_ticks": 20},
@@ -150,7 +153,7 @@ def test_the_command_line_exits_1_naming_the_tick_and_the_signal(runs, tmp_path)
 
 
 @pytest.mark.parametrize("name", ["inproc", "udp-secoc-noise", "virtual-none", "virtual-fd-secoc",
-                                  "virtual-none-stuck"])
+                                  "virtual-none-stuck", "virtual-wire-secoc"])
 def test_a_plant_replay_reproduces_the_sensor_frames_exactly(runs, name):
     r = mtjsim.replay(runs[name], "plant")
     assert r.ok, r.lines()

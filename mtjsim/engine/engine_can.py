@@ -40,6 +40,7 @@ from bridge.framelog import NOT_LOGGED_KINDS, merge, read_records, write_log
 from bridge.nodelog import read_columns, read_figures, stack
 from bridge.progress import BoardReader
 from bridge.recorder import wire_bits
+from bridge.wiretime import TIMELINE
 from mtjsim.engine.fork import Forked, can_fork, fork_call
 from mtjsim.engine.node import node_main
 from mtjsim.engine.nodes import run_node
@@ -380,7 +381,8 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
     s, spec = plan.scenario, plan.spec
     figures: dict = {}
     ntask = plan.ntask
-    log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=ntask, dt=s.timing.dt)
+    log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=ntask, dt=s.timing.dt,
+                  timeline=plan.plant_node.wire is not None)
     plant_csv, ctrl_csv = nodes_dir / "plant_ticks.csv", nodes_dir / "controller_ticks.csv"
     for name in ("plant", "controller"):
         node_figures = read_figures(nodes_dir / f"{name}.json")
@@ -396,6 +398,9 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
                     ("tau_cmd", spec.nv), ("tau", spec.nv)):
         d[name][:rows] = stack(p, name, n)
     d["cmd_age"][:rows] = p["cmd_age"].astype(int)
+    for name in TIMELINE:
+        if name in d:
+            d[name][:rows] = p[name]
     if ctrl_csv.exists():
         c = read_columns(ctrl_csv)
         k_by_tick = {int(t): i for i, t in enumerate(c["tick"])}
@@ -456,6 +461,7 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
                    "controller_skipped_ticks": ctrl.get("skipped_ticks", 0)},
         "watchdog_trips": plant.get("watchdog_trips", 0),
         "late_commands": plant.get("late_commands", 0),
+        **({"wire": plant["wire"]} if "wire" in plant else {}),
         "no_command_ticks": plant.get("no_command_ticks", 0),
         "sensor_sets_lost": plant.get("sensor_sets_lost", 0),
         "cmd_clipped_ticks": ctrl.get("cmd_clipped_ticks", 0),

@@ -114,7 +114,8 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
                         plant.set_inputs(tau=actuation.to_generalised(q, tau))
                         plant.do_step(i)
                     else:
-                        landed = wire_tick(wire, log, n, q_meas, qd_meas, fresh)
+                        sensors_at, command_at, landed = wire.land(n, q_meas, qd_meas, fresh)
+                        log.data["sensors_at"][n], log.data["command_at"][n] = sensors_at, command_at
                         plant.do_step_switched(i, landed, {"tau": actuation.to_generalised(q, applied)},
                                                {"tau": actuation.to_generalised(q, tau)})
                         applied = tau
@@ -135,27 +136,8 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
         figures["law_evaluations_per_tick"] = per_tick
     figures["watchdog_trips"] = hold.trips
     if wire is not None:
-        figures.update(wire_figures(wire, log))
+        figures["wire"] = wire.figures(log.data["sensors_at"][:log.rows], log.data["command_at"][:log.rows])
     return log, figures
-
-
-def wire_tick(wire: WireModel, log, n: int, q: np.ndarray, qd: np.ndarray, fresh: np.ndarray | None) -> float:
-    """Tick n on the modelled wire, its arrivals recorded in row n; when the command acts (s after t_n: 0 without a
-    fresh command, the hold policy acting from t_n; ≥ dt for a set too late for its tick: the next tick's start)."""
-    timing = wire.tick(n, q, qd, fresh)
-    log.data["sensors_at"][n] = timing.sensors
-    log.data["command_at"][n] = timing.commands if fresh is not None else np.nan
-    return timing.commands if fresh is not None else 0.0
-
-
-def wire_figures(wire: WireModel, log) -> dict:
-    """The summary's figures of the modelled wire: latency (command arrival after t_n) and late command sets."""
-    at = log.data["command_at"][:log.rows]
-    at = at[np.isfinite(at)]
-    return {"bus_timing": "wire", "late_commands": wire.late, "compute_s": wire.compute,
-            "latency_s": {"mean": float(at.mean()), "max": float(at.max()), "min": float(at.min())} if at.size
-            else None,
-            "sensors_at_s": float(np.nanmax(log.data["sensors_at"][:log.rows])) if log.rows else None}
 
 
 class _FineFigures:

@@ -409,6 +409,7 @@ def replay_plant(plan: RunPlan, record: Record) -> tuple[list[np.ndarray], dict[
                 for m in sec.signer.secure(frames, n) if sec is not None else frames:
                     sent.setdefault(m.arbitration_id, []).append(bytes(m.data))
                 _, tau, _ = rig.command(n, fresh)
+                rig.timeline(n, rq, rqd, fresh)  # bus.timing = wire: the command lands when its frames would have
                 state = rig.step(fmu, n, q, tau)
     except PlantError as exc:
         from bridge.errors import RunFailed

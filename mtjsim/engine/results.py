@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from bridge.nodelog import ColumnLog, read_columns
+from bridge.wiretime import TIMELINE
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -23,11 +24,6 @@ if TYPE_CHECKING:
 # The contract keys of summary.json whose value is a bus figure: 0 for the in-process loop.
 BUS_KEYS = ("frames_tx", "frames_rx", "frames_logged", "e2e_rejected", "deadline_misses", "bus_load")
 
-
-# bus.timing = wire's columns: the sensor set's and the command set's arrival (its last frame's end), seconds after
-# t_n (the command's latency; NaN: no command set that tick). tau is the tick's command from command_at on, the
-# tick before's until then.
-TIMELINE = {"sensors_at": 0, "command_at": 0}
 
 
 class TickLog(ColumnLog):
