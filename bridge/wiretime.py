@@ -207,8 +207,9 @@ class WireModel:
         """Tick n's plant set (readings q, q̇) and command set (`tau`; None: there is none, an empty set) as the
         model times them, and each frame's time on the wire."""
         codec, wire = self.codec, self.wire
+        q, qd, _ = codec.clamp_sensors(q, qd)  # (an ideal channel's values may lie beyond the frames' range)
         data = [codec.sync(n), *codec.sensors(n, q, qd)]
-        commands = [] if tau is None else codec.commands(n, tau)
+        commands = [] if tau is None else codec.commands(n, codec.clamp_commands(tau)[0])
         durations = ([*map(wire.seconds, data), *self._plant_extra_s],
                      [*map(wire.seconds, commands), *self._command_extra_s] if commands else [])
         return data + self._plant_extra, ([*commands, *self._command_extra] if commands else []), durations

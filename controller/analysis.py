@@ -246,14 +246,14 @@ def noise_gains(model: LoopModel, cov_y: np.ndarray, cov_yd: np.ndarray, jt: np.
             "force_rms": np.sqrt(np.diag(cov_f)).tolist(), "torque_rms": np.sqrt(np.diag(cov_tau)).tolist()}
 
 
-def k_boundary(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False) -> float:
+def k_boundary(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, tau: float | None = None) -> float:
     """The largest constant regulating factor k in [0, 2] for which the sampled loop of a law with one
     (MTJ) is stable (bisection)."""
     if law.k is None:
         raise ValueError(f"{law.name} has no regulating factor")
 
     def stable(k: float) -> bool:
-        return spectral_radius(closed_loop(minv, law.replace(k=k), dt, delay)) < 1
+        return spectral_radius(closed_loop(minv, law.replace(k=k), dt, delay, tau)) < 1
 
     if not stable(0.0):
         return float("nan")
@@ -295,10 +295,11 @@ def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bo
     return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
 
 
-def k_boundary_fast(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, steps: int = 40) -> float:
+def k_boundary_fast(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, steps: int = 40,
+                    tau: float | None = None) -> float:
     """:func:`k_boundary` through :func:`loop_spectral_radius` (`steps` bisections: 2·2⁻⁴⁰ resolution)."""
     def stable(k: float) -> bool:
-        return loop_spectral_radius(minv, law.replace(k=k), dt, delay) < 1
+        return loop_spectral_radius(minv, law.replace(k=k), dt, delay, tau) < 1
 
     if not stable(0.0):
         return float("nan")

@@ -92,7 +92,6 @@ def test_the_ideal_bus_is_unchanged_and_the_wire_costs_the_loop_margin(tmp_path)
 @pytest.mark.parametrize("sets,key", [
     (("timing.mode=realtime", "engine=can"), "bus.timing"),
     (("engine=inproc", "timing.control=continuous"), "timing.control"),
-    (("engine=inproc", "bus.ideal=true"), "bus.ideal"),
     (("engine=inproc", "timing.delay_ticks=1"), "timing.delay_ticks"),
     (("engine=inproc", "bus.fd=true", "bus.data_bitrate=500000"), "bus.data_bitrate"),
 ])
@@ -116,3 +115,23 @@ def test_a_tick_whose_frames_cannot_fit_its_bus_exits_2_naming_the_bitrate_and_t
     assert ok.returncode in (0, 1), ok.stderr  # (the free flyer's law may or may not survive a spilling bus)
     summary = json.loads((tmp_path / "spill" / "summary.json").read_text())
     assert summary["wire"]["late_commands"] == summary["ticks"]
+
+
+@pytest.mark.parametrize("bitrate,stable", [(1_000_000, True), (125_000, False)])
+def test_the_analysis_with_the_bus_timing_predicts_the_wire_co_simulation(tmp_path, bitrate, stable):
+    """TJ at Kp = 60, Kd = 120 on the 2-link arm: stable with its command 1.4 ms into the tick (1 Mbit/s), unstable
+    with it 9.5 ms in (125 kbit/s) — the fractional-delay model's dominant pole against the decay (or growth) of a
+    co-simulation whose commands land when their frames have arrived."""
+    from mtjsim.studies.analyze import analyse
+
+    s = load_scenario(EXAMPLE1, ["controller.law=tj", "controller.kp=[60,60]", "controller.kd=[120,120]",
+                                 f"bus.bitrate={bitrate}"])
+    r = analyse(s, tmp_path, bus_timing=True)
+    wire = r["bus_timing"]
+    assert 0 < wire["tau_s"] == r["input_delay_s"] <= wire["bound_s"] < s.timing.dt
+    assert r["stable"] is stable
+    assert r["checks"]["perturbation"]["within_10_percent"], r["checks"]["perturbation"]
+    ideal = analyse(s, tmp_path / "ideal", check=False)  # the ideal bus: today's analysis, no delay
+    assert ideal["input_delay_s"] == 0 and ideal["bus_timing"] is None and ideal["stable"]
+    assert r["spectral_radius"] > ideal["spectral_radius"]
+    assert "into its tick" in (tmp_path / "analysis.md").read_text()

@@ -61,7 +61,8 @@ def run_inproc(plan: RunPlan, progress: Callable[[int], None] | None = None, *, 
     dt = s.timing.dt
     timing = plan.law_timing
     per_tick, step = timing.per_tick, timing.step
-    wire = WireModel(codec, rig.wire, rig.compute, dt) if rig.wire is not None and codec is not None else None
+    # (an ideal channel's frames take time too: the wire builds them from the plan's codec)
+    wire = WireModel(plan.codec, rig.wire, rig.compute, dt) if rig.wire is not None else None
     log = TickLog(ticks=s.ticks, nq=spec.nq, nv=spec.nv, ntask=law.model.ntask, dt=dt, timeline=wire is not None)
     applied = np.zeros(spec.nv)  # the torque on the plant at the end of the tick before (wire: until one lands)
     figures: dict = {"ct_ill_conditioned_ticks": 0, "cmd_clipped_ticks": 0, "sensor_clipped_ticks": 0,

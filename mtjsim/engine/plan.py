@@ -482,9 +482,9 @@ def law_timing(s: scn.Scenario) -> LawTiming:
     return LawTiming(t.control, step, per_tick, steps, delay)
 
 
-def wire(s: scn.Scenario) -> Wire | None:
-    """The wire's bit timing with ``bus.timing = "wire"`` (None: the ideal bus)."""
-    if s.bus.timing != "wire":
+def wire(s: scn.Scenario, always: bool = False) -> Wire | None:
+    """The wire's bit timing with ``bus.timing = "wire"`` (None: the ideal bus), or `always`."""
+    if s.bus.timing != "wire" and not always:
         return None
     return Wire(s.bus.bitrate, s.bus.data_bitrate if s.bus.fd else None)
 
@@ -499,7 +499,6 @@ def check_wire(s: scn.Scenario, frames: Codec) -> None:
                                               "inproc); a realtime run is timed by its transport")
     for bad, key, why in ((t.control != "sampled", "timing.control", "continuous evaluates the law every substep: "
                                                                       "there is no tick's command set on a wire"),
-                          (b.ideal, "bus.ideal", "an ideal channel has no frames to time"),
                           (t.delay_ticks > 0, "timing.delay_ticks", "a modelled transport delay in ticks: "
                                                                       "bus.timing = wire models it from the frames")):
         if bad:

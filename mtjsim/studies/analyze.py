@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from bridge.wiretime import WireModel
 from controller import analysis as an
 from controller.law import LinearForm
 from mtjsim.engine import plan as assembly
@@ -54,8 +55,25 @@ def linearise(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray):
     return minv, m_hat, t.J, t.x
 
 
-def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = True, progress: bool = False) -> dict:
-    """The analysis into `out`; `progress`: each step said on stderr (a bar on a terminal, a line otherwise)."""
+def bus_latency(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray) -> dict:
+    """``bus.timing = "wire"``'s input delay at the operating point: when the command set of a tick at rest at `q0`
+    arrives on the modelled wire (the frames of those readings and a zero command), and the bound over any payload
+    (every frame at its worst-case stuffing), s after t_n."""
+    frames = assembly.codec(s, spec)
+    on_wire = assembly.wire(s, always=True)
+    assert on_wire is not None
+    model = WireModel(frames, on_wire, s.timing.compute, s.timing.dt)
+    nv = spec.nv
+    sensors, commands, _ = model.land(0, q0, np.zeros(nv), np.zeros(nv))
+    return {"tau_s": commands, "sensors_s": sensors, "bound_s": model.tick_bound() + s.timing.compute,
+            "bitrate": on_wire.bitrate, "data_bitrate": on_wire.data_bitrate, "compute_s": s.timing.compute}
+
+
+def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = True, progress: bool = False,
+            bus_timing: bool | None = None) -> dict:
+    """The analysis into `out`; `progress`: each step said on stderr (a bar on a terminal, a line otherwise).
+    `bus_timing` (default: the scenario's ``bus.timing = "wire"``): the command lands when its frames have arrived
+    on the modelled wire (:func:`bus_latency`), a fractional input delay of the sampled loop."""
     bar = None
     if progress:
         steps = 2 + _has_memory(s) + 2 * check
@@ -70,7 +88,9 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
     dt = s.timing.dt
     if delay is None:
         delay = s.timing.mode == "realtime" and s.timing.rt_wait == 0
-    model = an.closed_loop(minv, law, dt, delay)
+    wire = bus_latency(s, spec, q0) if (s.bus.timing == "wire" if bus_timing is None else bus_timing) else None
+    tau = an.delay_seconds(dt, delay, wire["tau_s"] if wire else None)
+    model = an.closed_loop(minv, law, dt, tau=tau)
     poles = np.linalg.eigvals(model.closed.A)
     rho = an.spectral_radius(model)
     figures = an.pole_figures(poles, dt)
@@ -80,7 +100,8 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
                            jac @ np.diag(sigma_qd ** 2) @ jac.T, jac.T)
     noise.update({"sigma_q": sigma_q.tolist(), "sigma_qd": sigma_qd.tolist()})
     result: dict = {
-        "law": s.controller.law, "dt": dt, "delay_ticks": int(delay), "operating_point_q": q0.tolist(),
+        "law": s.controller.law, "dt": dt, "delay_ticks": int(delay) if wire is None else 0, "input_delay_s": tau,
+        "bus_timing": wire, "operating_point_q": q0.tolist(),
         "operating_point_x": x0.tolist(), "task_inverse_inertia": minv.tolist(),
         "k": law.k,
         "poles": [[p.z.real, p.z.imag] for p in figures],
@@ -90,7 +111,7 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
         "margins": an.margins(model), "noise_gains": noise,
     }
     if law.k is not None:
-        kb = an.k_boundary(minv, law, dt, delay)
+        kb = an.k_boundary(minv, law, dt, tau=tau)
         ratio = dt * np.array(s.controller.kp) / np.array(s.controller.kd)
         cond = law.k * ratio
         result["k_boundary"] = kb
@@ -106,7 +127,7 @@ def analyse(s: Scenario, out: Path, delay: bool | None = None, check: bool = Tru
     _step(bar, "plots")
     if law.k is not None:
         _start(bar, "MTJ stability maps (ρ over k × Δt·Kp/Kd and Kp × Kd)")
-        plots.append(_mtj_maps(minv, law, dt, delay, out, s))
+        plots.append(_mtj_maps(minv, law, dt, tau, out, s))
         _step(bar, "MTJ stability maps")
     if check:
         result["checks"] = _checks(s, spec, q0, result, out, bar)
@@ -142,9 +163,10 @@ def _checks(s: Scenario, spec, q0: np.ndarray, result: dict, out: Path, bar: Pro
     from mtjsim.studies.kit import execute
 
     def simulate(name: str, *sets: str):
+        wire = ["bus.timing=wire"] if result["bus_timing"] else []  # (the scenario's bus: its bitrate, layout)
         t = assembly.load_scenario(s.source, [*s.overrides, "engine=inproc", "bus.ideal=true",
                                               "timing.mode=lockstep", f"timing.delay_ticks={result['delay_ticks']}",
-                                              *sets])
+                                              *wire, *sets])
         r = execute(assembly.make_plan(t), out / "checks" / name)
         return r.log, r.summary
 
@@ -285,7 +307,7 @@ def _plots(model: an.LoopModel, law: LinearForm, dt: float, out: Path) -> list:
     return names
 
 
-def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scenario) -> str:
+def _mtj_maps(minv, law: LinearForm, dt: float, tau: float, out: Path, s: Scenario) -> str:
     kd = np.array(s.controller.kd)
     ks = np.linspace(0.0, 1.05, 43)
     ratios = np.logspace(-3.5, 0.5, 41)  # dt·Kp/Kd
@@ -293,7 +315,7 @@ def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scena
     for i, k in enumerate(ks):
         for j, r in enumerate(ratios):
             trial = law.replace(kp=r * kd / dt, kd=kd, k=k)
-            rho[i, j] = an.loop_spectral_radius(minv, trial, dt, delay)
+            rho[i, j] = an.loop_spectral_radius(minv, trial, dt, tau=tau)
     kps = np.logspace(0, 3.5, 36)
     kds = np.logspace(0, 3.5, 36)
     rho2 = np.zeros((len(kps), len(kds)))
@@ -302,7 +324,7 @@ def _mtj_maps(minv, law: LinearForm, dt: float, delay: bool, out: Path, s: Scena
     for i, kp in enumerate(kps):
         for j, kdv in enumerate(kds):
             trial = law.replace(kp=np.full(len(kd), kp), kd=np.full(len(kd), kdv), k=k_map)
-            rho2[i, j] = an.loop_spectral_radius(minv, trial, dt, delay)
+            rho2[i, j] = an.loop_spectral_radius(minv, trial, dt, tau=tau)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     m = a1.pcolormesh(ratios, ks, np.log10(np.maximum(rho, 1e-6)), shading="auto", cmap="RdBu_r", vmin=-0.02,
                       vmax=0.02)
@@ -352,6 +374,10 @@ def _report(r: dict, plots: list, s: Scenario) -> list[str]:
     lines = [f"# Linear analysis: {r['law'].upper()} ({Path(s.source).name})", "",
              f"Sampled at Δt = {r['dt'] * 1e3:g} ms with a zero-order hold"
              + (", one tick of transport delay" if r["delay_ticks"] else "")
+             + (f", the command landing {r['input_delay_s'] * 1e3:.4g} ms into its tick (its frames on a "
+                f"{r['bus_timing']['bitrate'] / 1e3:g} kbit/s wire, timing.compute "
+                f"{r['bus_timing']['compute_s'] * 1e3:g} ms; at most {r['bus_timing']['bound_s'] * 1e3:.4g} ms "
+                "for any payload)" if r["bus_timing"] else "")
              + f"; linearised at q = {f(r['operating_point_q'])} at rest. "
              f"Spectral radius **{r['spectral_radius']:.6f}**: the loop is "
              f"**{'stable' if r['stable'] else 'UNSTABLE'}**"
@@ -418,7 +444,8 @@ def main(args) -> Outcome:
         print(f"mtjsim: warning: {w}", file=sys.stderr)
     out = Path(args.out) if args.out else default_out(args.scenario, "-analysis")
     with staged(out) as tmp:
-        r = analyse(s, tmp, delay=True if args.delay else None, check=not args.no_check, progress=True)
+        r = analyse(s, tmp, delay=True if args.delay else None, check=not args.no_check, progress=True,
+                    bus_timing=True if args.bus_timing else None)
     for failed in r.get("checks_failed", []):
         print(f"mtjsim: warning: the linear model and the co-simulation disagree: {failed}", file=sys.stderr)
     verdict = "stable" if r["stable"] else "UNSTABLE"

@@ -133,6 +133,9 @@ def default_out(name: str, suffix: str = "") -> Path:
 def _analyze_arguments(analyze: argparse.ArgumentParser) -> None:
     scenario_arguments(analyze, "out/<scenario>-analysis")
     analyze.add_argument("--delay", action="store_true", help="one tick of transport delay (realtime CAN path)")
+    analyze.add_argument("--bus-timing", action="store_true",
+                         help="the command lands when its frames have arrived on the wire (bus.bitrate, "
+                              "timing.compute): a fractional input delay (the scenario's bus.timing = wire does this)")
     analyze.add_argument("--no-check", action="store_true", help="skip the checks against the co-simulation")
 
 
