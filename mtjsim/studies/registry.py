@@ -174,6 +174,16 @@ def _faults_arguments(faults: argparse.ArgumentParser) -> None:
                                                      "scenario's), e.g. mtj,tj")
 
 
+def _bus_timing_arguments(bus: argparse.ArgumentParser) -> None:
+    scenario_arguments(bus, "out/<scenario>-bus-timing")
+    bus.add_argument("--quick", action="store_true", help="runs of at most 3 s, a coarser scan of the bitrate")
+    bus.add_argument("--laws", default="", help="comma-separated laws to study (default: tj,mtj,ct)")
+    bus.add_argument("--duration", type=float, default=None,
+                     help="simulated seconds per run (default: the scenario's; --quick: at most 3)")
+    bus.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="processes for the runs (default: up to 2)")
+
+
 def _demo_arguments(demo: argparse.ArgumentParser) -> None:
     demo.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
     demo.add_argument("--out", default="out/demo", metavar="DIR", help="output directory (default out/demo)")
@@ -188,6 +198,11 @@ register(Study("example2", "paper", "mtjsim.studies.paper_example2.study",
 register(Study("faults", "faults", "mtjsim.studies.faults", "the fault matrix of a scenario"),
          Command("faults", "the fault matrix: each fault at several rates against the fault-free run",
                  _faults_arguments))
+register(Study("bus-timing", "bus-timing", "mtjsim.studies.bus_timing.study",
+               "each law's loop on a modelled CAN bus at several layouts, and where it loses stability"),
+         Command("bus-timing", "each law on the modelled CAN wire (bus.timing = wire) at 125 k - 1 Mbit/s and CAN FD: "
+                               "the sampled loop's spectral radius, a co-simulation per layout, the bitrate at which "
+                               "each loop loses stability", _bus_timing_arguments))
 register(Study("demo", "demo", "mtjsim.studies.demo", "the paper's Fig. 4 cases side by side over the bus"),
          Command("demo", "a short table of the paper's Fig. 4 cases (TJ, MTJ, MB 1 and 2) over the bus",
                  _demo_arguments))
