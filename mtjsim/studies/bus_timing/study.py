@@ -22,7 +22,7 @@ from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.scenario import ScenarioError
 from mtjsim.studies.bus_timing import cases as cs
 from mtjsim.studies.bus_timing import stability as st
-from mtjsim.studies.kit import CaseRunner, ClaimsMatrix, Outcome, execute, judge
+from mtjsim.studies.kit import CaseRunner, ClaimsMatrix, Outcome, did_not_complete, execute, judge
 
 WIRE = ("engine=inproc", "bus.timing=wire")
 QUICK_DURATION = 3.0  # s: --quick's runs (at most)
@@ -166,8 +166,7 @@ def study(scenario: str, out: Path, *, overrides=(), quick: bool = False, laws: 
     summaries = dict(zip((j.out for j in jobs), runner.map(run_job, jobs, workers, keys=[_key(out, j) for j in jobs],
                                                            phase="runs"), strict=True))
     matrix = ClaimsMatrix()
-    incomplete = {_key(out, j): summaries[j.out].get("failure", "did not complete") for j in jobs
-                  if summaries[j.out].get("partial")}
+    incomplete = {_key(out, j): did_not_complete(summaries[j.out]) for j in jobs if summaries[j.out].get("partial")}
     for law, (s, loop, edge, rows, checks) in plan_rows.items():
         table = [_tracking_row(summaries[job.out] if job else None, layout, analysis, refusal, s.timing.dt,
                                s.timing.compute) for layout, analysis, refusal, job in rows]
