@@ -273,9 +273,10 @@ static void on_tag(verifier_t *v, const frame_t *f) {
 }
 /* tries to verify counter c's set: its authenticator, all its tag frames and a held copy of each frame that matches
  * its tag; on success the set's frames in `out` and 1 */
-static int try_verify(verifier_t *v, int c, frame_t *out) {
+static int try_verify(verifier_t *v, int c, frame_t *out, uint64_t *fv_out) {
     if (!v->has_pend[c]) return 0;
     uint64_t fv = v->pend_fv[c];
+    *fv_out = fv;
     int parts = (v->n + 1) / 2;
     for (int j = 0; j < parts; j++) if (!v->has_tag[c][j] || v->tag_fv[c][j] != fv) return 0;
     for (int i = 0; i < v->n; i++) {
@@ -447,15 +448,16 @@ static void on_frame(const struct can_frame *cf, double t) {
     verifier_t *vs[2] = { &v_set, &v_status };
     for (int k = 0; k < 2; k++) {
         frame_t out[1 + K_SENS];
+        uint64_t fv;
         for (int c = 0; c < 16; c++) {
-            if (!vs[k]->has_pend[c] || !try_verify(vs[k], c, out)) continue;
+            if (!vs[k]->has_pend[c] || !try_verify(vs[k], c, out, &fv)) continue;
             if (vs[k] == &v_status) {
-                if ((out[0].d[1] & 0xF) != (vs[k]->newest & 0xF)) { cnt.malformed++; continue; }
+                if ((out[0].d[1] & 0xF) != (fv & 0xF)) { cnt.malformed++; continue; }
                 on_status(&out[0]);
                 continue;
             }
             long tick = (long)get_bits(out[0].d, 16, 32);
-            int ok = (uint64_t)tick == (uint64_t)vs[k]->newest;
+            int ok = (uint64_t)tick == fv;
             for (int i = 0; i < 1 + K_SENS; i++) ok = ok && (out[i].d[1] & 0xF) == c;
             if (!ok) { cnt.malformed++; continue; }
             for (int i = 0; i < 1 + K_SENS; i++) take_set_frame(&out[i], t);
@@ -570,8 +572,8 @@ static int startup(void) { /* 0: a complete set came */
         if (stop_signal) { state = ST_STOPPED; snprintf(ending, sizeof ending, "stopped at start-up"); return 1; }
         if (version_bad_at >= 0 && (version_fatal || t - version_bad_at >= VERSION_WAIT_S)) {
             fault = F_VERSION_MISMATCH;
-            snprintf(ending, sizeof ending, "startup: interface version mismatch: the plant's heartbeats carry version "
-                     "%d, this controller's is %d", version_bad_peer, opt.version);
+            snprintf(ending, sizeof ending, "startup: interface version mismatch: the plant's heartbeats carry interface "
+                     "version %d, this controller speaks version %d", version_bad_peer, opt.version);
             return 1;
         }
         if (t > deadline) {
@@ -668,7 +670,7 @@ static int selftest(void) {
     double tv[2] = { 12.5, -3.75 };
     for (int i = 0; i < 2; i++) put_bits(cmd.d, 16 + 24 * i, 24, (uint64_t)(int64_t)rint(tv[i] / tau_scale[i]));
     e2e_protect(&cmd, DID_COMMAND + 1, 1234 % 16);
-    put_bits(st.d, 16, 4, ST_RUNNING); put_bits(st.d, 20, 4, F_NO_COMMAND); put_bits(st.d, 24, 32, 1234);
+    put_bits(st.d, 16, 4, ST_RUNNING); put_bits(st.d, 20, 4, F_NO_COMMAND); put_bits(st.d, 24, 32, 1234); put_bits(st.d, 56, 8, INTERFACE_VERSION);
     e2e_protect(&st, DID_CTRL_STATUS, 37 % 16);
     hexline("e2e-sync", sync.d, 8); hexline("e2e-sensor", s1.d, 8); hexline("e2e-command", cmd.d, 8);
     hexline("e2e-status", st.d, 8);
@@ -680,7 +682,7 @@ static int selftest(void) {
     n = secure_set(ID_AUTH_CTRL, ID_AUTH_TAG_CTRL, 1234, &cmd, 1, out);
     for (int i = 0; i < n; i++) { char l[32]; snprintf(l, sizeof l, "secoc-command-set 0x%03x", out[i].id); hexline(l, out[i].d, 8); }
     frame_t hb = { ID_CTRL_STATUS, 8, {0} };
-    put_bits(hb.d, 16, 4, ST_READY); e2e_protect(&hb, DID_CTRL_STATUS, 0);
+    put_bits(hb.d, 16, 4, ST_READY); put_bits(hb.d, 56, 8, INTERFACE_VERSION); e2e_protect(&hb, DID_CTRL_STATUS, 0);
     n = secure_set(ID_AUTH_CTRL_STATUS, ID_TAG_CTRL_STATUS, 0, &hb, 1, out);
     for (int i = 0; i < n; i++) { char l[32]; snprintf(l, sizeof l, "secoc-heartbeat 0x%03x", out[i].id); hexline(l, out[i].d, 8); }
     EVP_MAC_free(mac_alg);
@@ -695,17 +697,18 @@ static int selftest(void) {
     mac_alg = EVP_MAC_fetch(NULL, "CMAC", NULL);
     n = secure_set(ID_AUTH_PLANT, ID_AUTH_TAG_PLANT, 1234, set, 3, out);
     frame_t got[3];
+    uint64_t fv;
     v_set.newest = -1;
     int order[6] = { 5, 3, 0, 2, 4, 1 }, ok = 0;
     for (int i = 0; i < 6; i++) {
         frame_t *f = &out[order[i]];
         if (f->id == ID_AUTH_TAG_PLANT) on_tag(&v_set, f); else if (f->id == ID_AUTH_PLANT) on_auth(&v_set, f); else hold(&v_set, f);
-        ok |= try_verify(&v_set, 2, got);
+        ok |= try_verify(&v_set, 2, got, &fv);
     }
     printf("verifier reordered set %s\n", ok && !memcmp(got[2].d, s2.d, 8) ? "verified" : "REFUSED");
     /* the same set again is a replay; a set of the next tick with one MAC bit flipped is refused */
     ok = 0;
-    for (int i = 0; i < 6; i++) { if (out[i].id == ID_AUTH_PLANT) on_auth(&v_set, &out[i]); ok |= try_verify(&v_set, 2, got); }
+    for (int i = 0; i < 6; i++) { if (out[i].id == ID_AUTH_PLANT) on_auth(&v_set, &out[i]); ok |= try_verify(&v_set, 2, got, &fv); }
     printf("verifier replayed set %s\n", ok ? "verified" : "refused");
     for (int i = 0; i < 3; i++) { put_bits(set[i].d, 8, 4, 1235 % 16); e2e_protect(&set[i], (uint8_t)data_id_of(set[i].id), 1235 % 16); }
     put_bits(set[0].d, 16, 32, 1235); e2e_protect(&set[0], DID_SYNC, 1235 % 16);
@@ -715,7 +718,7 @@ static int selftest(void) {
     for (int i = 0; i < n; i++) {
         frame_t *f = &out[i];
         if (f->id == ID_AUTH_TAG_PLANT) on_tag(&v_set, f); else if (f->id == ID_AUTH_PLANT) on_auth(&v_set, f); else hold(&v_set, f);
-        ok |= try_verify(&v_set, 3, got);
+        ok |= try_verify(&v_set, 3, got, &fv);
     }
     printf("verifier forged set %s, MAC failures %ld\n", ok ? "verified" : "refused", cnt.mac_failures - failures);
     return 0;
