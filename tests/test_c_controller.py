@@ -151,6 +151,21 @@ def _candump_first(frame_id: int) -> subprocess.Popen:
                             text=True)
 
 
+def start_plant(args: list[str], log: Path):
+    """`mtjsim plant …` as a child process: forked from this one, which has imported what the plant needs (a process
+    of its own spends tens of seconds importing under the VM's emulation), where it can (one thread), else spawned."""
+    import mtjsim.cli
+    import mtjsim.engine.node  # (the plant's imports, before the fork)
+    import plant_fmu.node  # noqa: F401
+    from mtjsim.engine import fork
+
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as f:
+        if fork.can_fork():
+            return fork.fork_call(lambda: mtjsim.cli.main(args), f.fileno(), lambda: None)
+        return subprocess.Popen([*MTJSIM, *args], env=user_env(), stdout=subprocess.DEVNULL, stderr=f)
+
+
 class Pair:
     """`mtjsim plant example1` over vcan0 (its logs in out/plant) and the C controller beside it."""
 
@@ -165,7 +180,7 @@ class Pair:
                          str(out / "ticks.csv"), *args]
         watch = _candump_first(0x700) if ctrl_after_plant else None
         self.t0 = time.monotonic()
-        self.plant = subprocess.Popen(cmd, env=user_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.plant = start_plant(cmd[len(MTJSIM):], out / "plant.stderr")
         self.ctrl = None
         try:
             if watch is not None:  # the plant is up and waiting: its first heartbeat is on the bus
@@ -180,11 +195,12 @@ class Pair:
 
     def wait(self, timeout: float = 500) -> None:
         try:
-            _, self.plant_err = self.plant.communicate(timeout=timeout)
+            self.plant.wait(timeout=timeout)
+            self.plant_err = (self.out / "plant.stderr").read_text()
             _, self.ctrl_err = self.ctrl.communicate(timeout=60)
         finally:
             for p in (self.plant, self.ctrl):
-                if p.poll() is None:
+                if p is not None and p.poll() is None:
                     p.kill()
                     p.wait()
         self.seconds = time.monotonic() - self.t0
@@ -284,3 +300,19 @@ def test_a_wrong_interface_version_stops_both_at_start_up(c_ctrl, tmp_path, vcan
     said = r"interface version mismatch: .*interface version 1, this controller speaks version 2"
     assert re.search(said, pair.ctrl_err), pair.ctrl_err
     assert _ctrl_end_faults(tmp_path) == [8, 8, 8]  # VERSION_MISMATCH in its end heartbeats
+
+
+@VCAN
+def test_two_controllers_on_one_bus_stop_each_other_at_start_up(c_ctrl, tmp_path, vcan0):
+    """§4.3: a heartbeat on a node's own status ID that verifies under its key, which it never sent, is another node
+    of its role: both end at once (FAULT, STARTUP_TIMEOUT), long before their start-up time."""
+    key = new_key_file(tmp_path / "shared.key")
+    t = time.monotonic()
+    procs = [subprocess.Popen([str(c_ctrl), "--channel", "vcan0", "--key", str(key), "--startup-timeout", "60",
+                               "--out", str(tmp_path / f"ticks{i}.csv")], stderr=subprocess.PIPE, text=True)
+             for i in range(2)]
+    errs = [p.communicate(timeout=120)[1] for p in procs]
+    print(f"{time.monotonic() - t:.1f} s", *errs, sep="\n")
+    assert time.monotonic() - t < 50
+    for p, err in zip(procs, errs, strict=True):
+        assert p.returncode == 1 and "startup: another controller is on this bus" in err, err

@@ -215,7 +215,7 @@ typedef struct {
     int64_t newest; uint64_t seen;  /* FVs accepted: the newest, and a bitmap of newest-0 .. newest-63 */
     uint8_t last_auth[8][8]; int last_auth_n;
 } verifier_t;
-static verifier_t v_set, v_status;
+static verifier_t v_set, v_status, v_twin; /* v_twin: our own heartbeat stream, as another node sends it */
 
 static struct { /* what was refused, and why */
     long frames_rx, malformed, crc, repeated, wrong_sequence, bad_mac, replay, stale, unauth, tick_beyond_run,
@@ -327,7 +327,7 @@ static frame_t answer[8]; static int answer_n = -1; /* the secured frames of las
 static int asked_again;
 static int peer_state = ST_INIT, peer_seen;
 static double claim_at = -1, last_rx, version_bad_at = -1, active_at;
-static int version_bad_peer = -1, version_fatal;
+static int version_bad_peer = -1, version_fatal, twin_seen;
 static double mtj_force[2]; static int mtj_has_memory;
 static FILE *csv;
 static long rows;
@@ -417,6 +417,21 @@ static void on_frame(const struct can_frame *cf, double t) {
     uint32_t id = cf->can_id & CAN_SFF_MASK;
     int ours = id == ID_SYNC || sensor_pos(id) > 0 || id == ID_PLANT_STATUS || id == ID_AUTH_PLANT ||
                id == ID_AUTH_TAG_PLANT || id == ID_AUTH_PLANT_STATUS || id == ID_TAG_PLANT_STATUS;
+    if (opt.auth && state == ST_READY && (id == ID_CTRL_STATUS || id == ID_TAG_CTRL_STATUS || id == ID_AUTH_CTRL_STATUS)) {
+        /* start-up: a heartbeat on our own status ID that verifies under our key is another controller's (the
+         * socket never hands us our own frames) */
+        if ((cf->can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) || cf->can_dlc != 8) { cnt.malformed++; return; }
+        frame_t f = { id, 8, {0} }, out[1];
+        uint64_t fv;
+        long failures = cnt.mac_failures, verified = cnt.verified; /* (those count the plant's frames) */
+        memcpy(f.d, cf->data, 8);
+        if (id == ID_TAG_CTRL_STATUS) on_tag(&v_twin, &f);
+        else if (id == ID_AUTH_CTRL_STATUS) on_auth(&v_twin, &f);
+        else if (e2e_crc(f.d, 8, DID_CTRL_STATUS) == f.d[0]) hold(&v_twin, &f);
+        for (int c = 0; c < 16; c++) twin_seen |= try_verify(&v_twin, c, out, &fv);
+        cnt.mac_failures = failures; cnt.verified = verified;
+        return;
+    }
     if (!ours) return; /* our own IDs and strangers' */
     if ((cf->can_id & (CAN_EFF_FLAG | CAN_RTR_FLAG | CAN_ERR_FLAG)) || cf->can_dlc != 8) { cnt.malformed++; return; }
     frame_t f = { id, 8, {0} };
@@ -574,6 +589,12 @@ static int startup(void) { /* 0: a complete set came */
             fault = F_VERSION_MISMATCH;
             snprintf(ending, sizeof ending, "startup: interface version mismatch: the plant's heartbeats carry interface "
                      "version %d, this controller speaks version %d", version_bad_peer, opt.version);
+            return 1;
+        }
+        if (twin_seen) {
+            fault = F_STARTUP_TIMEOUT;
+            snprintf(ending, sizeof ending, "startup: another controller is on this bus (a heartbeat on this node's "
+                     "status ID verified under its key, which it never sent)");
             return 1;
         }
         if (t > deadline) {
@@ -809,6 +830,8 @@ int main(int argc, char **argv) {
         if (read_key(kf, mac_is_hmac ? 32 : 16)) return 2;
         if (!(mac_alg = EVP_MAC_fetch(NULL, mac_is_hmac ? "HMAC" : "CMAC", NULL))) { fprintf(stderr, "mtj_ctrl: no MAC in libcrypto\n"); return 2; }
     }
+    v_twin.auth_id = ID_AUTH_CTRL_STATUS; v_twin.tag_id = ID_TAG_CTRL_STATUS; v_twin.n = 1;
+    v_twin.heartbeat = 1; v_twin.newest = -1; v_twin.ids[0] = ID_CTRL_STATUS;
     for (int c = 0; c < 16; c++) coll[c].tick = -1;
 
     if ((sock = socket(PF_CAN, SOCK_RAW, CAN_RAW)) < 0) { perror("mtj_ctrl: socket"); return 2; }
