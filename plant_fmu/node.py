@@ -51,6 +51,7 @@ from bridge.impairments import Saturation, SensorNoise
 from bridge.link import Link
 from bridge.node import HEARTBEAT_TICKS, NodeShell
 from bridge.nodelog import ColumnLog, percentiles_us
+from bridge.wiretime import TIMELINE, Wire, WireModel
 from plant_fmu.stepper import FmuStepper, PlantError
 
 RESEND_MAX_S = 0.5
@@ -78,10 +79,85 @@ class PlantNodeConfig:
     out: Path | None = None
     quaternions: tuple[int, ...] = ()  # where a unit quaternion starts in q: its noise is a small rotation
     actuation: Actuation = IDENTITY  # the command signals → the FMU's generalised forces (bridge.actuation)
+    wire: Wire | None = None  # bus.timing = wire: the frames' bit timing (None: the ideal bus, commands act at t_n)
+    compute: float = 0.0  # bus.timing = wire: the controller's modelled compute time (timing.compute), s
 
 
 class LivenessError(RunFailed):
     """Lockstep cannot go on: the controller does not answer (or has ended)."""
+
+
+class Rig:
+    """What the plant node does each tick between the FMU and the frames, without the bus: the readings it sends
+    (the seeded sensor noise, a stuck sensor of ``faults.stuck_*``, clamped to what the frames carry) and what it
+    applies (the hold policy over tick n's fresh command or its absence, the saturation, the actuation map into
+    the FMU's generalised forces, one FMU step). The plant node runs every tick through it, and so does an
+    open-loop replay of a recorded run (:mod:`mtjsim.engine.replay`): the same commands give the same frames."""
+
+    def __init__(self, cfg: PlantNodeConfig, codec: Codec):
+        self.cfg, self.codec = cfg, codec
+        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
+        self.hold = CommandHold(codec.layout.nv, cfg.watchdog_ticks)
+        self.saturate = Saturation(cfg.tau_max)
+        self._stuck_value: tuple[float, float] | None = None
+        # bus.timing = wire (lockstep): each tick's frames timed on the modelled wire, its command acting from then
+        self.wire = WireModel(codec, cfg.wire, cfg.compute, cfg.dt) if cfg.wire is not None else None
+        self.applied = np.zeros(codec.layout.nv)  # the torque on the plant at the end of the tick before
+        self._landed = 0.0  # when tick n's command acts, s after t_n (wire; 0: from t_n)
+
+    def open_fmu(self) -> FmuStepper:
+        """The plant's FMU, instantiated as the plant node instantiates it (PlantError if it cannot be)."""
+        return FmuStepper(self.cfg.fmu, self.cfg.dt, start_values=self.cfg.start_values, instance_name="plant")
+
+    def readings(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """What tick n's sensor frames carry of the true state (q, q̇), and whether a reading had to be clipped."""
+        qn, qdn = self.noise.apply(q, qd)
+        qn, qdn = self.stuck(n, qn, qdn)
+        return self.codec.clamp_sensors(qn, qdn)
+
+    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
+        if self.cfg.stuck_sensor is None:
+            return q, qd
+        i, at, ticks = self.cfg.stuck_sensor
+        if n < at or (ticks > 0 and n >= at + ticks):
+            return q, qd
+        if self._stuck_value is None:
+            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
+        q, qd = q.copy(), qd.copy()
+        q[i] = self._stuck_value[0]
+        if i < len(qd):
+            qd[i] = self._stuck_value[1]
+        return q, qd
+
+    def command(self, n: int, fresh: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(the command held over tick n, the torque applied after saturation, the command's age in ticks), given
+        tick n's fresh command (None: there is none)."""
+        tau_cmd, age = self.hold.update(n, fresh)
+        return tau_cmd, self.saturate(tau_cmd), age
+
+    def timeline(self, n: int, q_meas: np.ndarray, qd_meas: np.ndarray, fresh: np.ndarray | None) -> dict:
+        """``bus.timing = "wire"``: tick n on the modelled wire (:class:`bridge.wiretime.WireModel`) from the readings
+        its set carried and its fresh command (None: none), the row's timeline columns; when the command lands is
+        kept for :meth:`step`. {} on the ideal bus."""
+        if self.wire is None:
+            return {}
+        sensors_at, command_at, self._landed = self.wire.land(n, q_meas, qd_meas, fresh)
+        return {"sensors_at": sensors_at, "command_at": command_at}
+
+    def step(self, plant: FmuStepper, n: int, q: np.ndarray, tau: np.ndarray) -> dict:
+        """Applies `tau` (the command signals, saturated) at the true configuration `q` and steps the FMU from t_n
+        to t_n+1 — on the wire from when tick n's command landed (:meth:`timeline`), the tick before's torque until
+        then; its outputs."""
+        to_generalised = self.cfg.actuation.to_generalised
+        if self._landed <= 0.0:
+            plant.set_inputs(tau=to_generalised(q, tau))
+            plant.do_step(n)
+        else:
+            plant.do_step_switched(n, self._landed, {"tau": to_generalised(q, self.applied)},
+                                   {"tau": to_generalised(q, tau)})
+        self.applied, self._landed = tau, 0.0
+        return plant.outputs()
 
 
 class PlantNode(NodeShell):
@@ -89,15 +165,16 @@ class PlantNode(NodeShell):
 
     def __init__(self, cfg: PlantNodeConfig, codec: Codec, link: Link):
         nq, nv = codec.layout.nq, codec.layout.nv
-        log = ColumnLog(cfg.ticks, {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv,
-                                    "tau": nv, "cmd_age": 0, "cmd_tick": 0}, ints=("cmd_age", "cmd_tick"))
+        columns = {"t": 0, "q": nq, "qd": nv, "q_meas": nq, "qd_meas": nv, "tau_cmd": nv, "tau": nv, "cmd_age": 0,
+                   "cmd_tick": 0}
+        if cfg.wire is not None:
+            columns.update(TIMELINE)
+        log = ColumnLog(cfg.ticks, columns, ints=("cmd_age", "cmd_tick"))
         super().__init__(codec, link, log, cfg.out, "plant")
         self.cfg = cfg
         self.counter = codec.protection  # the counter arithmetic of the protection in use
         self.final_qd: np.ndarray | None = None
-        self.noise = SensorNoise(cfg.q_std, cfg.qd_std, cfg.seed, cfg.quaternions)
-        self.hold = CommandHold(nv, cfg.watchdog_ticks)
-        self.saturate = Saturation(cfg.tau_max)
+        self.rig = Rig(cfg, codec)
         self.pending: dict[int, dict[int, Decoded]] = {}  # command counter -> frames by index
         self.newest_cmd = np.zeros(nv)
         self.newest_cmd_tick = -1  # the sensor tick the newest complete command set answers
@@ -115,7 +192,6 @@ class PlantNode(NodeShell):
         self.loop_wall = 0.0
         self.controller_bus_off_ticks = 0
         self.longest_gap = 0
-        self._stuck_value: tuple[float, float] | None = None
 
     # -- frames -----------------------------------------------------------------------------------
 
@@ -154,9 +230,7 @@ class PlantNode(NodeShell):
     def publish(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[list, bool, tuple[np.ndarray, np.ndarray]]:
         """Sends tick n's frames; returns them (clean, for a resend), whether the modelled bus damaged
         them, and what the controller receives: the quantised readings, decoded from these frames."""
-        qn, qdn = self.noise.apply(q, qd)
-        qn, qdn = self.stuck(n, qn, qdn)
-        qn, qdn, clipped = self.codec.clamp_sensors(qn, qdn)
+        qn, qdn, clipped = self.rig.readings(n, q, qd)
         self.sensor_clipped += clipped
         frames = [self.codec.sync(n), *self.codec.sensors(n, qn, qdn)]
         self._sync_sent[n] = time.perf_counter()
@@ -166,21 +240,6 @@ class PlantNode(NodeShell):
         # a resend sends the frames exactly as they first went out (secured: authenticators included)
         decoded = [d for f in frames[1:] if (d := self.codec.decode(f)) is not None]  # (ours: each one decodes)
         return self.link.last_sent, damaged, self.codec.sensor_values(decoded)
-
-    def stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """faults.stuck_*: from tick `at` on (for `ticks`, 0: to the end) coordinate i reads the value it had."""
-        if self.cfg.stuck_sensor is None:
-            return q, qd
-        i, at, ticks = self.cfg.stuck_sensor
-        if n < at or (ticks > 0 and n >= at + ticks):
-            return q, qd
-        if self._stuck_value is None:
-            self._stuck_value = (float(q[i]), float(qd[i]) if i < len(qd) else 0.0)
-        q, qd = q.copy(), qd.copy()
-        q[i] = self._stuck_value[0]
-        if i < len(qd):
-            qd[i] = self._stuck_value[1]
-        return q, qd
 
     def answer_lockstep(self, n: int, frames: list, damaged: bool) -> np.ndarray | None:
         """Tick n's command (None: the controller sends none, or the bus lost the sensor set)."""
@@ -241,7 +300,7 @@ class PlantNode(NodeShell):
     def main(self) -> str:
         """Runs all ticks; returns how it ended: done | plant_error: … | liveness: …"""
         try:
-            fmu = FmuStepper(self.cfg.fmu, self.cfg.dt, start_values=self.cfg.start_values, instance_name="plant")
+            fmu = self.rig.open_fmu()
         except PlantError as exc:
             self.fault, self.state = NodeFault.PLANT_ERROR, NodeState.FAULT
             return f"plant_error: {exc}"
@@ -276,18 +335,16 @@ class PlantNode(NodeShell):
                     fresh = self.answer_lockstep(n, frames, damaged)
                 else:
                     fresh = self.answer_realtime(n, clock.deadline(n) + cfg.rt_wait * cfg.dt)
-                tau_cmd, age = self.hold.update(n, fresh)
+                tau_cmd, tau, age = self.rig.command(n, fresh)
                 self.longest_gap = max(self.longest_gap, age)
-                self.fault = NodeFault.WATCHDOG if self.hold.tripped else NodeFault.NONE
-                tau = self.saturate(tau_cmd)
+                self.fault = NodeFault.WATCHDOG if self.rig.hold.tripped else NodeFault.NONE
+                timeline = self.rig.timeline(n, q_meas, qd_meas, fresh)
                 self.record(n, t=n * cfg.dt, q=q, qd=qd, q_meas=q_meas, qd_meas=qd_meas, tau_cmd=tau_cmd, tau=tau,
-                            cmd_age=age, cmd_tick=self.newest_cmd_tick)
+                            cmd_age=age, cmd_tick=self.newest_cmd_tick, **timeline)
                 if n % HEARTBEAT_TICKS == 0:
                     self.heartbeat(n)
                 t = time.perf_counter()
-                plant.set_inputs(tau=cfg.actuation.to_generalised(q, tau))
-                plant.do_step(n)
-                out = plant.outputs()
+                out = self.rig.step(plant, n, q, tau)
                 self.link.costs.add("fmu", t)
             self.final_qd = out["qd"]
         except PlantError as exc:
@@ -301,19 +358,26 @@ class PlantNode(NodeShell):
             self.state = NodeState.FAULT
         return ending
 
+    def _wire_figures(self) -> dict:
+        if self.rig.wire is None:
+            return {}
+        rows = self.log.rows
+        return {"wire": self.rig.wire.figures(self.log.data["sensors_at"][:rows], self.log.data["command_at"][:rows])}
+
     def figures(self) -> dict:
         return {
             **super().figures(),
             "loop_wall_s": self.loop_wall,
             "deadline_misses": self.deadline_misses,
             "sensor_clipped_ticks": self.sensor_clipped,
-            "watchdog_trips": self.hold.trips,
+            "watchdog_trips": self.rig.hold.trips,
             "late_commands": self.late_commands,
             "no_command_ticks": self.no_command_ticks,
             "sensor_sets_lost": self.sensor_sets_lost,
             "resends": self.resends,
             "controller_bus_off_ticks": self.controller_bus_off_ticks,
             "longest_command_gap_ticks": self.longest_gap,
+            **self._wire_figures(),
             "latency_us": percentiles_us(self.latency),
             "tick_lateness_us": percentiles_us(self.lateness),
             "final_qd": None if self.final_qd is None else self.final_qd.tolist(),
