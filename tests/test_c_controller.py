@@ -132,7 +132,9 @@ def test_the_c_law_computes_mtjsims_commands(c_ctrl, tmp_path, law):
     assert c.shape == (len(ref), 6)
     diff = np.abs(c - ref[:, 1:]).max(axis=0)
     print(law, "max |C − mtjsim| per column", dict(zip(COLUMNS[1:], diff.tolist(), strict=True)))
-    assert diff[0:2].max() < 1e-9 and diff[4:6].max() < 1e-12 and diff[2:4].max() < 1e-12
+    # the same formulas in the same order (MuJoCo's kinematics, NumPy's products): k and e to the last bit (libm's
+    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's; exact on x86-64)
+    assert diff[2:6].max() == 0 and diff[0:2].max() < 1e-9
     # what goes on the bus is the same: the commands' raw values (and so what the plant applies) are equal
     np.testing.assert_array_equal(quantised(c[:, 0:2]), quantised(ref[:, 1:3]))
     np.testing.assert_array_equal(quantised(ref[:, 1:3]), np.c_[ticks["tau_cmd[1]"], ticks["tau_cmd[2]"]])
@@ -236,7 +238,7 @@ def test_lockstep_against_mtjsim_plant_is_the_inproc_run(c_ctrl, tmp_path, vcan0
     np.testing.assert_array_equal(c[:, 0], np.arange(100))
     diff = np.abs(c - ref).max(axis=0)
     print("max |C − mtjsim| per ticks.csv column", dict(zip(COLUMNS, diff.tolist(), strict=True)))
-    assert diff[1:3].max() < 1e-9 and diff[3:].max() < 1e-12
+    assert diff[3:].max() == 0 and diff[1:3].max() < 1e-9  # as test_the_c_law_computes_mtjsims_commands
     assert "done" in pair.ctrl_err and "refused: malformed 0 crc 0" in pair.ctrl_err
 
 

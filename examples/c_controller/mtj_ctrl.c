@@ -53,11 +53,11 @@ static struct {
     const char *channel, *key_file, *out, *mode, *law, *mac;
     int auth, scope_all, version, selftest;
     double dt, duration, startup_timeout, cmd_timeout, stale_timeout, rt_phase, omega, l1, l2;
-    double kp[2], kd[2], e_max[2], edot_max[2], tau_range[2];
+    double kp[2], kd[2], e_max[2], edot_max[2], tau_range[2], mass[2], com[2];
     long ticks;
 } opt = { "vcan0", NULL, "ticks.csv", "lockstep", "tj", "aes-cmac", 1, 1, INTERFACE_VERSION, 0,
           0.01, 10.0, 60.0, 20.0, 1.0, 0.25, 1.0, 1.0, 1.0,
-          {30, 30}, {60, 60}, {1000, 1000}, {1000, 1000}, {1000, 1000}, 0 };
+          {30, 30}, {60, 60}, {1000, 1000}, {1000, 1000}, {1000, 1000}, {4, 3}, {0.5, 0.5}, 0 };
 
 /* ---- small helpers ---------------------------------------------------------------------------------------- */
 static double now_s(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + t.tv_nsec * 1e-9; }
@@ -501,16 +501,51 @@ static void reference(double t, double x[2], double xd[2]) {
     x[0] = r * ca + 0.1 * sb; x[1] = r * sa + 0.1 * sb;
     xd[0] = -r * w * sa + 0.5 * w * cb; xd[1] = r * w * ca + 0.5 * w * cb;
 }
+/* The arm's kinematics, x and J of the tip, computed the way MuJoCo computes them for the MJCF (each link's
+ * orientation a quaternion from the hinge's half angle, normalised, made a matrix; J from the dof axes about the
+ * subtree's centre of mass): the same value as l1·(cos q1, sin q1) + l2·(cos(q1+q2), sin(q1+q2)) and its Jacobian,
+ * and, step by step in the same order, the same rounding as mtjsim's controller. The masses and centres of mass
+ * cancel mathematically; they are there for the rounding. */
+static void quat_normalise(double v[4]) {
+    double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]);
+    if (fabs(n - 1) > 1e-15) { double inv = 1 / n; for (int i = 0; i < 4; i++) v[i] *= inv; }
+}
+static void kinematics(const double q[2], double x[2], double J[2][2]) {
+    double h1 = q[0] * 0.5, h2 = q[1] * 0.5;
+    double a[4] = { cos(h1), 0, 0, sin(h1) }, b[4], c2 = cos(h2), s2 = sin(h2);
+    quat_normalise(a);
+    b[0] = a[0] * c2 - a[3] * s2; b[1] = 0; b[2] = 0; b[3] = a[0] * s2 + a[3] * c2;
+    quat_normalise(b);
+    double r1[2] = { a[0] * a[0] - a[3] * a[3], 2 * (a[0] * a[3]) };   /* first columns of the links' rotations */
+    double r2[2] = { b[0] * b[0] - b[3] * b[3], 2 * (b[0] * b[3]) };
+    double elbow[2], com[2], xi1[2], xi2[2], m = opt.mass[0] + opt.mass[1];
+    for (int k = 0; k < 2; k++) {
+        elbow[k] = r1[k] * opt.l1;
+        x[k] = r2[k] * opt.l2 + elbow[k];
+        xi1[k] = r1[k] * opt.com[0];
+        xi2[k] = r2[k] * opt.com[1] + elbow[k];
+        com[k] = (xi1[k] * opt.mass[0] + xi2[k] * opt.mass[1]) * (1.0 / m);
+    }
+    double anchor[2][2] = { { 0, 0 }, { elbow[0], elbow[1] } };
+    for (int i = 0; i < 2; i++) {
+        J[0][i] = -(com[1] - anchor[i][1]) + -(x[1] - com[1]);
+        J[1][i] = (com[0] - anchor[i][0]) + (x[0] - com[0]);
+    }
+}
 static law_out_t law(double t, const double q[2], const double qd[2]) {
     law_out_t o;
-    double s1 = sin(q[0]), c1 = cos(q[0]), s12 = sin(q[0] + q[1]), c12 = cos(q[0] + q[1]);
-    double x[2] = { opt.l1 * c1 + opt.l2 * c12, opt.l1 * s1 + opt.l2 * s12 };
-    double J[2][2] = { { -opt.l1 * s1 - opt.l2 * s12, -opt.l2 * s12 }, { opt.l1 * c1 + opt.l2 * c12, opt.l2 * c12 } };
+    double x[2], J[2][2];
+    kinematics(q, x, J);
     double xr[2], xdr[2], f[2];
     reference(t, xr, xdr);
     int mtj = !strcmp(opt.law, "mtj");
+    static int fused = -1;
+    if (fused < 0) { __builtin_cpu_init(); fused = __builtin_cpu_supports("fma") != 0; }
     for (int i = 0; i < 2; i++) {
-        double ed = xdr[i] - (J[i][0] * qd[0] + J[i][1] * qd[1]);
+        /* ẋ = J q̇ as mtjsim's NumPy computes a 2×2 matrix times a vector: its BLAS kernel fuses the first product
+         * into the sum where the CPU has FMA */
+        double xd = fused ? fma(J[i][0], qd[0], J[i][1] * qd[1]) : J[i][0] * qd[0] + J[i][1] * qd[1];
+        double ed = xdr[i] - xd;
         o.e[i] = xr[i] - x[i];
         f[i] = opt.kp[i] * o.e[i] + opt.kd[i] * ed;
         o.k[i] = 0.0;
@@ -765,7 +800,8 @@ static void usage(void) {
            "  --dt S (0.01) --duration S (10) --startup-timeout S (60) --cmd-timeout S (20)\n"
            "  --stale-timeout S (1) --rt-phase F (0.25)\n"
            "  --kp A,B (30,30) --kd A,B (60,60) --e-max A,B --edot-max A,B (1000,1000) --omega W (1)\n"
-           "  --l1 M --l2 M (1, 1) --tau-range A,B (1000,1000)\n"
+           "  --l1 M --l2 M (1, 1) --mass M1,M2 (4,3) --com C1,C2 (0.5,0.5: each link's centre of mass from its joint)\n"
+           "  --tau-range A,B (1000,1000)\n"
            "  --interface-version N (%d)   --out FILE (ticks.csv)\n"
            "  --selftest: the doc's worked examples; --law-check: the law on stdin's \"tick q1 q2 qd1 qd2\" lines\n", INTERFACE_VERSION);
 }
@@ -808,6 +844,8 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--e-max")) pair(v, opt.e_max);
         else if (!strcmp(a, "--edot-max")) pair(v, opt.edot_max);
         else if (!strcmp(a, "--tau-range")) pair(v, opt.tau_range);
+        else if (!strcmp(a, "--mass")) pair(v, opt.mass);
+        else if (!strcmp(a, "--com")) pair(v, opt.com);
         else if (!strcmp(a, "--interface-version")) opt.version = (int)num(v);
         else { fprintf(stderr, "mtj_ctrl: unknown option %s\n", a); usage(); return 2; }
     }
