@@ -133,7 +133,7 @@ def test_the_c_law_computes_mtjsims_commands(c_ctrl, tmp_path, law):
     diff = np.abs(c - ref[:, 1:]).max(axis=0)
     print(law, "max |C − mtjsim| per column", dict(zip(COLUMNS[1:], diff.tolist(), strict=True)))
     # the same formulas in the same order (MuJoCo's kinematics, NumPy's products): k and e to the last bit (libm's
-    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's; exact on x86-64)
+    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the platform's: exact on x86-64)
     assert diff[2:6].max() == 0 and diff[0:2].max() < 1e-9
     # what goes on the bus is the same: the commands' raw values (and so what the plant applies) are equal
     np.testing.assert_array_equal(quantised(c[:, 0:2]), quantised(ref[:, 1:3]))
@@ -211,11 +211,11 @@ class Pair:
 
 
 @VCAN
-def test_lockstep_against_mtjsim_plant_is_the_inproc_run(c_ctrl, tmp_path, vcan0):
+def test_lockstep_against_mtjsim_plant_is_the_inproc_run_through_a_lost_answer(c_ctrl, tmp_path, vcan0):
     key = new_key_file(tmp_path / "shared.key")
     pair = Pair(c_ctrl, tmp_path, key, ["controller.law=tj", f"timing.duration={DURATION}",
                                        "timing.startup_timeout=400"],
-                ["--law", "tj", "--duration", str(DURATION), "--startup-timeout", "400"])
+                ["--law", "tj", "--duration", str(DURATION), "--startup-timeout", "400", "--drop-answer", "37"])
     ticks = _inproc(tmp_path / "inproc", "tj")  # meanwhile (the plant takes long to start under emulation)
     pair.wait()
     assert pair.plant.returncode == 0, pair.plant_err
@@ -223,6 +223,10 @@ def test_lockstep_against_mtjsim_plant_is_the_inproc_run(c_ctrl, tmp_path, vcan0
     assert pair.figures["ending"] == "done" and pair.figures["rows"] == 100
     assert pair.figures["e2e"]["rejected_total"] == 0 and pair.figures["auth"]["rejected_total"] == 0
     assert pair.figures["auth"]["verified"] >= 100  # each tick's command set, authenticated
+    # tick 37's answer was lost (the C side's fault injection): the plant sent its set again, byte for byte, and
+    # the C controller answered the repeated SYNC with the kept bytes of its answer (§4.5)
+    assert pair.figures["retransmitted_tx"] >= 1
+    assert re.search(r"answers resent [1-9]", pair.ctrl_err), pair.ctrl_err
     # the plant's run is the in-process run: the same readings and the same commands, tick by tick
     with (tmp_path / "plant" / "plant_ticks.csv").open() as f:
         plant = list(csv.DictReader(f))

@@ -54,10 +54,10 @@ static struct {
     int auth, scope_all, version, selftest;
     double dt, duration, startup_timeout, cmd_timeout, stale_timeout, rt_phase, omega, l1, l2;
     double kp[2], kd[2], e_max[2], edot_max[2], tau_range[2], mass[2], com[2];
-    long ticks;
+    long ticks, drop_answer;
 } opt = { "vcan0", NULL, "ticks.csv", "lockstep", "tj", "aes-cmac", 1, 1, INTERFACE_VERSION, 0,
           0.01, 10.0, 60.0, 20.0, 1.0, 0.25, 1.0, 1.0, 1.0,
-          {30, 30}, {60, 60}, {1000, 1000}, {1000, 1000}, {1000, 1000}, {4, 3}, {0.5, 0.5}, 0 };
+          {30, 30}, {60, 60}, {1000, 1000}, {1000, 1000}, {1000, 1000}, {4, 3}, {0.5, 0.5}, 0, -1 };
 
 /* ---- small helpers ---------------------------------------------------------------------------------------- */
 static double now_s(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + t.tv_nsec * 1e-9; }
@@ -539,12 +539,10 @@ static law_out_t law(double t, const double q[2], const double qd[2]) {
     double xr[2], xdr[2], f[2];
     reference(t, xr, xdr);
     int mtj = !strcmp(opt.law, "mtj");
-    static int fused = -1;
-    if (fused < 0) { __builtin_cpu_init(); fused = __builtin_cpu_supports("fma") != 0; }
     for (int i = 0; i < 2; i++) {
-        /* ẋ = J q̇ as mtjsim's NumPy computes a 2×2 matrix times a vector: its BLAS kernel fuses the first product
-         * into the sum where the CPU has FMA */
-        double xd = fused ? fma(J[i][0], qd[0], J[i][1] * qd[1]) : J[i][0] * qd[0] + J[i][1] * qd[1];
+        /* ẋ = J q̇ as mtjsim's NumPy computes a 2×2 matrix times a vector: the first product fused into the sum
+         * (its BLAS kernel's result, with or without the CPU's FMA; libm's fma is exact either way) */
+        double xd = fma(J[i][0], qd[0], J[i][1] * qd[1]);
         double ed = xdr[i] - xd;
         o.e[i] = xr[i] - x[i];
         f[i] = opt.kp[i] * o.e[i] + opt.kd[i] * ed;
@@ -587,7 +585,9 @@ static void step(void) {
     e2e_protect(&c, DID_COMMAND + 1, (unsigned)(n % 16));
     if (opt.auth) answer_n = secure_set(ID_AUTH_CTRL, ID_AUTH_TAG_CTRL, (uint64_t)n, &c, 1, answer);
     else { answer[0] = c; answer_n = 1; }
-    send_all(answer, answer_n);
+    static int dropped;
+    if (n == opt.drop_answer && !dropped) dropped = 1; /* fault injection: this answer lost once (§4.5 recovers it) */
+    else send_all(answer, answer_n);
     if (rows < opt.ticks) {
         char b[7][32];
         snprintf(b[0], 32, "%ld", n);
@@ -803,6 +803,7 @@ static void usage(void) {
            "  --l1 M --l2 M (1, 1) --mass M1,M2 (4,3) --com C1,C2 (0.5,0.5: each link's centre of mass from its joint)\n"
            "  --tau-range A,B (1000,1000)\n"
            "  --interface-version N (%d)   --out FILE (ticks.csv)\n"
+           "  --drop-answer N: fault injection, tick N's answer is not sent the first time (the plant asks again)\n"
            "  --selftest: the doc's worked examples; --law-check: the law on stdin's \"tick q1 q2 qd1 qd2\" lines\n", INTERFACE_VERSION);
 }
 static void pair(const char *s, double v[2]) {
@@ -847,6 +848,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--mass")) pair(v, opt.mass);
         else if (!strcmp(a, "--com")) pair(v, opt.com);
         else if (!strcmp(a, "--interface-version")) opt.version = (int)num(v);
+        else if (!strcmp(a, "--drop-answer")) opt.drop_answer = (long)num(v);
         else { fprintf(stderr, "mtj_ctrl: unknown option %s\n", a); usage(); return 2; }
     }
     for (int i = 0; i < 2; i++) tau_scale[i] = opt.tau_range[i] / TAU_FULL;
