@@ -117,7 +117,10 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
     write_summary(out / "summary.json", summary)
     (out / "scenario.json").write_text(json.dumps(s.to_dict(), indent=2) + "\n")
     if plots:
+        from bridge.wiretime import WireModel
         from mtjsim.engine.report import write_report
 
-        write_report(out, log, summary, s.to_dict(), plan.title, has_k=plan.has_regulating_factor)
+        rig = plan.plant_node
+        wire = None if rig.wire is None else WireModel(plan.codec, rig.wire, rig.compute, plan.dt)
+        write_report(out, log, summary, s.to_dict(), plan.title, has_k=plan.has_regulating_factor, wire=wire)
     return RunResult(summary, log, out, failure, interrupted)

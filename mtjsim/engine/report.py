@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from bridge.wiretime import WireModel
 from mtjsim.engine.results import TickLog
 
 AXES = "xyz"
@@ -123,13 +124,51 @@ def plot_k(log: TickLog, path: Path, title: str) -> None:
     save_figure(fig, path)
 
 
-def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str, has_k: bool = False) -> None:
+def plot_wire(log: TickLog, model: WireModel, path: Path, title: str) -> None:
+    """bus.timing = wire: the tick whose command landed latest, frame by frame on the wire (IDs over the tick),
+    and when each tick's sets arrived over the run."""
+    n, d = log.rows, log.data
+    at = np.nan_to_num(d["command_at"][:n], nan=-1.0)
+    worst = int(np.argmax(at))
+    timing = model.timeline(worst, d["q_meas"][worst], d["qd_meas"][worst],
+                            None if at[worst] < 0 else d["tau_cmd"][worst])
+    fig, (gantt, over) = plt.subplots(2, 1, figsize=(7, 5.4), gridspec_kw={"height_ratios": [3, 2]})
+    ids = sorted({o.frame.arbitration_id for o in timing.frames})
+    row = {fid: i for i, fid in enumerate(ids)}
+    for o in timing.frames:
+        colour = "tab:blue" if o.end <= timing.sensors + 1e-12 else "tab:orange"  # the plant's set, then the answer
+        gantt.barh(row[o.frame.arbitration_id], (o.end - o.start) * 1e3, left=o.start * 1e3, height=0.7,
+                   color=colour, edgecolor="black", lw=0.4)
+    gantt.set_yticks(range(len(ids)), [f"{fid:#05x}" for fid in ids], fontsize=7)
+    gantt.invert_yaxis()
+    for x, label, style in ((timing.sensors, "set arrived", ":"), (timing.commands, "command lands", "--"),
+                            (log.dt, "tick ends", "-")):
+        gantt.axvline(x * 1e3, color="black", ls=style, lw=0.9, label=f"{label} ({x * 1e3:.3g} ms)")
+    gantt.legend(fontsize=7, loc="lower right")
+    gantt.set_xlabel(f"time after t_n / ms (tick {worst}: plant's frames blue, controller's orange)")
+    gantt.set_title(title)
+    t = d["t"][:n]
+    over.plot(t, d["sensors_at"][:n] * 1e3, lw=1.0, label="sensor set arrived")
+    over.plot(t, d["command_at"][:n] * 1e3, lw=1.0, label="command landed (latency)")
+    over.axhline(log.dt * 1e3, color="black", lw=0.8, ls="-")
+    over.set_xlabel("t / s")
+    over.set_ylabel("after t_n / ms")
+    over.grid(alpha=0.3)
+    over.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def write_report(out: Path, log: TickLog, summary: dict, scenario: dict, title: str, has_k: bool = False,
+                 wire: WireModel | None = None) -> None:
     plot_errors(log, out / "errors.png", f"{title}: task-space error")
     plot_torques(log, out / "torques.png", f"{title}: joint torques")
     images = ["errors.png", "torques.png"]
     if has_k:
         plot_k(log, out / "k.png", f"{title}: MTJ regulating factor")
         images.append("k.png")
+    if wire is not None and log.rows and "command_at" in log.data:
+        plot_wire(log, wire, out / "wire.png", f"{title}: frames on the wire")
+        images.append("wire.png")
 
     def fmt(v) -> str:
         return fmt_value(v, 6)
