@@ -49,7 +49,7 @@ def test_each_command_lands_at_its_arrival_the_fmu_stepped_by_hand_agrees(wire_r
 def test_the_timeline_is_the_frames_timed_by_hand(wire_run):
     """Row n's arrivals are the wire model's for the values row n carries: sensors after the set's frames, the command
     after timing.compute and the command set's frames (each frame's bits at 250 kbit/s)."""
-    _, summary, ticks = wire_run
+    out, summary, ticks = wire_run
     plan = make_plan(load_scenario(EXAMPLE1, [*WIRE, "bus.bitrate=250000"]))
     model = WireModel(plan.codec, Wire(250_000), plan.scenario.timing.compute, plan.dt)
     for n in range(summary["ticks"]):
@@ -61,6 +61,7 @@ def test_the_timeline_is_the_frames_timed_by_hand(wire_run):
         assert ticks["command_at"][n] == pytest.approx(timed.commands, rel=1e-12)
         ids = [o.frame.arbitration_id for o in timed.frames]
         assert ids == [0x07F, 0x07F, 0x080, 0x101, 0x102, 0x1F0, 0x1FF, 0x201, 0x2F0]
+    assert (out / "wire.png").stat().st_size > 0 and "wire.png" in (out / "report.md").read_text()
     wire = summary["wire"]
     assert wire["latency_s"]["mean"] == pytest.approx(float(np.mean(ticks["command_at"])))
     assert wire["latency_s"]["max"] == float(np.max(ticks["command_at"]))
@@ -74,7 +75,7 @@ def test_wire_over_every_transport_is_the_in_process_run_byte_for_byte(tmp_path,
     values, the same frames, the same ticks.csv over virtual, udp_multicast and in process."""
     ticks = {}
     for engine in ("inproc", "virtual", "udp_multicast"):
-        where = ["engine=inproc"] if engine == "inproc" else [f"bus.interface={engine}"]
+        where = ["engine=inproc"] if engine == "inproc" else ["engine=can", f"bus.interface={engine}"]
         run_case(tmp_path / engine, "bus.timing=wire", "timing.duration=0.3", "bus.bitrate=250000", *where, *sets)
         ticks[engine] = (tmp_path / engine / "ticks.csv").read_bytes()
     assert ticks["virtual"] == ticks["inproc"] and ticks["udp_multicast"] == ticks["inproc"]
@@ -135,3 +136,22 @@ def test_the_analysis_with_the_bus_timing_predicts_the_wire_co_simulation(tmp_pa
     assert ideal["input_delay_s"] == 0 and ideal["bus_timing"] is None and ideal["stable"]
     assert r["spectral_radius"] > ideal["spectral_radius"]
     assert "into its tick" in (tmp_path / "analysis.md").read_text()
+
+
+def test_a_realtime_run_has_its_modelled_latency_beside_the_measured_one(tmp_path):
+    """Realtime runs on the transport's own timing; the summary says what a bus.bitrate wire would have given the
+    same frames (never a wall-clock figure: the modelled one is the wire model's for the run's rows)."""
+    summary, ticks = run_case(tmp_path, "engine=can", "timing.mode=realtime", "bus.interface=udp_multicast",
+                              "timing.duration=0.3",
+                              "bus.bitrate=500000")
+    timing = summary["timing"]
+    assert timing["latency_us"]["n"] > 0  # measured: SYNC sent to command set complete
+    modelled = timing["modelled_latency_us"]
+    plan = make_plan(load_scenario(EXAMPLE1, ["timing.mode=realtime", "engine=can", "bus.bitrate=500000"]))
+    model = WireModel(plan.codec, Wire(500_000), plan.scenario.timing.compute, plan.dt)
+    by_hand = [model.tick(n, np.array([ticks["q_meas[1]"][n], ticks["q_meas[2]"][n]]),
+                          np.array([ticks["qd_meas[1]"][n], ticks["qd_meas[2]"][n]]),
+                          np.array([ticks["tau_cmd[1]"][n], ticks["tau_cmd[2]"][n]])).commands * 1e6
+               for n in range(summary["ticks"])]
+    assert modelled["n"] == summary["ticks"] and modelled["max"] == pytest.approx(max(by_hand))
+    assert modelled["p50"] == pytest.approx(float(np.percentile(by_hand, 50))) and modelled["bitrate"] == 500_000

@@ -37,14 +37,14 @@ from bridge import bus as busmod
 from bridge import secoc
 from bridge.dbc import NodeFault, NodeState
 from bridge.framelog import NOT_LOGGED_KINDS, merge, read_records, write_log
-from bridge.nodelog import read_columns, read_figures, stack
+from bridge.nodelog import percentiles_us, read_columns, read_figures, stack
 from bridge.progress import BoardReader
 from bridge.recorder import wire_bits
-from bridge.wiretime import TIMELINE
+from bridge.wiretime import TIMELINE, WireModel
 from mtjsim.engine.fork import Forked, can_fork, fork_call
 from mtjsim.engine.node import node_main
 from mtjsim.engine.nodes import run_node
-from mtjsim.engine.plan import RunPlan, key_source, load_scenario, make_plan
+from mtjsim.engine.plan import RunPlan, bus_wire, key_source, load_scenario, make_plan
 from mtjsim.engine.results import TickLog
 
 PR_SET_PDEATHSIG = 1
@@ -415,6 +415,18 @@ def _join(plan: RunPlan, nodes_dir: Path) -> tuple[TickLog, dict]:
     return log, figures
 
 
+def modelled_latency(plan: RunPlan, log: TickLog) -> dict:
+    """A realtime run's sensor-to-command latency as a wire at ``bus.bitrate`` would give it for the same layout and
+    the same values (the frames of each row's readings and command, :class:`bridge.wiretime.WireModel` with
+    ``timing.compute``): beside the measured ``latency_us``, what the transport it ran on (no bit time; its own
+    scheduling and the nodes' work instead) stands for."""
+    s = plan.scenario
+    model = WireModel(plan.codec, bus_wire(s), s.timing.compute, s.timing.dt)
+    d = log.data
+    arrivals = [model.tick(n, d["q_meas"][n], d["qd_meas"][n], d["tau_cmd"][n]).commands for n in range(log.rows)]
+    return {**percentiles_us(arrivals), "bitrate": s.bus.bitrate, "compute_us": s.timing.compute * 1e6}
+
+
 def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusConfig, nodes_dir: Path,
                  log_path: Path, wall: float) -> dict:
     s = plan.scenario
@@ -458,7 +470,8 @@ def _bus_figures(plan: RunPlan, figures: dict, log: TickLog, config: busmod.BusC
                    "plant_tick_lateness_us": plant.get("tick_lateness_us", {}),
                    "controller_wake_lateness_us": ctrl.get("wake_lateness_us", {}),
                    "sample_age_us": ctrl.get("sample_age_us", {}), "controller_compute_us": ctrl.get("compute_us", {}),
-                   "controller_skipped_ticks": ctrl.get("skipped_ticks", 0)},
+                   "controller_skipped_ticks": ctrl.get("skipped_ticks", 0),
+                   **({"modelled_latency_us": modelled_latency(plan, log)} if s.timing.mode == "realtime" else {})},
         "watchdog_trips": plant.get("watchdog_trips", 0),
         "late_commands": plant.get("late_commands", 0),
         **({"wire": plant["wire"]} if "wire" in plant else {}),

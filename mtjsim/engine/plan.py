@@ -482,11 +482,14 @@ def law_timing(s: scn.Scenario) -> LawTiming:
     return LawTiming(t.control, step, per_tick, steps, delay)
 
 
-def wire(s: scn.Scenario, always: bool = False) -> Wire | None:
-    """The wire's bit timing with ``bus.timing = "wire"`` (None: the ideal bus), or `always`."""
-    if s.bus.timing != "wire" and not always:
-        return None
+def bus_wire(s: scn.Scenario) -> Wire:
+    """The bit timing of the scenario's bus: ``bus.bitrate``, CAN FD's data phase at ``bus.data_bitrate``."""
     return Wire(s.bus.bitrate, s.bus.data_bitrate if s.bus.fd else None)
+
+
+def wire(s: scn.Scenario) -> Wire | None:
+    """The wire's bit timing with ``bus.timing = "wire"`` (None: the ideal bus)."""
+    return bus_wire(s) if s.bus.timing == "wire" else None
 
 
 def check_wire(s: scn.Scenario, frames: Codec) -> None:
@@ -506,9 +509,7 @@ def check_wire(s: scn.Scenario, frames: Codec) -> None:
     if b.fd and b.data_bitrate < b.bitrate:
         raise scenario_error(s, "bus.data_bitrate", f"{b.data_bitrate} bit/s is below bus.bitrate = {b.bitrate}: "
                                                     "CAN FD's data phase is at least as fast as its arbitration")
-    on_wire = wire(s)
-    assert on_wire is not None
-    busy = WireModel(frames, on_wire, t.compute, t.dt).tick_bound()
+    busy = WireModel(frames, bus_wire(s), t.compute, t.dt).tick_bound()
     if busy >= t.dt and not b.spill:
         raise scenario_error(s, "bus.bitrate", f"{b.bitrate} bit/s: one tick's frames take up to {busy * 1e3:.3g} ms "
                                                f"on the wire, {busy / t.dt:.0%} of the {t.dt * 1e3:g} ms tick (bus "

@@ -60,8 +60,7 @@ def bus_latency(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray) -> dict:
     arrives on the modelled wire (the frames of those readings and a zero command), and the bound over any payload
     (every frame at its worst-case stuffing), s after t_n."""
     frames = assembly.codec(s, spec)
-    on_wire = assembly.wire(s, always=True)
-    assert on_wire is not None
+    on_wire = assembly.bus_wire(s)
     model = WireModel(frames, on_wire, s.timing.compute, s.timing.dt)
     nv = spec.nv
     sensors, commands, _ = model.land(0, q0, np.zeros(nv), np.zeros(nv))
