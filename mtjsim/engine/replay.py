@@ -141,6 +141,7 @@ class _Refusals:
         if link.security is not None:
             out.update({f"authentication {k}": v for k, v in link.security.verifier.rejected.items() if v})
         out.update({k: v for k, v in link.malformed.items() if v})
+        out.update({f"second sender ({i:#x})": v for i, v in link.second_sender.conflicts.items() if v})
         return out
 
     def new(self) -> dict[str, int]:
