@@ -13,7 +13,10 @@ exact bits, except the classical tag and authenticator frames (:data:`bridge.sec
 bits, at their bound — a run's key is random, and the time its frames take must not depend on it.
 
 :func:`tick_timing` is one lockstep tick on such a bus: the plant's set queued at t_n, the controller's command set
-queued `compute` seconds after the set has arrived; when each arrives.
+queued `compute` seconds after the set has arrived; when each arrives. :class:`WireModel` is that for a run's codec,
+tick after tick, from the values the frames carry (the plant node and the in-process engine build the same frames
+from the same values, so they time them alike); frames that run past the tick's end keep the bus busy into the next.
+Heartbeats (every tenth tick, after the command) are not on the modelled wire.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import can
+import numpy as np
 
+from bridge import secoc
 from bridge.recorder import TAIL_BITS, wire_bits
 from bridge.secoc import AUTH_IDS
 
@@ -95,6 +100,13 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
     times = durations if durations is not None else [wire.seconds(m) for _, m in queued]
     if len(times) != len(queued):
         raise ValueError(f"{len(times)} durations for {len(queued)} frames")
+    if queued and all(at == queued[0][0] for at, _ in queued):  # one set queued at once: by ID, back to back
+        now = max(queued[0][0], busy_until)
+        at_once = []
+        for i in sorted(range(len(queued)), key=lambda j: queued[j][1].arbitration_id):  # (stable: queue order)
+            at_once.append(OnWire(queued[i][1], queued[i][0], now, now + times[i]))
+            now += times[i]
+        return at_once
     waiting = sorted(range(len(queued)), key=lambda i: (queued[i][0], i))  # by queue time, then queue order
     pending: list[int] = []
     out: list[OnWire] = []
@@ -113,6 +125,15 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
     return out
 
 
+class Arrivals(NamedTuple):
+    """When a lockstep tick's sets have arrived, in seconds after t_n: the plant's set (its last frame's end) and
+    the command set (its last frame's, authenticator included; without a command set, when it would have been
+    queued)."""
+
+    sensors: float
+    commands: float
+
+
 class TickTiming(NamedTuple):
     """A lockstep tick on the wire, in seconds after t_n: when the plant's set has arrived (its last frame's end),
     when the command set has (its last frame's, authenticator included), and every frame's time on the bus."""
@@ -122,14 +143,86 @@ class TickTiming(NamedTuple):
     frames: list[OnWire]
 
 
-def tick_timing(plant_set: list[can.Message], command_set: list[can.Message], wire: Wire,
-                compute: float) -> TickTiming:
-    """The plant's set queued at 0 (all at once, as the plant sends it), the command set `compute` seconds after
-    the last frame of the set arrived, each frame timed by :meth:`Wire.duration`."""
+def _check_compute(compute: float) -> None:
     if not (math.isfinite(compute) and compute >= 0):
         raise ValueError(f"the controller's compute time must be a finite number of seconds ≥ 0, not {compute!r}")
-    sent = schedule([(0.0, m) for m in plant_set], wire, durations=[wire.duration(m) for m in plant_set])
+
+
+def tick_timing(plant_set: list[can.Message], command_set: list[can.Message], wire: Wire, compute: float,
+                busy_until: float = 0.0, durations: tuple[list[float], list[float]] | None = None) -> TickTiming:
+    """The plant's set queued at 0 (all at once, as the plant sends it) on a bus busy until `busy_until`, the
+    command set `compute` seconds after the last frame of the set arrived, each frame timed by
+    :meth:`Wire.duration` (or by `durations`, seconds per frame of each set)."""
+    _check_compute(compute)
+    plant_s, command_s = durations or ([wire.duration(m) for m in plant_set], [wire.duration(m) for m in command_set])
+    sent = schedule([(0.0, m) for m in plant_set], wire, busy_until=busy_until, durations=plant_s)
     arrived = max((o.end for o in sent), default=0.0)
     answered = schedule([(arrived + compute, m) for m in command_set], wire, busy_until=arrived,
-                        durations=[wire.duration(m) for m in command_set])
+                        durations=command_s)
     return TickTiming(arrived, max((o.end for o in answered), default=arrived + compute), sent + answered)
+
+
+class WireModel:
+    """A run's lockstep ticks on the wire: tick n's plant set and command set built from the values they carry
+    (the codec's frames, with the tag and authenticator frames of its authentication, timed at their bound), the
+    bus busy into tick n from tick n − 1's frames that ran past t_n. `dt` is the tick, `compute` the controller's
+    modelled time from the set's arrival to its command set's queueing."""
+
+    def __init__(self, codec, wire: Wire, compute: float, dt: float):
+        _check_compute(compute)
+        codec = codec.for_node()  # its own cost counters: building frames to time them is no node's sending
+        self.codec, self.wire, self.compute, self.dt = codec, wire, compute, dt
+        self.busy = 0.0  # how far into the coming tick the bus is still busy (s after its t_n)
+        self.late = 0  # ticks whose command set arrived at or after the tick's end
+        nq, nv = codec.layout.nq, codec.layout.nv
+        self._plant_extra = self._extras([codec.sync(0), *codec.sensors(0, np.zeros(nq), np.zeros(nv))], None)
+        self._command_extra = self._extras(codec.commands(0, np.zeros(nv)), 0)
+        self._plant_extra_s = [wire.duration(m) for m in self._plant_extra]
+        self._command_extra_s = [wire.duration(m) for m in self._command_extra]
+
+    def _extras(self, frames: list[can.Message], tick: int | None) -> list[can.Message]:
+        """The frames authentication adds to a set (the tag and authenticator frames; none on CAN FD, whose
+        trailer is inside each frame): their IDs and lengths, from the set secured once under a throwaway key."""
+        if self.codec.auth is None:
+            return []
+        signer = secoc.Signer(secoc.Mac(secoc.Key("aes-cmac", bytes(16), "wire timing")), self.codec.auth,
+                              self.codec.protection)
+        return [m for m in signer.secure(list(frames), tick=tick) if m.arbitration_id in AUTH_IDS]
+
+    def tick_bound(self) -> float:
+        """The most time one tick's frames (set and command set) can occupy the bus: every frame at its bound."""
+        codec, nq, nv = self.codec, self.codec.layout.nq, self.codec.layout.nv
+        frames = [codec.sync(0), *codec.sensors(0, np.zeros(nq), np.zeros(nv)), *self._plant_extra,
+                  *codec.commands(0, np.zeros(nv)), *self._command_extra]
+        return sum(self.wire.seconds_of(worst_bits(len(m.data), m.is_fd, m.is_extended_id),
+                                        m.is_fd and m.bitrate_switch) for m in frames)
+
+    def sets(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None
+             ) -> tuple[list[can.Message], list[can.Message], tuple[list[float], list[float]]]:
+        """Tick n's plant set (readings q, q̇) and command set (`tau`; None: there is none, an empty set) as the
+        model times them, and each frame's time on the wire."""
+        codec, wire = self.codec, self.wire
+        data = [codec.sync(n), *codec.sensors(n, q, qd)]
+        commands = [] if tau is None else codec.commands(n, tau)
+        durations = ([*map(wire.seconds, data), *self._plant_extra_s],
+                     [*map(wire.seconds, commands), *self._command_extra_s] if commands else [])
+        return data + self._plant_extra, ([*commands, *self._command_extra] if commands else []), durations
+
+    def tick(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None) -> Arrivals:
+        """Tick n's arrivals (:meth:`sets`); the bus's carry into tick n + 1 and the late count updated. Each set is
+        queued at once onto a bus free from `busy` (the set) or from the set's arrival (the command set, queued
+        `compute` after it): each arrives when the sum of its frames' times has passed — what :func:`tick_timing`
+        gives frame by frame, without scheduling them (:meth:`timeline` does, for a figure)."""
+        _, commands, (plant_s, command_s) = self.sets(n, q, qd, tau)
+        sensors = self.busy + sum(plant_s)
+        answered = sensors + self.compute + sum(command_s)
+        self.busy = max(0.0, (answered if commands else sensors) - self.dt)
+        if commands and answered >= self.dt:
+            self.late += 1
+        return Arrivals(sensors, answered)
+
+    def timeline(self, n: int, q: np.ndarray, qd: np.ndarray, tau: np.ndarray | None,
+                 busy: float = 0.0) -> TickTiming:
+        """Tick n frame by frame on a bus busy until `busy` (the model's state unchanged): for a figure."""
+        plant_set, command_set, durations = self.sets(n, q, qd, tau)
+        return tick_timing(plant_set, command_set, self.wire, self.compute, busy, durations)
