@@ -229,7 +229,7 @@ def test_a_log_of_another_scenario_is_bad_input_naming_the_frame(runs, tmp_path)
     assert "refused" in proc.stderr or "does not have" in proc.stderr
 
 
-def test_an_ephemeral_key_log_and_a_realtime_run_are_bad_input(tmp_path):
+def test_runs_that_cannot_be_replayed_are_bad_input(tmp_path):
     r = mtjsim.run("example1", set={"timing.duration": 0.2, "bus.interface": "virtual"}, out=tmp_path / "e",
                    plots=False)
     assert r.ok and r.summary["security"]["key"] == "ephemeral per run"
@@ -237,6 +237,12 @@ def test_an_ephemeral_key_log_and_a_realtime_run_are_bad_input(tmp_path):
         mtjsim.replay(tmp_path / "e", "controller")
     with pytest.raises(ReplayLogError, match=r"timing\.mode = realtime"):
         mtjsim.replay(tmp_path / "e", "controller", set={"timing.mode": "realtime"})
+    # commands acting from their arrival within the tick: the controller replays, the plant is not modelled so
+    w = mtjsim.run("example1", set={"engine": "inproc", "timing.duration": 0.2, "bus.timing": "wire"},
+                   out=tmp_path / "w", plots=False)
+    assert w.ok and mtjsim.replay(tmp_path / "w", "controller").ok
+    with pytest.raises(ReplayLogError, match=r"bus\.timing = wire"):
+        mtjsim.replay(tmp_path / "w", "plant")
 
 
 def test_bad_arguments_exit_2(runs, tmp_path):
