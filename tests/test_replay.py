@@ -40,6 +40,7 @@ RUNS = {  # name -> the run's keys beyond BASE (security.key_file: the module's 
     # bus.timing = wire at 250 kbit/s: each command lands 2.7 ms into its tick (the plant's step split there)
     "virtual-wire-secoc": {"bus.interface": "virtual", "bus.timing": "wire", "bus.bitrate": 250000,
                            "security.key_file": None},
+    "inproc-wire": {"engine": "inproc", "bus.timing": "wire", "bus.bitrate": 250000},
     # a reading frozen for 20 ticks: the controller sends no command at most of them (its word instead)
     "virtual-none-stuck": {"bus.interface": "virtual", "security.auth": "none", "faults.stuck_sensor": 1,
                            "faults.stuck_at": 30, "faults.stuck_ticks": 20},
@@ -105,7 +106,7 @@ def test_an_unchanged_controller_replays_without_divergence(runs, name):
         assert np.isnan(r.comparison.recorded).any(axis=1).sum() == withheld
     assert r.data["ticks"] == 100 and set(r.data["max_error"]) == {"tau1", "tau2"}
     assert all(v == 0.0 for v in r.data["max_error"].values())
-    if name == "inproc":  # ticks.csv: no frames to compare
+    if name.startswith("inproc"):  # ticks.csv: no frames to compare
         assert r.log.name == "ticks.csv" and r.frames_identical is None
     else:  # the replayed commands, signed under the run's key where it had one, are the recorded frames
         assert r.log.suffix == (".asc" if "asc" in name else ".blf") and r.frames_identical is True
@@ -153,12 +154,12 @@ def test_the_command_line_exits_1_naming_the_tick_and_the_signal(runs, tmp_path)
 
 
 @pytest.mark.parametrize("name", ["inproc", "udp-secoc-noise", "virtual-none", "virtual-fd-secoc",
-                                  "virtual-none-stuck", "virtual-wire-secoc"])
+                                  "virtual-none-stuck", "virtual-wire-secoc", "inproc-wire"])
 def test_a_plant_replay_reproduces_the_sensor_frames_exactly(runs, name):
     r = mtjsim.replay(runs[name], "plant")
     assert r.ok, r.lines()
     assert set(r.data["max_error"]) == {"q1", "q2", "qd1", "qd2"} and all(v == 0 for v in r.data["max_error"].values())
-    assert r.frames_identical is (None if name == "inproc" else True)
+    assert r.frames_identical is (None if name.startswith("inproc") else True)
 
 
 def _copy_run(run: Path, to: Path, frames: list[can.Message], suffix: str = ".blf") -> Path:
@@ -232,7 +233,7 @@ def test_a_log_of_another_scenario_is_bad_input_naming_the_frame(runs, tmp_path)
     assert "refused" in proc.stderr or "does not have" in proc.stderr
 
 
-def test_runs_that_cannot_be_replayed_are_bad_input(tmp_path):
+def test_an_ephemeral_key_log_and_a_realtime_run_are_bad_input(tmp_path):
     r = mtjsim.run("example1", set={"timing.duration": 0.2, "bus.interface": "virtual"}, out=tmp_path / "e",
                    plots=False)
     assert r.ok and r.summary["security"]["key"] == "ephemeral per run"
@@ -240,12 +241,6 @@ def test_runs_that_cannot_be_replayed_are_bad_input(tmp_path):
         mtjsim.replay(tmp_path / "e", "controller")
     with pytest.raises(ReplayLogError, match=r"timing\.mode = realtime"):
         mtjsim.replay(tmp_path / "e", "controller", set={"timing.mode": "realtime"})
-    # commands acting from their arrival within the tick: the controller replays, the plant is not modelled so
-    w = mtjsim.run("example1", set={"engine": "inproc", "timing.duration": 0.2, "bus.timing": "wire"},
-                   out=tmp_path / "w", plots=False)
-    assert w.ok and mtjsim.replay(tmp_path / "w", "controller").ok
-    with pytest.raises(ReplayLogError, match=r"bus\.timing = wire"):
-        mtjsim.replay(tmp_path / "w", "plant")
 
 
 def test_bad_arguments_exit_2(runs, tmp_path):

@@ -326,7 +326,7 @@ def read_record(log: Path, plan: RunPlan) -> Record:
     return read_ticks_csv(log, plan) if is_ticks_csv(log) else read_bus_log(log, plan)
 
 
-def check_replayable(plan: RunPlan, record_kind: str, log: Path, role: str = "controller") -> None:
+def check_replayable(plan: RunPlan, record_kind: str, log: Path) -> None:
     """What an open-loop replay needs of the run (ReplayLogError naming the key otherwise)."""
     s = plan.scenario
     why = None
@@ -342,9 +342,6 @@ def check_replayable(plan: RunPlan, record_kind: str, log: Path, role: str = "co
         why = "timing.delay_ticks: a modelled transport delay"
     elif s.bus.ideal:
         why = "bus.ideal = true: an ideal channel carries no frames to compare"
-    elif role == "plant" and s.bus.timing == "wire":
-        why = ("bus.timing = wire: each command acts from its arrival within the tick, which the replayed plant does "
-               "not model (--role controller replays such a run)")
     if why is not None:
         raise ReplayLogError(f"{log}: not replayable open loop: {why}")
     if record_kind == "bus" and s.security.auth == "secoc" and key_source(s) is None:
@@ -593,7 +590,7 @@ def replay(log: str | Path, role: str, *, scenario: str | Path | None = None, ov
         raise ReplayLogError(f"{found}: no scenario.json beside the log; give the run's scenario with --scenario FILE")
     plan = make_plan(load_scenario(scenario_path, list(overrides)))
     record_kind = "ticks" if is_ticks_csv(found) else "bus"
-    check_replayable(plan, record_kind, found, role)
+    check_replayable(plan, record_kind, found)
     record = read_record(found, plan)
     signals = signal_table(plan.codec, role)
     recorded: Sequence[np.ndarray | None]
