@@ -540,8 +540,9 @@ static law_out_t law(double t, const double q[2], const double qd[2]) {
     reference(t, xr, xdr);
     int mtj = !strcmp(opt.law, "mtj");
     for (int i = 0; i < 2; i++) {
-        /* ẋ = J q̇ as mtjsim's NumPy computes a 2×2 matrix times a vector: the first product fused into the sum
-         * (its BLAS kernel's result, with or without the CPU's FMA; libm's fma is exact either way) */
+        /* ẋ = J q̇ as mtjsim's NumPy computes a 2×2 matrix times a vector on an x86-64 CPU with FMA: the first
+         * product fused into the sum (libm's fma is exact on any CPU; NumPy's kernel on a CPU without FMA rounds
+         * otherwise: there τ differs from mtjsim's in the last bits, ~1e-14 N·m) */
         double xd = fma(J[i][0], qd[0], J[i][1] * qd[1]);
         double ed = xdr[i] - xd;
         o.e[i] = xr[i] - x[i];
