@@ -133,7 +133,8 @@ def test_the_c_law_computes_mtjsims_commands(c_ctrl, tmp_path, law):
     diff = np.abs(c - ref[:, 1:]).max(axis=0)
     print(law, "max |C − mtjsim| per column", dict(zip(COLUMNS[1:], diff.tolist(), strict=True)))
     # the same formulas in the same order (MuJoCo's kinematics, NumPy's products): k and e to the last bit (libm's
-    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's: exact with FMA, 2.5e-14 N·m in the CI's VM)
+    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's: exact with FMA,
+    # 2.5e-14 N·m in the CI's VM)
     assert diff[2:6].max() == 0 and diff[0:2].max() < 1e-9
     # what goes on the bus is the same: the commands' raw values (and so what the plant applies) are equal
     np.testing.assert_array_equal(quantised(c[:, 0:2]), quantised(ref[:, 1:3]))
