@@ -21,6 +21,9 @@ where it has none), and writes all figures as JSON (``--json``). Nothing here as
   each, the machine's own floor for as long under the same load (``machine``: the sleep overshoot of a
   drift-free 10 ms WallClock loop doing nothing, the gaps a pure busy loop sees), to tell the program's
   jitter from the machine's;
+- ``wire``: what ``bus.timing = "wire"`` costs: the wall time of a lockstep run with it over the same run on the
+  ideal bus, in process and over udp_multicast, for the 2-link arm and the free flyer, the runs interleaved,
+  medians (``wire_over_ideal_inproc_2link``, ``wire_over_ideal_bus_2link``, ``…_14dof``);
 - ``bus_load``: bits per tick on the bus per frame format (classical, FD) against the unstuffed minimum
   of the same frames and the bare signal bits;
 - ``controller_cost``: µs per tick of TJ, MTJ and CT on generated planar N-link chains (N = 2 … 64) with
@@ -98,6 +101,24 @@ def loop(tmp: Path, label: str, ticks: int, repeat: int) -> dict:
             "us_per_tick": {k: v / ticks * 1e6 for k, v in med.items()},
             "per_tick": per_tick, "per_tick_accounted_us": {n: sum(p.values()) for n, p in per_tick.items()},
             "rss_kb": rss}
+
+
+def wire(tmp: Path, ticks: int, repeat: int) -> dict:
+    """bus.timing = wire against the ideal bus: the tick loops' wall times, interleaved runs, medians."""
+    out: dict = {"ticks": ticks, "repeat": repeat}
+    for label, scenario in (("2link", "example1"), ("14dof", "example2")):
+        sim = ticks * load_scenario(scenario).timing.dt
+        for kind in ("inproc", "udp_multicast"):
+            walls: dict[str, list[float]] = {"ideal": [], "wire": []}
+            for r in range(repeat):
+                for timing in walls:
+                    s = _run(scenario, tmp / f"wire-{label}-{kind}-{timing}-{r}", *_engine(kind),
+                             f"bus.timing={timing}", f"timing.duration={sim}")
+                    walls[timing].append(s["wall_s"])
+            med = {k: statistics.median(v) for k, v in walls.items()}
+            out[f"wire_over_ideal_{SHORT[kind]}_{label}"] = med["wire"] / med["ideal"]
+            out[f"us_per_tick_{SHORT[kind]}_{label}"] = {k: v / ticks * 1e6 for k, v in med.items()}
+    return out
 
 
 # Runs argv[2:] and writes "seconds peak_rss_kb" to argv[1]: the peak of the process tree from wait4, taken here in
@@ -371,6 +392,10 @@ HEADLINES = (
     ("14-DOF, bus.fd = true: lockstep over udp_multicast, × real time",
      ("loop_14dof_fd", "realtime_factor_bus_14dof_fd"), None),
     ("14-DOF, bus.fd = true: bus wall time / in-process", ("loop_14dof_fd", "bus_over_inproc_14dof_fd"), ("<=", 2)),
+    ("bus.timing = wire / ideal, 2-link in-process", ("wire", "wire_over_ideal_inproc_2link"), ("<=", 1.10)),
+    ("bus.timing = wire / ideal, 2-link over udp_multicast", ("wire", "wire_over_ideal_bus_2link"), ("<=", 1.10)),
+    ("bus.timing = wire / ideal, 14-DOF in-process", ("wire", "wire_over_ideal_inproc_14dof"), ("<=", 1.10)),
+    ("bus.timing = wire / ideal, 14-DOF over udp_multicast", ("wire", "wire_over_ideal_bus_14dof"), ("<=", 1.10)),
     ("realtime idle: tick jitter p99, ms", ("realtime", "idle", "tick_jitter_p99_ms"), ("<=", 0.5)),
     ("realtime idle: deadline misses", ("realtime", "idle", "deadline_misses"), ("==", 0)),
     ("  machine idle: 10 ms sleep overshoot p99, ms", ("realtime", "idle", "machine", "sleep_overshoot_p99_ms"),
@@ -453,6 +478,7 @@ def main() -> None:
         steps = [("loop", lambda: loop(tmp, "2link", 200 if q else 2000, 1 if q else 3)),
                  ("loop_14dof", lambda: loop(tmp, "14dof", 100 if q else 1000, 1 if q else 3)),
                  ("loop_14dof_fd", lambda: loop(tmp, "14dof_fd", 100 if q else 1000, 1 if q else 3)),
+                 ("wire", lambda: wire(tmp, 100 if q else 1000, 1 if q else 3)),
                  ("around_loop", lambda: around_loop(tmp, 100 if q else 1000)),
                  ("realtime", lambda: realtime(tmp, 200 if q else 6000)),
                  ("bus_load", lambda: bus_load(tmp)),
