@@ -169,6 +169,23 @@ def test_authenticated_can_fd_over_vcan0_carries_the_mac_in_the_frame(tmp_path, 
     assert all(len(data) > 8 for _, data in frames)  # the 7-byte trailer makes every frame longer than 8 bytes
 
 
+def test_wire_timing_over_vcan0_is_the_in_process_run_and_its_log_replays_exactly(tmp_path, vcan0):
+    """bus.timing = wire over the kernel's vcan0 (250 kbit/s modelled): ticks.csv byte for byte the in-process run's,
+    and the recorded bus.blf replays on both sides without a divergence, its frames identical (docs/replay.md)."""
+    import mtjsim
+
+    key = new_key_file(tmp_path / "run.key")
+    wire = ("bus.timing=wire", "bus.bitrate=250000", "timing.duration=0.5", f"security.key_file={key}")
+    summary = over_vcan(tmp_path / "vcan", *wire)
+    assert summary["wire"]["late_commands"] == 0 and summary["wire"]["latency_s"]["mean"] > 0.004
+    inproc = load_scenario(EXAMPLE1, ["engine=inproc", *wire])
+    run(inproc, tmp_path / "inproc", plots=False)
+    assert (tmp_path / "vcan" / "ticks.csv").read_bytes() == (tmp_path / "inproc" / "ticks.csv").read_bytes()
+    for role in ("controller", "plant"):
+        r = mtjsim.replay(tmp_path / "vcan" / "bus.blf", role, set={"security.key_file": str(key)})
+        assert r.ok and r.frames_identical, r.lines()
+
+
 def test_split_set_up_on_vcan1(tmp_path, vcan0):
     require_interface("vcan1")
     key = new_key_file(tmp_path / "shared.key")  # what `mtjsim key` writes (the host suite runs that)
