@@ -23,6 +23,12 @@ kernel=$(ls /boot/vmlinuz-* | sort -V | tail -n 1)
 echo "vcan-vm: booting $kernel (software emulation)"
 # the built FMU is cached on the host first: compiling inside the slow guest is not needed
 MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} "$python" -c 'from plant_fmu.build import fmu_path; fmu_path("two_link")'
+# and so is the C controller of examples/c_controller (tests/test_c_controller.py uses it where it is newer than its
+# sources; the host suite builds it itself, with -Werror): under emulation its build costs a minute
+c_controller=/tmp/mtjsim-c-controller
+if command -v cc >/dev/null 2>&1 && [[ -e /usr/include/openssl/cmac.h ]]; then
+  mkdir -p "$c_controller" && make -s -B -C examples/c_controller OUT="$c_controller" >/dev/null
+fi
 # and so is matplotlib's font cache (built in the guest, it costs a minute): under /tmp, which the guest sees
 # (and may write, copy-on-write), where its home is read-only
 mplconfig=${MPLCONFIGDIR:-/tmp/mtjsim-mplconfig}
@@ -31,7 +37,7 @@ MPLCONFIGDIR=$mplconfig "$python" -c 'import matplotlib.font_manager'
 # Its console goes through a pipe: written straight to a log file, it truncated what came before.
 status=0
 timeout 1800 "$vng" --disable-kvm --force-9p -r "$kernel" -m 2G -p 2 -- \
-  "MTJSIM_TEST_INSTALLED=${MTJSIM_PYTHON:+1} MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} MPLCONFIGDIR=$mplconfig bash $PWD/ci/vcan-guest.sh $python $PWD $*" </dev/null 2>&1 \
+  "MTJSIM_TEST_INSTALLED=${MTJSIM_PYTHON:+1} MTJSIM_C_CONTROLLER=$c_controller/mtj_ctrl MTJSIM_CACHE=${MTJSIM_CACHE:-$HOME/.cache/mtjsim} MPLCONFIGDIR=$mplconfig bash $PWD/ci/vcan-guest.sh $python $PWD $*" </dev/null 2>&1 \
   | cat || status=$?
 if [[ $status -ne 0 ]]; then
   echo "vcan-vm: the vcan tests failed, were skipped, or the VM did not run (status $status)" >&2

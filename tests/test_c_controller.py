@@ -57,6 +57,13 @@ def build(out: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def c_ctrl(tmp_path_factory) -> Path:
+    """The controller built here, or the one ci/vcan-vm.sh built on the host before the VM (MTJSIM_C_CONTROLLER:
+    compiling under software emulation costs a minute) where it is newer than every source file."""
+    prebuilt = os.environ.get("MTJSIM_C_CONTROLLER")
+    if prebuilt and Path(prebuilt).is_file():
+        built = Path(prebuilt).stat().st_mtime
+        if all(f.stat().st_mtime <= built for f in SRC.iterdir() if f.is_file()):
+            return Path(prebuilt)
     return build(tmp_path_factory.mktemp("c_controller"))
 
 
