@@ -18,7 +18,7 @@ from mtjsim.studies.bus_timing import stability as st
 from mtjsim.studies.bus_timing import study as bt
 from mtjsim.studies.kit import CaseRunner, StudyProgress
 
-pytestmark = pytest.mark.slow  # about 40 s: 20 short in-process runs of example1, a few of example2
+pytestmark = pytest.mark.slow  # about 30 s: 28 short in-process runs of example1, 4 of example2
 
 
 @pytest.fixture(scope="module")
@@ -37,10 +37,10 @@ def test_the_report_files_exist_and_agree(quick):
     out, stdout, data = quick
     md = (out / "bus-timing.md").read_text()
     assert_tables_consistent(md)
-    for name in ("rho.png", "tracking.png", "latency.png"):
+    for name in ("rho.png", "tracking.png", "latency.png", "bus_load.png"):
         assert (out / name).stat().st_size > 1000, name
     html = (out / "bus-timing.html").read_text()
-    assert html.count("data:image/png;base64,") == 3
+    assert html.count("data:image/png;base64,") == 4
     assert set(data["laws"]) == {"tj", "mtj", "ct"} and data["quick"] and data["duration_s"] == 3.0
     for law, d in data["laws"].items():
         assert d["stability"]["text"] in md and f"{law}: {d['stability']['text']}" in stdout

@@ -11,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.ticker import NullFormatter
 
 from mtjsim.engine.report import fmt_value, mm, save_figure
 from mtjsim.studies.kit import ClaimsMatrix, figure_lines, matrix_lines, md_table, write_report
@@ -46,6 +47,7 @@ def figures(results: dict, out: Path) -> list[tuple[str, str]]:
         if e.get("bitrate"):
             ax.axvline(e["bitrate"], color="tab:red", ls=":", lw=1)
         ax.set_xlim(e["low"], e["high"])
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("bitrate / (bit/s)")
         ax.set_ylabel("spectral radius ρ")
         ax.set_title(f"{d['label']}: {_short(e)}", fontsize=9)
@@ -74,6 +76,7 @@ def figures(results: dict, out: Path) -> list[tuple[str, str]]:
                     ax.plot(xs, ys, MARK[fd] + ("-" if not fd else ""), color=colour,
                             label=f"{d['label']}{' (CAN FD)' if fd else ''}")
         ax.set_xscale("log")
+        _layout_ticks(ax, results["laws"][laws[0]]["rows"])
         if key == "rms_error_m":
             ax.set_yscale("log")
         ax.set_xlabel("bitrate / (bit/s) (CAN FD at its data bitrate)")
@@ -81,7 +84,35 @@ def figures(results: dict, out: Path) -> list[tuple[str, str]]:
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
         plots.append((save_figure(f, out / name), caption))
+    f, ax = plt.subplots(figsize=(7, 4))
+    first = results["laws"][laws[0]]["rows"]  # (a layout's frames are the plant's, whatever the law)
+    for fd in (False, True):
+        rows = [r for r in first if r["fd"] is fd]
+        ax.plot([r["x"] for r in rows], [100 * r["bus_load_bound"] for r in rows], MARK[fd] + ("--" if not fd
+                else ""), mfc="none", ms=9, color="0.4", label=f"bound{' (CAN FD)' if fd else ''}")
+    for i, law in enumerate(laws):
+        d = results["laws"][law]
+        for fd in (False, True):
+            done = [r for r in _completed(d["rows"]) if r["fd"] is fd and r.get("wire_load_measured") is not None]
+            ax.plot([r["x"] for r in done], [100 * r["wire_load_measured"] for r in done], MARK[fd], ms=4,
+                    color=f"C{i}", label=f"{d['label']}: measured{' (CAN FD)' if fd else ''}")
+    ax.axhline(100, color="k", lw=0.8, label="the whole tick")
+    ax.set_xscale("log")
+    _layout_ticks(ax, first)
+    ax.set_xlabel("bitrate / (bit/s) (CAN FD at its data bitrate)")
+    ax.set_ylabel("bus load / % of dt")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6, ncol=2)
+    plots.append((save_figure(f, out / "bus_load.png"), "bus load: a tick's frames at their bound (open) and the "
+                  "measured mean command arrival less timing.compute (filled), over dt"))
     return plots
+
+
+def _layout_ticks(ax, rows: list[dict]) -> None:
+    """The bitrate axis ticked at the layouts' bitrates (125 k, 1 M, …), no other labels."""
+    xs = sorted({r["x"] for r in rows})
+    ax.set_xticks(xs, [f"{x / 1e6:g} M" if x >= 1e6 else f"{x / 1e3:g} k" for x in xs])
+    ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 def _short(e: dict) -> str:

@@ -65,7 +65,7 @@ class Loop:
         whether they fit the tick, and ρ with the delay (None where they do not fit)."""
         spec = assembly.plant_spec(s, build=False)
         w = bus_latency(s, spec, self.q0)
-        load = WireModel(assembly.codec(s, spec), assembly.wire(s, always=True), s.timing.compute,
+        load = WireModel(assembly.codec(s, spec), assembly.bus_wire(s), s.timing.compute,
                          s.timing.dt).tick_bound() / s.timing.dt
         fits = load < 1.0
         return {**w, "bus_load": load, "fits": fits, "rho": self.rho(w["tau_s"]) if fits else None}

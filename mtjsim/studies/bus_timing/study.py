@@ -212,7 +212,7 @@ def _side_verdict(side: dict, summaries: dict) -> dict:
 def _check_data(c: dict, summaries: dict) -> dict:
     if c["sides"] is None:
         return {"edge_bitrate": c["edge_bitrate"], "stable_above": c["stable_above"],
-                "checked": "no measured classical layout that fits on either side"}
+                "checked": "no measured classical layout that fits on one side of it"}
     return {"edge_bitrate": c["edge_bitrate"], "stable_above": c["stable_above"],
             **{side: _side_verdict(v, summaries) for side, v in c["sides"].items()}}
 
