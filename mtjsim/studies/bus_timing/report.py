@@ -120,7 +120,8 @@ def _short(e: dict) -> str:
         return f"loses stability below {e['bitrate'] / 1e3:.4g} kbit/s"
     if e["kind"] == "stable_everywhere":
         return "stable wherever the tick fits" if e["bitrate"] else "stable over the range"
-    return f"unstable even at {e['high'] / 1e6:g} Mbit/s"
+    islands = "".join(f"; stable at {a / 1e6:.3g}–{b / 1e6:.3g} Mbit/s" for a, b in e["stable_intervals"])
+    return f"unstable even at {e['high'] / 1e6:g} Mbit/s{islands}"
 
 
 def _ms(x) -> str:

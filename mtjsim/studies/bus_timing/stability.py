@@ -15,6 +15,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -109,17 +110,18 @@ def edge(loop: Loop, quick: bool = False, low: float = LOW, high: float = HIGH) 
     limit = loop.fit_limit()
     if low < limit < high:  # the fit limit is an edge of its own: the grid brackets it closely
         grid = np.unique(np.concatenate([grid, [limit * (1 - 1e-9), limit * (1 + 1e-9)]]))
-    scan = []
-    for b in grid:
-        fits, tau, rho = loop.classical(b)
-        scan.append({"bitrate": float(b), "tau_s": tau, "fits": fits, "rho": rho,
+    scan: list[dict[str, Any]] = []
+    for bitrate in grid:
+        fits, tau, rho = loop.classical(bitrate)
+        scan.append({"bitrate": float(bitrate), "tau_s": tau, "fits": fits, "rho": rho,
                      "stable": bool(fits and rho is not None and rho < 1)})
     edges = []
     for a, b in itertools.pairwise(scan):
         if a["stable"] != b["stable"]:
             at = limit if abs(math.log(a["bitrate"] / limit)) < 1e-6 else _bisect(loop, a["bitrate"], b["bitrate"])
             edges.append({"bitrate": at, "stable_above": b["stable"], "fit_limit": at == limit})
-    intervals, start = [], (low if scan[0]["stable"] else None)
+    intervals: list[list[float | None]] = []
+    start = low if scan[0]["stable"] else None
     for e in edges:
         if e["stable_above"]:
             start = e["bitrate"]
