@@ -146,6 +146,31 @@ def test_the_14dof_fd_loop_runs_both_sides_with_bus_fd(bench, monkeypatch, tmp_p
     assert fig["bus_over_inproc_14dof_fd"] == pytest.approx(2.25)
 
 
+def _wire_bench(bench, monkeypatch, walls: dict[tuple[str, str], float]) -> list:
+    """bench.wire on constructed runs: a run's wall time by (kind, bus.timing); the calls in order."""
+    calls = []
+
+    def fake_run(scenario, out, *sets):
+        kind = "inproc" if "engine=inproc" in sets else next(s.split("=")[1] for s in sets if s.startswith("bus.inter"))
+        timing = next(s.split("=")[1] for s in sets if s.startswith("bus.timing="))
+        calls.append((scenario, kind, timing))
+        return {"wall_s": walls[kind, timing]}
+
+    monkeypatch.setattr(bench, "_run", fake_run)
+    return calls
+
+
+def test_the_wire_cost_is_the_wire_run_over_the_ideal_one_side_by_side(bench, monkeypatch, tmp_path):
+    calls = _wire_bench(bench, monkeypatch, {("inproc", "ideal"): 1.0, ("inproc", "wire"): 1.5,
+                                             ("udp_multicast", "ideal"): 4.0, ("udp_multicast", "wire"): 4.2})
+    fig = bench.wire(tmp_path, 100, 2)
+    assert fig["wire_over_ideal_inproc_2link"] == pytest.approx(1.5)
+    assert fig["wire_over_ideal_bus_14dof"] == pytest.approx(1.05)
+    # interleaved: ideal then wire, run after run, for each scenario and kind
+    assert calls[:4] == [("example1", "inproc", t) for t in ("ideal", "wire", "ideal", "wire")]
+    assert {c[0] for c in calls} == {"example1", "example2"} and len(calls) == 16
+
+
 def _sections(bench, monkeypatch, tmp_path):
     """Every section's figures, from constructed measurements (controller_cost on tiny sizes, for real)."""
     walls = {k: [1.0, 1.0, 1.0] for k in ("inproc", "udp_multicast", "virtual")}  # three loop sections
@@ -172,6 +197,8 @@ def _sections(bench, monkeypatch, tmp_path):
                "loop_14dof_fd": bench.loop(tmp_path, "14dof_fd", 10, 1),
                "around_loop": bench.around_loop(tmp_path, 10), "realtime": bench.realtime(tmp_path, 10),
                "controller_cost": bench.controller_cost(tmp_path, (2, 8, 16), 1)}
+    _wire_bench(bench, monkeypatch, {(k, t): 1.0 for k in ("inproc", "udp_multicast") for t in ("ideal", "wire")})
+    figures["wire"] = bench.wire(tmp_path, 10, 1)
     return figures
 
 
