@@ -231,15 +231,18 @@ def old_set(r: Rogue) -> None:
                 by_tick.setdefault(t, []).append(m)
         if r.tick == acted or r.tick < 0:
             continue
+        # every tick since the last one acted on: a rogue that runs late (the VM's emulation) sees several SYNCs at
+        # once, and acting on the newest alone it found the set of 16 ticks before 4 times in 400 ticks
+        for tick in range(max(acted + 1, r.tick - OLD_SET_AGE + 1), r.tick + 1):
+            old = by_tick.get(tick - OLD_SET_AGE)
+            if old:
+                for m in old:
+                    r.send(can.Message(arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False,
+                                       is_fd=m.is_fd, bitrate_switch=m.bitrate_switch), "old_set_frames")
+                r.sent["old_sets"] += 1
         acted = r.tick
-        old = by_tick.get(r.tick - OLD_SET_AGE)
         for t in [t for t in by_tick if t < r.tick - 2 * OLD_SET_AGE]:
             del by_tick[t]
-        if old:
-            for m in old:
-                r.send(can.Message(arbitration_id=m.arbitration_id, data=bytes(m.data), is_extended_id=False,
-                                   is_fd=m.is_fd, bitrate_switch=m.bitrate_switch), "old_set_frames")
-            r.sent["old_sets"] += 1
 
 
 # -- the hostile receive path (issue 22: items 1, 3, 4) ---------------------------------------------------
