@@ -105,13 +105,6 @@ def schedule(queued: list[tuple[float, can.Message]], wire: Wire, busy_until: fl
     times = durations if durations is not None else [wire.seconds(m) for _, m in queued]
     if len(times) != len(queued):
         raise ValueError(f"{len(times)} durations for {len(queued)} frames")
-    if queued and all(at == queued[0][0] for at, _ in queued):  # one set queued at once: by ID, back to back
-        now = max(queued[0][0], busy_until)
-        at_once = []
-        for i in sorted(range(len(queued)), key=lambda j: queued[j][1].arbitration_id):  # (stable: queue order)
-            at_once.append(OnWire(queued[i][1], queued[i][0], now, now + times[i]))
-            now += times[i]
-        return at_once
     waiting = sorted(range(len(queued)), key=lambda i: (queued[i][0], i))  # by queue time, then queue order
     pending: list[int] = []
     out: list[OnWire] = []
