@@ -295,6 +295,37 @@ def loop_spectral_radius(minv: np.ndarray, law: LinearForm, dt: float, delay: bo
     return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
 
 
+@dataclass
+class DominantMode:
+    """The sampled loop's slowest-decaying (or fastest-growing) eigenvalue z: |z| (the spectral radius), its
+    continuous equivalent s = ln z / dt (rate s.real in 1/s, frequency |s.imag| / 2π in Hz) and the task axis
+    that carries most of it (the largest |y| + dt·|ẏ| component of its eigenvector)."""
+
+    z: complex
+    radius: float
+    rate_per_s: float
+    frequency_hz: float
+    axis: int
+
+    def as_dict(self) -> dict:
+        return {"radius": self.radius, "z": [self.z.real, self.z.imag], "rate_per_s": self.rate_per_s,
+                "frequency_hz": self.frequency_hz, "axis": self.axis}
+
+
+def dominant_mode(minv: np.ndarray, law: LinearForm, dt: float, tau: float | None = None) -> DominantMode:
+    """The dominant mode of the sampled closed loop (:class:`DominantMode`), from its state matrix (as
+    :func:`loop_spectral_radius`: no python-control system)."""
+    tau = delay_seconds(dt, False, tau)
+    n = minv.shape[0]
+    a = _loop(minv, law, dt, tau, None, _plant_cached(np.asarray(minv, dtype=float), dt, tau))[0]
+    values, vectors = np.linalg.eig(a)
+    i = int(np.argmax(np.abs(values)))
+    z, v = complex(values[i]), vectors[:, i]
+    s = complex(np.log(z) / dt) if abs(z) > 0 else complex(-np.inf)
+    weight = np.abs(v[:n]) + dt * np.abs(v[n:2 * n])
+    return DominantMode(z, float(abs(z)), float(s.real), float(abs(s.imag) / (2 * np.pi)), int(np.argmax(weight)))
+
+
 def k_boundary_fast(minv: np.ndarray, law: LinearForm, dt: float, delay: bool = False, steps: int = 40,
                     tau: float | None = None) -> float:
     """:func:`k_boundary` through :func:`loop_spectral_radius` (`steps` bisections: 2·2⁻⁴⁰ resolution)."""

@@ -66,8 +66,12 @@ def test_short_reproduction_writes_its_report(tmp_path):
     for law in ("tj", "mb", "mtj"):
         assert data["linear"][law]["10ms"]["spectral_radius"] > 1  # every Table III loop is unstable at 10 ms
     assert data["linear"]["mb"]["10ms"]["dt_kd_lambda_max"] == 3.0
-    for name in ("example2.md", "example2.html", "fig6_10ms.png", "fig7_10ms.png", "mtj_k.png"):
+    along = data["along"]["10ms"]
+    assert [row["t"] for row in along["tj"]] == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]  # every 0.5 s of the 3 s run
+    assert abs(along["tj"][0]["spectral_radius"] / data["linear"]["tj"]["10ms"]["spectral_radius"] - 1) < 1e-9
+    for name in ("example2.md", "example2.html", "fig6_10ms.png", "fig7_10ms.png", "mtj_k.png", "along.png"):
         assert (out / name).stat().st_size > 0
     md = (out / "example2.md").read_text()
     assert_tables_consistent(md)
+    assert "## Linear analysis along the manoeuvre" in md
     assert "## Linear analysis at the manoeuvre's start" in md and "Why the claims that do not hold" in md

@@ -45,10 +45,13 @@ def linear_law(s: Scenario, m_hat: np.ndarray | None) -> LinearForm:
 
 
 def linearise(s: Scenario, spec: assembly.PlantSpec, q0: np.ndarray):
-    """(M⁻¹ of the true plant in task space, the model's M̂, J) at q0, at rest."""
-    truth = assembly.truth_model(s, spec)
-    model = assembly.controller_model(s, spec)
-    zero = np.zeros(spec.nv)
+    """(M⁻¹ of the true plant in task space, the model's M̂, J, x) at q0, at rest."""
+    return linearise_models(assembly.truth_model(s, spec), assembly.controller_model(s, spec), q0)
+
+
+def linearise_models(truth, model, q0: np.ndarray):
+    """:func:`linearise` with the plant's and the controller's robot models already built (many points)."""
+    zero = np.zeros(truth.nv)
     t, m = truth.evaluate(q0, zero, dynamics=True), model.evaluate(q0, zero, dynamics=True)
     minv = t.J @ np.linalg.solve(t.H, t.J.T)
     m_hat = np.linalg.inv(m.J @ np.linalg.solve(m.H, m.J.T)) if m.J.shape[0] == m.J.shape[1] else None

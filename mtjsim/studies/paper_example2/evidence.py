@@ -38,18 +38,27 @@ def linear_analysis(dts: tuple[float, ...]) -> dict:
     return out
 
 
+# The reference run: computed torque with the exact model on an ideal channel, no limits, follows the plan
+# exactly, so its commands are the inverse dynamics along it and its configurations the planned ones (low gains,
+# which the exact feed-forward leaves nothing to do, keep its 10 ms loop stable).
+REFERENCE = ("engine=inproc", "controller.law=ct", "controller.model_error=0", "bus.ideal=true", "controller.kp=1",
+             "controller.kd=2", "actuators.tau_max=inf")
+
+
+def reference_run(out: Path, duration: float, runner: CaseRunner):
+    """The reference run over the manoeuvre's first `duration` s into `out` (its RunResult)."""
+    s = scenario((*REFERENCE, f"timing.duration={duration}"))
+    runner.phase("the reference run (what the plan needs)", 1)
+    return runner.run("plan_needs", make_plan(s), out)
+
+
 def plan_needs(out: Path, duration: float, runner: CaseRunner) -> dict:
-    """The planned manoeuvre's needs of each actuator (over its first `duration` s): computed torque with
-    the exact model on an ideal channel follows the reference exactly, so its commands are the inverse
-    dynamics along it (low gains, which the exact feed-forward leaves nothing to do, keep its 10 ms loop
-    stable)."""
-    s = scenario(("engine=inproc", "controller.law=ct", "controller.model_error=0", "bus.ideal=true",
-                   "controller.kp=1", "controller.kd=2", "actuators.tau_max=inf", f"timing.duration={duration}"))
-    runner.phase("what the plan needs", 1)
-    r = runner.run("plan_needs", make_plan(s), out)
+    """The planned manoeuvre's needs of each actuator (over its first `duration` s): the reference run's
+    commands (:data:`REFERENCE`)."""
+    r = reference_run(out, duration, runner)
     t = read_ticks(out / "ticks.csv")
     cmd = np.abs(np.column_stack([t[f"tau_cmd[{i}]"] for i in range(1, 15)]))
-    ref = make_reference(s)
+    ref = make_reference(scenario())
     before = t["t"] < ref.t_switch
     return {"peak": cmd.max(axis=0).tolist(), "peak_before_switch": cmd[before].max(axis=0).tolist(),
             "peak_after_switch": cmd[~before].max(axis=0).tolist() if (~before).any() else None,

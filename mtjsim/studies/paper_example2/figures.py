@@ -18,8 +18,29 @@ from mtjsim.studies.kit.figures import Panel, error_grid, regulating_factor
 from mtjsim.studies.paper_example2.cases import CASES, PANELS, THRUSTERS, TORQUES
 
 
+def along_figure(out: Path, r: dict) -> tuple[str, str] | None:
+    """Each law's sampled spectral radius along the manoeuvre (:mod:`.along`), a panel per dt."""
+    along = r.get("along") or {}
+    if not along:
+        return None
+    f, axes = plt.subplots(1, len(along), figsize=(5.2 * len(along), 3.2), squeeze=False)
+    for ax, (key, laws) in zip(axes[0], along.items(), strict=True):
+        for law, rows in laws.items():
+            ax.semilogy([x["t"] for x in rows], [x["spectral_radius"] for x in rows], lw=1, label=PANELS[law][4:])
+        ax.axhline(1.0, color="r", lw=0.7, ls=":")
+        ax.axvline(r["t_switch"], color="0.6", lw=0.6, ls="--")
+        ax.set_title(f"sampled at {key}")
+        ax.set_xlabel("t / s")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("spectral radius (red: 1)")
+    f.suptitle("Each law's sampled loop linearised along the manoeuvre (dashed: the switch)")
+    return save_figure(f, out / "along.png", dpi=100), "Spectral radius along the manoeuvre"
+
+
 def figures(out: Path, r: dict) -> list[tuple[str, str]]:
-    """Figs. 6 and 7 of each reading, and MTJ's regulating factor: (file name, caption) each."""
+    """Figs. 6 and 7 of each reading, MTJ's regulating factor and the spectral radius along the manoeuvre:
+    (file name, caption) each."""
     plots = []
     limits = np.array(r["limits"])
     for reading, block in r["readings"].items():
@@ -63,4 +84,7 @@ def figures(out: Path, r: dict) -> list[tuple[str, str]]:
     if curves:
         plots.append((regulating_factor(out / "mtj_k.png", curves, "MTJ regulating factor of the base position",
                                         ylabel="k (mean of 3)"), "MTJ regulating factor"))
+    along = along_figure(out, r)
+    if along:
+        plots.append(along)
     return plots

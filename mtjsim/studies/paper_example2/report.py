@@ -8,12 +8,43 @@ from pathlib import Path
 
 from mtjsim.engine.report import fmt_value, mm
 from mtjsim.studies.kit import ClaimsMatrix, figure_lines, matrix_lines, md_table, write_report
+from mtjsim.studies.paper_example2.along import EVERY as ALONG_EVERY
 from mtjsim.studies.paper_example2.cases import LABELS
 
 
 def write(out: Path, r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> Path:
     """example2.md, .html and .json; returns the Markdown's path."""
     return write_report(out, "example2", "Example 2", lines(r, matrix, plots), r)
+
+
+def along_lines(r: dict) -> list[str]:
+    """The linear analysis along the manoeuvre: per law and dt, the worst point before and from the switch."""
+    summ = r.get("along_summary") or {}
+    if not summ:
+        return []
+    out = ["", "## Linear analysis along the manoeuvre", "",
+           f"The same loops linearised every {ALONG_EVERY:g} s along the reference run's configurations (the arms "
+           "moving after the switch included; at rest, as at the start), the largest spectral radius before and "
+           "from the switch, when, and the task axis that carries the dominant mode there (`along.png`).", ""]
+
+    def part(x: dict | None) -> list[str]:
+        if x is None:
+            return ["–", "–"]
+        where = f"t = {x['at_t']:g} s, {x['axis']}, {x['frequency_hz']:.3g} Hz"
+        return [f"{x['max_spectral_radius']:.5g} (min {x['min_spectral_radius']:.5g})", where]
+
+    rows = []
+    for key, laws in summ.items():
+        for law, x in laws.items():
+            kb = [v.get("min_k_boundary") for v in (x["before_switch"], x["from_switch"]) if v]
+            kb = [v for v in kb if v is not None]
+            kb_text = "–" if not kb else ("unstable at k = 0" if all(math.isnan(v) for v in kb)
+                                          else f"{min(v for v in kb if not math.isnan(v)):.5f}")
+            rows.append([LABELS[law], key, *part(x["before_switch"]), *part(x["from_switch"]),
+                         "yes" if x["stable_everywhere"] else "no", kb_text])
+    out += md_table(["law", "dt", "max ρ before the switch", "where", "max ρ from the switch", "where",
+                     "stable at every point", "MTJ min k boundary"], rows)
+    return out
 
 
 def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[str]:
@@ -51,6 +82,7 @@ def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[s
             rows.append([LABELS[law], f"{e['cond_J']:.1f}", key, f"{v['spectral_radius']:.5g}",
                          f"{v['dt_kd_lambda_max']:.3g}", kb_text])
     out += md_table(["law", "cond J", "dt", "spectral radius", "dt·λ_max(Kd M⁻¹)", "MTJ k boundary"], rows)
+    out += along_lines(r)
     need = r["plan_needs"]
     out += ["", "## What the planned manoeuvre needs of each actuator (the rule of the limits: twice this)", ""]
     out += md_table(["", "thrusters x/y/z / N", "wheels x/y/z / N·m", "joints (max) / N·m"],

@@ -6,7 +6,8 @@ each run the whole manoeuvre (``mtjsim/scenarios/example2.toml``) as two process
 lockstep, at the paper's 10 ms. The claims table is computed from those runs (:mod:`.claims`, a pure
 function of each run's :mod:`.metrics`); the same claims are evaluated on evidence runs at dt = 1 ms
 (in-process, the same channel), beside the linear analysis of each law at the manoeuvre's start
-(spectral radius of the sampled loop, MTJ's k boundary), what the planned manoeuvre needs of each
+(spectral radius of the sampled loop, MTJ's k boundary) and along the manoeuvre every 0.5 s
+(:mod:`.along`), what the planned manoeuvre needs of each
 actuator (the rule the limits follow) and cond(J) along every run. Where a claim does not hold the
 report says why, from these figures. Writes example2.json, example2.md, example2.html and the figures.
 """
@@ -31,6 +32,8 @@ from mtjsim.studies.kit import (
     study_folder,
     transport,
 )
+from mtjsim.studies.paper_example2.along import along_laws, states_from
+from mtjsim.studies.paper_example2.along import summary as along_summary
 from mtjsim.studies.paper_example2.cases import CASES, EVIDENCE, LABELS, scenario
 from mtjsim.studies.paper_example2.claims import claims, diagnosis, why
 from mtjsim.studies.paper_example2.evidence import linear_analysis, plan_needs
@@ -90,6 +93,10 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     dts = (base.timing.dt, opts.fine_dt) if opts.evidence else (base.timing.dt,)
     results["linear"] = linear_analysis(dts)
     results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
+    times, qs = states_from(out / "runs" / "plan_needs" / "ticks.csv")
+    results["along"] = along_laws(CASES, dts, times, qs)
+    results["along_summary"] = {key: {law: along_summary(rows, ref.t_switch) for law, rows in laws.items()}
+                                for key, laws in results["along"].items()}
     for reading, block in results["readings"].items():
         block["diagnosis"] = diagnosis(block, results["linear"])
         for c in matrix.column(reading):
