@@ -45,11 +45,13 @@ def test_every_file_case_and_key(reproduction):
 
 
 def fake_results(tj_steady: float, mtj_steady: float) -> dict:
-    summary = {"rms_error_steady_m": 0.01, "energy_J": 150.0, "sim_s": 20.0}
+    """Made-up runs whose errors are the same over both windows (t ≥ 5 s, the claims'; t ≥ 2 s)."""
+    summary = {"rms_error_steady_m": 0.01, "rms_error_tracking_m": 0.01, "energy_J": 150.0, "sim_s": 20.0}
     r = {fig: {law: dict(summary) for law in laws} for fig, laws in LAWS.items()}
     for fig in LAWS:
-        r[fig]["tj"]["rms_error_steady_m"] = tj_steady
-        r[fig]["mtj"]["rms_error_steady_m"] = mtj_steady
+        for key in ("rms_error_steady_m", "rms_error_tracking_m"):
+            r[fig]["tj"][key] = tj_steady
+            r[fig]["mtj"][key] = mtj_steady
     return r
 
 
@@ -60,13 +62,23 @@ def test_claims_are_computed_from_the_runs():
     same = {c.id: c for c in claims(fake_results(0.011, 0.01))}
     assert same["fig2"].holds and same["fig4"].holds is False
     r = fake_results(0.05, 0.01)
-    r["fig4"]["mb2"]["rms_error_steady_m"] = 0.005  # MB case 2 now beats MTJ: the claim flips
+    r["fig4"]["mb2"].update(rms_error_steady_m=0.005, rms_error_tracking_m=0.005)  # MB 2 beats MTJ: the claim flips
     assert {c.id: c for c in claims(r)}["fig4_mb2"].holds is False
     r2 = copy.deepcopy(r)
     r2["fig4"]["mtj"]["energy_J"] = PAPER_ENERGY_J["mtj"]
     assert {c.id: c for c in claims(r2)}["energy_mtj"].holds
     r2["fig4"]["mtj"]["energy_J"] = 2 * PAPER_ENERGY_J["mtj"]
     assert {c.id: c for c in claims(r2)}["energy_mtj"].holds is False
+
+
+def test_a_verdict_the_rms_window_decides_carries_both_figures():
+    r = fake_results(0.05, 0.01)
+    r["fig4"]["mb2"].update(rms_error_tracking_m=0.0139, rms_error_steady_m=0.0088)  # as in the identified reading
+    c = {c.id: c for c in claims(r)}["fig4_mb2"]
+    assert c.verdict == "holds" and c.measured == pytest.approx(1.39) and c.rests_on == "RMS over t ≥ 5 s"
+    (alt,) = c.sensitive
+    assert alt.choice == "RMS over t ≥ 2 s" and alt.measured == pytest.approx(0.88) and alt.verdict == "does not hold"
+    assert not {c.id: c for c in claims(fake_results(0.05, 0.01))}["fig4"].sensitive  # both windows agree
 
 
 def test_high_frequency_rms_separates_noise_from_motion():

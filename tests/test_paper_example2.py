@@ -5,38 +5,48 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
 from inproc_helpers import assert_tables_consistent, mtjsim
 
 from mtjsim.studies.paper_example2 import claims
 
+LIMITS = np.array([2, 2, 2, 0.6, 0.6, 0.6] + [10] * 8)
+NEED = [0.1, 0.1, 0.1, 0.3, 0.2, 0.1] + [1.0] * 8  # what the plan needs after the switch: τ₄ a good part of 0.6
+
 
 def figures(rms: float, accel: float = 2.0, later: float = 1.0, before: float = 1.0, after: float = 5.0,
-            final: float = 0.1, thrust: float = 1.0, sat: int = 0, torque_first: float | None = 58.5,
-            k: tuple[float, float] = (0.1, 0.9)) -> dict:
+            final: float = 0.1, thrust: float = 1.0, sat: float = 0.0, torque_first: float | None = 58.5,
+            k: tuple[float, float] = (0.1, 0.9), applied: float | None = None) -> dict:
     return {"ee1_rms_m": rms, "ee1_max_accelerating_m": accel, "ee1_max_before_switch_m": later,
-            "ee1_max_just_before_switch_m": before, "ee1_peak_after_switch_m": after, "ee1_final_m": final,
-            "thrusters": {"peak_cmd": [thrust, 0.1, 0.1], "ticks": [sat, 0, 0], "first_t": [None] * 3},
+            "ee1_max_just_before_switch_m": before, "ee1_peak_after_switch_m": after,
+            "ee1_peak_switch_window_m": after, "ee1_peak_switch_window_t": 60.0, "switch_window_s": [58.0, 63.0],
+            "ee1_final_m": final,
+            "thrusters": {"peak_cmd": [thrust, 0.1, 0.1], "peak_applied": [min(thrust, 2.0) if applied is None
+                                                                             else applied, 0.1, 0.1],
+                          "ticks": [round(sat * 8000), 0, 0], "fraction": sat, "fraction_per_axis": [sat, 0, 0],
+                          "first_t": [None] * 3},
             "torques": {"peak_cmd": [1, 1, 1], "ticks": [1, 0, 0], "first_t": [torque_first, None, None]},
-            "k_base_first_10s": k[0], "k_base_last_10s": k[1], "t_switch": 58.0}
+            "k_base_first_10s": k[0], "k_base_last_10s": k[1], "t_switch": 58.0, "duration": 80.0}
 
 
-def by_id(m: dict, failures: dict | None = None) -> dict:
-    return {c.id: c for c in claims(m, failures)}
+def by_id(m: dict, failures: dict | None = None, need: list | None = NEED) -> dict:
+    return {c.id: c for c in claims(m, failures, limits=LIMITS, need=need)}
 
 
 def test_claims_hold_on_figures_that_say_what_the_paper_says():
-    c = by_id({"tj": figures(50e-3), "mb": figures(2e-3, thrust=1.2), "mtj": figures(1e-3, thrust=3.0, sat=40)})
+    c = by_id({"tj": figures(50e-3), "mb": figures(2e-3, thrust=1.2), "mtj": figures(1e-3, thrust=3.0, sat=0.2)})
     assert all(x.holds for x in c.values()), {k: (x.measured, x.verdict) for k, x in c.items()}
     assert c["fig6_ratio"].measured == 50.0
 
 
 def test_claims_fail_where_the_figures_differ():
-    c = by_id({"tj": figures(5e-3, accel=0.5, sat=3), "mb": figures(2e-3, thrust=4.0, final=2.0),
+    c = by_id({"tj": figures(5e-3, accel=0.5, sat=0.01, thrust=0.5), "mb": figures(2e-3, thrust=1.9, final=2.0),
                "mtj": figures(1e-3, k=(0.9, 0.9), torque_first=3.0)})
     assert c["fig6_ratio"].holds is False and c["fig6_ratio"].measured == 5.0
     assert c["fig6_tj_start"].holds is False
     assert c["errors_vanish"].holds is False  # MB's error is still there at the end
-    assert c["fig7_peaks"].holds is False  # MB needs 4x TJ's thrust
+    assert c["fig7_peaks"].holds is False  # MB needs nearly 4x TJ's thrust
     assert c["fig7_mtj_saturates"].holds is False  # MTJ never saturated
     assert c["fig7_tj_mb_within"].holds is False  # TJ did
     assert c["fig7_torque"].holds is False  # MTJ's base torque saturated long before the switch
@@ -52,6 +62,57 @@ def test_a_run_that_did_not_complete_measures_nothing():
         assert c[cid].verdict == "not measurable" and "MTJ: did not complete (diverged" in c[cid].incomplete, cid
     # what needs only TJ and MB stands
     assert c["fig7_peaks"].holds is True and c["fig7_tj_mb_within"].holds is True
+
+
+def test_a_comparison_of_figures_pinned_at_one_limit_is_not_measurable():
+    # commands at the frames' encoding ceiling (4 N, twice the limit): the applied thrust is the limit for both
+    c = by_id({"tj": figures(50e-3, thrust=4.0), "mb": figures(2e-3, thrust=4.0), "mtj": figures(1e-3, sat=0.2)})
+    peaks = c["fig7_peaks"]
+    assert peaks.verdict == "not measurable" and "±2 N limit" in peaks.reason and peaks.measured == 1.0
+    assert peaks.as_dict()["peaks_commanded"] == {"tj": 4.0, "mb": 4.0, "mtj": 1.0}
+    # a saturation every law shares does not tell MTJ from the others
+    c = by_id({"tj": figures(50e-3, sat=0.25), "mb": figures(2e-3, sat=0.28), "mtj": figures(1e-3, sat=0.25)})
+    sat = c["fig7_mtj_saturates"]
+    assert sat.verdict == "not measurable" and "every law" in sat.reason and "MB 28.0 %" in sat.reason
+    assert c["fig7_tj_mb_within"].holds is False  # that one is measured: TJ and MB do saturate
+    # where only MTJ saturates, the claim is measured
+    c = by_id({"tj": figures(50e-3), "mb": figures(2e-3), "mtj": figures(1e-3, sat=0.25)})
+    assert c["fig7_mtj_saturates"].holds is True and c["fig7_mtj_saturates"].measured["mtj"] == 0.25
+
+
+def test_the_base_torque_claim_is_not_measurable_where_the_geometry_needs_nothing_of_that_wheel():
+    m = {law: figures(1e-3) for law in ("tj", "mb", "mtj")}
+    assert by_id(m)["fig7_torque"].holds is True
+    light = [0.1, 0.1, 0.1, 1.4e-4, 0.05, 0.01] + [1.0] * 8  # the stand-in: the reaction falls on y
+    c = by_id(m, need=light)["fig7_torque"]
+    assert c.verdict == "not measurable" and "0.00014 N·m about x" in c.reason and "falls on y" in c.reason
+    short = {law: {**figures(1e-3), "duration": 20.0} for law in ("tj", "mb", "mtj")}
+    assert "before the switch" in by_id(short)["fig7_torque"].reason
+
+
+def ticks_with_spike(at: float, t_switch: float = 58.0, duration: float = 80.0) -> dict:
+    """Made-up ticks of a run: a small steady error, a spike of |e₁| at `at`."""
+    t = np.arange(0.0, duration, 0.01)
+    e = np.full(len(t), 1e-4)
+    e[np.abs(t - at) < 0.2] = 5e-3
+    ticks = {"t": t, **{f"e[{i}]": np.zeros(len(t)) for i in range(1, 15)},
+             **{f"tau_cmd[{i}]": np.zeros(len(t)) for i in range(1, 15)},
+             **{f"tau[{i}]": np.zeros(len(t)) for i in range(1, 15)}, **{f"k[{i}]": np.ones(len(t)) for i in (1, 2, 3)}}
+    ticks["e[7]"] = e  # the first end effector's x (task rows 7-9)
+    return ticks
+
+
+def test_a_transient_outside_the_switchs_window_is_not_the_switchs():
+    from mtjsim.studies.paper_example2.metrics import metrics
+
+    common = {"t_switch": 58.0, "reach_time": 10.0, "accel_end": 20.0, "limits": LIMITS, "duration": 80.0}
+    at_switch, late = metrics(ticks_with_spike(60.0), **common), metrics(ticks_with_spike(72.0), **common)
+    assert at_switch["ee1_peak_switch_window_t"] == pytest.approx(59.8, abs=0.011)
+    assert at_switch["ee1_peak_switch_window_m"] == pytest.approx(5e-3)
+    assert late["ee1_peak_switch_window_m"] == pytest.approx(1e-4)  # the spike at 72 s is outside [58, 63)
+    assert late["ee1_peak_after_switch_m"] == pytest.approx(5e-3)  # but still within the capture's
+    assert by_id({law: at_switch for law in ("tj", "mb", "mtj")})["switch_transient"].holds is True
+    assert by_id({law: late for law in ("tj", "mb", "mtj")})["switch_transient"].holds is False
 
 
 def test_short_reproduction_writes_its_report(tmp_path):

@@ -14,11 +14,13 @@ from mtjsim.studies.kit import (
     FAILS,
     HOLDS,
     UNMEASURABLE,
+    Alternative,
     CaseRunner,
     Claim,
     ClaimsMatrix,
     Outcome,
     StudyProgress,
+    at_one_limit,
     judge,
     matrix_lines,
     md_table,
@@ -52,6 +54,37 @@ def test_a_figure_the_study_could_not_take_is_not_measurable():
     assert judge("r", "ratio", criterion="> 1", measured=0.5, holds=False).verdict == FAILS
     with pytest.raises(ValueError, match="verdict"):
         Claim("x", "s", "c", verdict="yes")
+
+
+def test_an_unconverged_figure_a_shared_limit_and_a_choice_that_decides_are_said():
+    moving = judge("peaks", "peaks about the same", criterion="≤ 1.5", measured=1.2, holds=True, cases=("mtj", "tj"),
+                   unconverged={"mtj": "MTJ of fig4 by a substep of 0.03125 ms (peak 47.5 % in the last halving)"})
+    assert moving.verdict == UNMEASURABLE and moving.measured == 1.2  # kept for the record, never "holds"
+    assert "not converged: MTJ of fig4" in moving.reason
+    assert judge("peaks", "s", criterion="c", measured=1.2, holds=True, cases=("tj",),
+                 unconverged={"mtj": "x"}).verdict == HOLDS  # a case it does not need changes nothing
+    assert at_one_limit({"tj": 2.0, "mb": 2.0}, 2.0) and not at_one_limit({"tj": 2.0, "mb": 1.7}, 2.0)
+    assert not at_one_limit({}, 2.0)
+    pinned = judge("thrust", "s", criterion="0.5 ≤ ratio ≤ 2", measured=1.0, holds=True,
+                   not_measurable="both at the ±2 N limit")
+    assert pinned.verdict == UNMEASURABLE and pinned.as_dict()["not_measurable_because"] == "both at the ±2 N limit"
+    # a verdict the RMS window decides carries both figures and says which choice it rests on
+    c = judge("mb2", "MTJ better than MB case 2", criterion="ratio > 1", measured=1.39, holds=True,
+              rests_on="RMS over t ≥ 5 s", alternatives=[Alternative("RMS over t ≥ 2 s", 0.88, False)])
+    assert c.verdict == HOLDS and [a.choice for a in c.sensitive] == ["RMS over t ≥ 2 s"]
+    assert c.as_dict()["verdict_rests_on_choice"] is True
+    m = ClaimsMatrix()
+    m.add("r", [c, moving, pinned])
+    lines = matrix_lines(m)
+    assert "1.39 (holds); rests on RMS over t ≥ 5 s: RMS over t ≥ 2 s gives 0.88 (does not hold)" in lines[2]
+    assert "1.2 (not measurable: not converged: MTJ of fig4" in lines[3]
+    assert "1 (not measurable: both at the ±2 N limit)" in lines[4]
+    steady = judge("mb2", "s", criterion="ratio > 1", measured=1.39, holds=True, rests_on="RMS over t ≥ 5 s",
+                   alternatives=[Alternative("RMS over t ≥ 2 s", 1.2, True)])
+    assert not steady.sensitive and steady.as_dict()["verdict_rests_on_choice"] is False
+    m2 = ClaimsMatrix()
+    m2.add("r", [steady])
+    assert "rests on" not in matrix_lines(m2)[2]
 
 
 def test_the_matrix_is_claims_by_readings_and_prints_escaped():

@@ -3,8 +3,10 @@ why each holds or not (the sampled reading's evidence, or the other readings' ow
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from mtjsim.engine.report import mm
-from mtjsim.studies.kit import FAILS, Claim, ClaimsMatrix, completed, did_not_complete, judge
+from mtjsim.studies.kit import FAILS, Alternative, Claim, ClaimsMatrix, completed, did_not_complete, judge
 from mtjsim.studies.paper_example1.cases import (
     CLAIM_CASES,
     LABELS,
@@ -23,45 +25,68 @@ def incomplete_cases(results: dict) -> dict[str, str]:
             for law, s in results[fig].items() if not completed(s)}
 
 
-def claims(results: dict, metric: str = "rms_error_steady_m") -> list[Claim]:
+# The error the ratio claims compare (:data:`TRACKING`: RMS |e| over t ≥ readings.TRACK_FROM_S) and the other
+# plausible window, metrics.t_settle's (t ≥ 2 s): a verdict that changes between them says so.
+ALTERNATIVE = "rms_error_steady_m"
+
+
+def window_text(metric: str, results: dict) -> str:
+    """ "RMS over t ≥ 5 s": the window a metric's RMS is taken over."""
+    if metric == TRACKING:
+        return f"RMS over t ≥ {results.get('track_from_s', 5.0):g} s"
+    return f"RMS over t ≥ {results.get('t_settle_s', 2.0):g} s"
+
+
+def claims(results: dict, metric: str = TRACKING, alternative: str | None = ALTERNATIVE,
+           unconverged: Callable[[str, str], dict[str, str]] | None = None) -> list[Claim]:
     """The paper's statements, the measured figures and whether they hold: from the runs only. `metric`:
-    the error the ratios compare (the steady RMS over t ≥ metrics.t_settle, or the tracking RMS)."""
-    what = "tracking RMS" if metric == TRACKING else "steady RMS"
+    the error the ratios compare (the tracking RMS, or the steady RMS over t ≥ metrics.t_settle), and
+    `alternative` the other window, given beside it where it changes a verdict. `unconverged(claim id,
+    figure)`: case → why that figure of the case had not converged (a continuous reading's ladders)."""
     incomplete = incomplete_cases(results)
 
-    def steady(fig: str, law: str) -> float | None:
+    def err(fig: str, law: str, key: str) -> float | None:
         s = results[fig][law]
-        return s.get(metric) if completed(s) else None
+        return s.get(key) if completed(s) else None
 
-    def ratio(fig: str) -> float | None:
-        a, b = steady(fig, "tj"), steady(fig, "mtj")
-        return None if not a or not b else a / b
+    def ratio(fig: str, a: str, b: str, key: str) -> float | None:
+        x, y = err(fig, a, key), err(fig, b, key)
+        return None if not x or not y else x / y
 
-    def claim(cid: str, statement: str, measured, holds, unit: str, criterion: str) -> Claim:
+    def claim(cid: str, statement: str, measured, holds, unit: str, criterion: str, figure: str,
+              alternatives=()) -> Claim:
         return judge(cid, statement, criterion=criterion, unit=unit, measured=measured,
-                     holds=None if measured is None else holds, cases=CLAIM_CASES[cid], incomplete=incomplete)
+                     holds=None if measured is None else holds, cases=CLAIM_CASES[cid], incomplete=incomplete,
+                     unconverged=unconverged(cid, figure) if unconverged else None,
+                     rests_on=window_text(metric, results) if alternatives else "", alternatives=alternatives)
 
-    r2, r3, r4 = ratio("fig2"), ratio("fig3"), ratio("fig4")
-    out = [claim("fig2", "Fig. 2, ω = 0.05 rad/s: TJ and MTJ give fairly the same errors", r2,
-                 r2 is not None and 0.5 <= r2 <= 2.0, f"TJ/MTJ {what}", "0.5 ≤ ratio ≤ 2"),
-           claim("fig3", "Fig. 3, ω = 2 rad/s: MTJ errors much smaller than TJ's", r3, r3 is not None and r3 >= 2.0,
-                 f"TJ/MTJ {what}", "ratio ≥ 2"),
-           claim("fig4", "Fig. 4, ω = 1 rad/s: MTJ errors about five times smaller than TJ's", r4,
-                 r4 is not None and 3.0 <= r4 <= 8.0, f"TJ/MTJ {what}", "3 ≤ ratio ≤ 8")]
-    mtj, mb2 = steady("fig4", "mtj"), steady("fig4", "mb2")
-    out.append(claim("fig4_mb2", "Fig. 4: MTJ better than MB case 2 (10 % mass error)",
-                     None if not mtj or not mb2 else mb2 / mtj, bool(mtj and mb2 and mtj < mb2), f"MB2/MTJ {what}",
-                     "ratio > 1"))
+    def ratio_claim(cid: str, statement: str, fig: str, a: str, b: str, test, criterion: str) -> Claim:
+        r = ratio(fig, a, b, metric)
+        alts = []
+        if alternative:
+            x = ratio(fig, a, b, alternative)
+            alts.append(Alternative(window_text(alternative, results), x, None if x is None else test(x)))
+        return claim(cid, statement, r, r is not None and test(r), f"{LABELS[a]}/{LABELS[b]} RMS |e|", criterion,
+                     metric, alts)
+
+    out = [ratio_claim("fig2", "Fig. 2, ω = 0.05 rad/s: TJ and MTJ give fairly the same errors", "fig2", "tj", "mtj",
+                       lambda r: 0.5 <= r <= 2.0, "0.5 ≤ ratio ≤ 2"),
+           ratio_claim("fig3", "Fig. 3, ω = 2 rad/s: MTJ errors much smaller than TJ's", "fig3", "tj", "mtj",
+                       lambda r: r >= 2.0, "ratio ≥ 2"),
+           ratio_claim("fig4", "Fig. 4, ω = 1 rad/s: MTJ errors about five times smaller than TJ's", "fig4", "tj",
+                       "mtj", lambda r: 3.0 <= r <= 8.0, "3 ≤ ratio ≤ 8"),
+           ratio_claim("fig4_mb2", "Fig. 4: MTJ better than MB case 2 (10 % mass error)", "fig4", "mb2", "mtj",
+                       lambda r: r > 1.0, "ratio > 1")]
     for law, paper in PAPER_ENERGY_J.items():
         s = results["fig4"][law]
         e = s.get("energy_J") if completed(s) else None
         out.append(claim(f"energy_{law}", f"Fig. 4 energy ∫(|τ1 q̇1| + |τ2 q̇2|)dt of {LABELS[law]}: {paper:g} J", e,
-                         e is not None and abs(e - paper) <= 0.1 * paper, "J", "within 10 %"))
+                         e is not None and abs(e - paper) <= 0.1 * paper, "J", "within 10 %", "energy_J"))
     peaks = {law: max(s["peak_tau"]) for law, s in results["fig4"].items() if completed(s) and s.get("peak_tau")}
     spread = max(peaks.values()) / min(peaks.values()) if len(peaks) == len(results["fig4"]) and min(
         peaks.values()) > 0 else None
     out.append(claim("fig4_peaks", "Fig. 4: the peaks of the joint torques of all four algorithms are about the same",
-                     spread, spread is not None and spread <= 1.5, "largest/smallest peak |τ|", "≤ 1.5"))
+                     spread, spread is not None and spread <= 1.5, "largest/smallest peak |τ|", "≤ 1.5", "peak"))
     return out
 
 
@@ -137,9 +162,6 @@ def why_reading(claim: Claim, res: dict, r: dict, reading: str) -> str:
                          + (f" (last halving: {detail})" if detail else ""))
     cid = claim.id
     if cid in ("fig2", "fig3", "fig4"):
-        a, b = res[cid]["tj"].get("rms_error_steady_m"), res[cid]["mtj"].get("rms_error_steady_m")
-        if a and b:
-            parts.append(f"over t ≥ 2 s the ratio is {a / b:.2f} (MTJ's initial error decays with Kd/Kp = 2 s)")
         k = res[cid]["mtj"].get("k_mean")
         if k is not None:
             parts.append(f"MTJ's mean k {k:.4f}")

@@ -23,24 +23,34 @@ def write(out: Path, r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]
 
 def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[str]:
     """example1.md, line by line."""
-    out = ["# Example 1 reproduced: the 2-link arm under TJ, MTJ and MB", "",
-           f"Every case ran as two processes (plant FMU, controller) over CAN, lockstep, dt = 10 ms with a "
-           f"zero-order hold, {r['duration_s']:g} s each; energy ∫(|τ1 q̇1| + |τ2 q̇2|) dt by the trapezoid rule "
-           "with τ held over each tick; errors are |e| = |x_des − x| of the true tip; steady = t ≥ 2 s.", "",
-           "## Claims", "", *matrix_lines(matrix), ""]
+    window, other = r.get("track_from_s", rd.TRACK_FROM_S), r.get("t_settle_s", 2.0)
+    out = ["# Example 1 reproduced: the 2-link arm under TJ, MTJ and MB", ""]
+    if r.get("quick"):
+        out += [f"**A quick run** (`--quick`): no evidence runs, noise study, identification or 10 ms design, and "
+                f"the continuous reading's ladders stop at a substep of {r.get('finest_step', 0) * 1e3:g} ms: a "
+                "claim whose figure had not converged by then is not measurable (not converged), and the full run "
+                "may give other verdicts.", ""]
+    out += [f"Every case ran as two processes (plant FMU, controller) over CAN, lockstep, dt = 10 ms with a "
+            f"zero-order hold, {r['duration_s']:g} s each; energy ∫(|τ1 q̇1| + |τ2 q̇2|) dt by the trapezoid rule "
+            "with τ held over each tick; errors are |e| = |x_des − x| of the true tip. The claims compare the RMS "
+            f"|e| over t ≥ {window:g} s (the runs table's too); where the other plausible window, t ≥ {other:g} s "
+            "(metrics.t_settle), changes a verdict, the cell gives both and says which it rests on.", "",
+            "## Claims", "", *matrix_lines(matrix), ""]
     whys = [c for c in matrix.column("sampled") if c.why]
     if whys:
         out += ["### Why the claims that do not hold do not", ""]
         out += [f"- **{c.statement}**: {c.why}." for c in whys]
         out += [""]
-    if "implied_duration_s" in r:
-        out += ["Energies: the paper's 153–156 J are plausible for a run of about "
-                + ", ".join(f"{LABELS[k]} {v:.0f} s" for k, v in r["implied_duration_s"].items())
-                + " at the measured energy rates.", ""]
+    if r.get("implied_duration_s"):
+        out += ["Energies: at the energy rates measured in Fig. 4's runs, each law would reach the paper's figure "
+                "after " + ", ".join(f"{LABELS[k]} {cs.PAPER_ENERGY_J[k]:g} J at t = {v:.3g} s"
+                                     for k, v in r["implied_duration_s"].items())
+                + f" (the runs last {r['duration_s']:g} s).", ""]
     out += ["## Runs", ""]
-    out += md_table(["case", "law", "RMS / mm", "steady RMS / mm", "max / mm", "energy / J", "peak τ / N·m", "k_min"],
-                    ([fig, LABELS[law], mm(s.get("rms_error_m")), mm(s.get("rms_error_steady_m")),
-                      mm(s.get("max_error_m")), fmt_value(s.get("energy_J")),
+    out += md_table(["case", "law", f"RMS t ≥ {window:g} s / mm (the claims')", f"RMS t ≥ {other:g} s / mm",
+                     "RMS, whole run / mm", "max / mm", "energy / J", "peak τ / N·m", "k_min"],
+                    ([fig, LABELS[law], mm(s.get(cs.TRACKING)), mm(s.get("rms_error_steady_m")),
+                      mm(s.get("rms_error_m")), mm(s.get("max_error_m")), fmt_value(s.get("energy_J")),
                       "/".join(f"{p:.0f}" for p in s.get("peak_tau", [])), fmt_value(s.get("k_min"))]
                      for fig in cs.CASES for law, s in r[fig].items()))
     if "evidence" in r:
@@ -107,7 +117,7 @@ def _reading_report(r: dict, matrix: ClaimsMatrix) -> list[str]:
     if len(matrix.readings) > 1:
         lines += ["", "## The claims under each reading", "",
                   f"Errors are the tracking RMS |e| over t ≥ {rd.TRACK_FROM_S:g} s (after 2.5 time constants Kd/Kp of "
-                  "MTJ's eq. (17) transient; the runs table keeps t ≥ 2 s). Sampled: the runs over the bus above. "
+                  "MTJ's eq. (17) transient). Sampled: the runs over the bus above. "
                   "Continuous: in-process, the laws evaluated every substep h with MTJ's memory F(t − 10 ms), "
                   "h halved until the figures agree (energy and peak within 1 %, errors within 2 % or 0.1 mm). "
                   "Identified: the same at the fitted thresholds and duration.", ""]

@@ -47,6 +47,7 @@ class Options:
     design: bool = True  # what to do on a 10 ms controller
     finest_step: float = rd.STEPS[-1]  # the continuous ladders stop here (--quick: readings.QUICK_FINEST)
     workers: int = field(default_factory=rd.workers_default)  # processes for the in-process runs
+    quick: bool = False  # --quick: said in the report (what it leaves out, where its ladders stop)
 
 
 class _Cases:
@@ -72,8 +73,10 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     out.mkdir(parents=True, exist_ok=True)
     runner = runner or CaseRunner("mtjsim paper example1")
     run_case = _Cases(runner, opts.interface, opts.duration)
-    results: dict = {"duration_s": opts.duration, "dt": load_scenario(cs.SCENARIO).timing.dt,
-                     "interface_requested": opts.interface}
+    base = load_scenario(cs.SCENARIO)
+    results: dict = {"duration_s": opts.duration, "dt": base.timing.dt, "interface_requested": opts.interface,
+                     "track_from_s": rd.TRACK_FROM_S, "t_settle_s": base.metrics.t_settle, "quick": opts.quick,
+                     "finest_step": opts.finest_step}
     incomplete = []
     runner.phase("cases", sum(len(laws) for laws in cs.CASES.values()))
     for fig, laws in cs.CASES.items():
@@ -83,7 +86,6 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
             if not completed(results[fig][law]):
                 incomplete.append(f"{fig} {LABELS[law]}: {did_not_complete(results[fig][law])}")
     results["incomplete"] = incomplete
-    results["track_from_s"] = rd.TRACK_FROM_S
     if opts.evidence:
         results["evidence"] = evidence(out, opts.duration, opts.workers, runner)
     if opts.noise:
@@ -178,7 +180,7 @@ def main(args) -> Outcome:
         raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
     opts = Options(duration=duration, interface=args.interface, evidence=not args.quick, noise=not args.quick,
                    identify=not args.quick, design=not args.quick,
-                   finest_step=rd.QUICK_FINEST if args.quick else rd.STEPS[-1], workers=jobs)
+                   finest_step=rd.QUICK_FINEST if args.quick else rd.STEPS[-1], workers=jobs, quick=args.quick)
     out = Path(args.out)
     with study_folder(out, f"Reproducing the paper's Example 1 over the bus ({args.interface}), {duration:g} s per "
                            "case") as tmp:

@@ -6,37 +6,46 @@ from __future__ import annotations
 import math
 
 from mtjsim.engine.report import mm
-from mtjsim.studies.kit import Claim, ClaimsMatrix, judge
+from mtjsim.studies.kit import Claim, ClaimsMatrix, at_one_limit, judge
 from mtjsim.studies.kit.claims import figure_text
-from mtjsim.studies.paper_example2.cases import CASES, LABELS
+from mtjsim.studies.paper_example2.cases import CASES, LABELS, THRUSTERS, TORQUES
 
 ALL = tuple(CASES)
 # Which laws' runs each claim's figure is taken from.
 CLAIM_CASES: dict[str, tuple[str, ...]] = {
     "fig6_ratio": ("tj", "mtj"), "fig6_tj_start": ("tj",), "switch_transient": ALL, "errors_vanish": ALL,
-    "fig7_peaks": ("tj", "mb"), "fig7_mtj_saturates": ("mtj",), "fig7_tj_mb_within": ("tj", "mb"),
+    "fig7_peaks": ("tj", "mb"), "fig7_mtj_saturates": ALL, "fig7_tj_mb_within": ("tj", "mb"),
     "fig7_torque": ALL, "mtj_k": ("mtj",),
 }
+
+
+# The base-torque claim needs a plan whose arms' reaction loads the first wheel: one that needs less than this
+# fraction of its limit there cannot show it.
+NEED_FRACTION = 0.1
 
 
 def _ratio(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None or b == 0 else a / b
 
 
-def claims(m: dict, incomplete: dict[str, str] | None = None) -> list[Claim]:
+def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, need: list | None = None) -> list[Claim]:
     """The paper's statements about Example 2 against one reading's runs (`m`: law → metrics of the runs
     that completed; `incomplete`: law → why its run did not). A claim that needs a law without metrics is
-    not measurable (kit.judge), "for every law" included."""
+    not measurable (kit.judge), "for every law" included. `limits`: the actuators' limits (the thrust
+    comparison is not measurable where the compared laws all sit at them); `need`: what the planned
+    manoeuvre needs of each actuator after the switch (the reference run's peaks: the base-torque claim is
+    not measurable on a geometry that needs next to nothing of that wheel)."""
     missing = {law: f"{LABELS[law]}: {(incomplete or {}).get(law, 'did not complete')}" for law in CASES
                if law not in m}
 
     def get(law: str, key: str):
         return m.get(law, {}).get(key)
 
-    def claim(cid: str, statement: str, measured, unit: str, holds, criterion: str, **extra) -> Claim:
+    def claim(cid: str, statement: str, measured, unit: str, holds, criterion: str, not_measurable: str = "",
+              **extra) -> Claim:
         return judge(cid, statement, criterion=criterion, unit=unit, measured=measured,
                      holds=None if holds is None else bool(holds), cases=CLAIM_CASES[cid], incomplete=missing,
-                     **extra)
+                     not_measurable=not_measurable, **extra)
 
     out = []
     r = _ratio(get("tj", "ee1_rms_m"), get("mtj", "ee1_rms_m"))
@@ -46,28 +55,42 @@ def claims(m: dict, incomplete: dict[str, str] | None = None) -> list[Claim]:
     out.append(claim("fig6_tj_start", "Fig. 6: TJ's errors are highest at the beginning, when the system accelerates",
                      r, "TJ max |e₁| accelerating / later before the switch", None if r is None else r > 1,
                      "ratio > 1"))
-    rows = {law: _ratio(get(law, "ee1_peak_after_switch_m"), get(law, "ee1_max_just_before_switch_m")) for law in m}
+    rows = {law: _ratio(get(law, "ee1_peak_switch_window_m"), get(law, "ee1_max_just_before_switch_m")) for law in m}
     vals = [v for v in rows.values() if v is not None]  # a figure the run could not give: not measurable
+    window = next((get(law, "switch_window_s") for law in m if get(law, "switch_window_s")), None)
+    span = "" if window is None else f" in [t_s, t_s + {window[1] - window[0]:g} s]"
     out.append(claim("switch_transient", "t ≈ 58 s: errors appear when the arms start moving (coupling and the "
-                     "switch from joint to task space)", rows, "peak |e₁| after the switch / max in the 5 s before",
-                     None if len(vals) < len(rows) else all(v > 2 for v in vals), "> 2 for every law"))
+                     "switch from joint to task space)", rows,
+                     f"peak |e₁|{span} (the reach's first half) / max in the 5 s before",
+                     None if len(vals) < len(rows) else all(v > 2 for v in vals), "> 2 for every law",
+                     peak_t={law: get(law, "ee1_peak_switch_window_t") for law in m}))
     rows = {law: _ratio(get(law, "ee1_final_m"), get(law, "ee1_peak_after_switch_m")) for law in m}
     vals = [v for v in rows.values() if v is not None]
     out.append(claim("errors_vanish", "the errors eventually vanish in all three algorithms", rows,
                      "mean |e₁| over the last 2 s / peak after the switch",
                      None if len(vals) < len(rows) else all(v < 0.1 for v in vals), "< 0.1 for every law"))
-    peaks = {law: max(get(law, "thrusters")["peak_cmd"]) for law in m if get(law, "thrusters")}
+    thrust_limit = None if limits is None else float(limits[THRUSTERS].max())
+    peaks = {law: max(get(law, "thrusters")["peak_applied"]) for law in m if get(law, "thrusters")}
+    commanded = {law: max(get(law, "thrusters")["peak_cmd"]) for law in m if get(law, "thrusters")}
     r = _ratio(peaks.get("mb"), peaks.get("tj"))
+    compared = {law: peaks[law] for law in ("tj", "mb") if law in peaks}
+    pinned = (f"TJ and MB both sit at the thrusters' ±{thrust_limit:g} N limit: the ratio measures the limit"
+              if thrust_limit is not None and len(compared) == 2 and at_one_limit(compared, thrust_limit) else "")
     out.append(claim("fig7_peaks", "Fig. 7: the peak thruster forces of TJ and MB are about the same", r,
-                     "MB/TJ peak commanded thrust", None if r is None else 0.5 <= r <= 2.0, "0.5 ≤ ratio ≤ 2",
-                     peaks=peaks))
-    sat = {law: sum(get(law, "thrusters")["ticks"]) for law in m if get(law, "thrusters")}
-    out.append(claim("fig7_mtj_saturates", "Fig. 7: MTJ's thruster forces reach the actuator limits", sat.get("mtj"),
-                     "MTJ ticks with a thruster command beyond its limit",
-                     None if "mtj" not in sat else sat["mtj"] > 0, "> 0"))
+                     "MB/TJ peak applied thrust", None if r is None else 0.5 <= r <= 2.0, "0.5 ≤ ratio ≤ 2",
+                     not_measurable=pinned, peaks=peaks, peaks_commanded=commanded))
+    sat = {law: get(law, "thrusters")["fraction"] for law in m if get(law, "thrusters")}
+    shared = ("every law is beyond a thruster limit part of the time (" + ", ".join(
+        f"{LABELS[law]} {100 * v:.1f} %" for law, v in sat.items()) + "): a saturation every law shares does not "
+        "tell MTJ from the others") if len(sat) == len(CASES) and all(v > 0 for v in sat.values()) else ""
+    out.append(claim("fig7_mtj_saturates", "Fig. 7: MTJ's thruster forces reach the actuator limits", sat,
+                     "fraction of the run with a thruster command beyond its limit, per law",
+                     None if "mtj" not in sat else sat["mtj"] > 0, "MTJ > 0 (TJ and MB: see the next claim)",
+                     not_measurable=shared,
+                     per_axis={law: get(law, "thrusters")["fraction_per_axis"] for law in sat}))
     tj_mb = {law: sat[law] for law in ("tj", "mb") if law in sat}
     out.append(claim("fig7_tj_mb_within", "Fig. 7 (implied): TJ's and MB's thruster forces stay within the limits",
-                     tj_mb, "ticks with a thruster command beyond its limit",
+                     tj_mb, "fraction of the run with a thruster command beyond its limit",
                      None if len(tj_mb) < 2 else not any(tj_mb.values()), "0 for both"))
     first = {}
     for law in m:
@@ -76,9 +99,21 @@ def claims(m: dict, incomplete: dict[str, str] | None = None) -> list[Claim]:
             first[law] = tq["first_t"][0]
     t_s = next((get(law, "t_switch") for law in m), math.nan)
     ok = len(first) == len(m) and all(v is not None and t_s - 2.0 <= v <= t_s + 10.0 for v in first.values())
+    wheel_limit = None if limits is None else float(limits[TORQUES.start])
+    end = min((get(law, "duration") or math.inf for law in m), default=math.inf)
+    unmeasured = f"the runs end at {end:g} s, before the switch's window" if end < t_s + 10.0 else ""
+    light = need is not None and wheel_limit is not None and need[TORQUES.start] < NEED_FRACTION * wheel_limit
+    if not unmeasured and light:
+        wheels = need[TORQUES]
+        unmeasured = (f"this plant's geometry cannot show it: after the switch the plan needs at most "
+                      f"{need[TORQUES.start]:.2g} N·m about x of the ±{wheel_limit:g} N·m wheel (y {wheels[1]:.2g}, "
+                      f"z {wheels[2]:.2g}): the arms' reaction falls on "
+                      f"{'xyz'[int(max(range(3), key=lambda i: wheels[i]))]}, so τ₄ at its limit would be the "
+                      "loop's doing, not the reaction's")
     out.append(claim("fig7_torque", "Fig. 7: in all three the first base torque component reaches its limit, "
                      "from t ≈ 58 s (the arms' reaction)", first, "first time τ₄'s command is beyond its limit, s", ok,
-                     f"within [t_s − 2, t_s + 10] s for every law (t_s = {t_s:.1f} s)"))
+                     f"within [t_s − 2, t_s + 10] s for every law (t_s = {t_s:.1f} s)", not_measurable=unmeasured,
+                     need_after_switch=None if need is None else list(need[TORQUES])))
     kb, ke = get("mtj", "k_base_first_10s"), get("mtj", "k_base_last_10s")
     out.append(claim("mtj_k", "MTJ: the regulating factor of the base position is close to zero at the beginning "
                      "and almost one at the end", None if kb is None else {"first_10s": kb, "last_10s": ke},

@@ -73,6 +73,8 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
                      "limits": limits.tolist(), "readings": {}, "incomplete": []}
     matrix = ClaimsMatrix(labels=LABELS)
+    results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
+    need = results["plan_needs"]["peak_after_switch"]
     runner.phase("runs", len(readings) * len(CASES))
     for reading, (label, dt, sets) in readings.items():
         block: dict = {"label": label, "dt": dt, "summaries": {}, "metrics": {}}
@@ -88,11 +90,10 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
                 continue
             cond = cond_along(scenario(full), folder)
             block["metrics"][law] = metrics(read_ticks(folder / "ticks.csv"), cond=cond, **common)
-        matrix.add(reading, claims(block["metrics"], failures), label)
+        matrix.add(reading, claims(block["metrics"], failures, limits=limits, need=need), label)
         results["readings"][reading] = block
     dts = (base.timing.dt, opts.fine_dt) if opts.evidence else (base.timing.dt,)
     results["linear"] = linear_analysis(dts)
-    results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
     times, qs = states_from(out / "runs" / "plan_needs" / "ticks.csv")
     results["along"] = along_laws(CASES, dts, times, qs)
     results["along_summary"] = {key: {law: along_summary(rows, ref.t_switch) for law, rows in laws.items()}
