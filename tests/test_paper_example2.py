@@ -112,7 +112,11 @@ def test_a_transient_outside_the_switchs_window_is_not_the_switchs():
     assert late["ee1_peak_switch_window_m"] == pytest.approx(1e-4)  # the spike at 72 s is outside [58, 63)
     assert late["ee1_peak_after_switch_m"] == pytest.approx(5e-3)  # but still within the capture's
     assert by_id({law: at_switch for law in ("tj", "mb", "mtj")})["switch_transient"].holds is True
-    assert by_id({law: late for law in ("tj", "mb", "mtj")})["switch_transient"].holds is False
+    late_claim = by_id({law: late for law in ("tj", "mb", "mtj")})["switch_transient"]
+    assert late_claim.holds is False
+    # over the whole capture the late spike would count: the verdict rests on the window, and says so
+    (alt,) = late_claim.sensitive
+    assert alt.verdict == "holds" and late_claim.rests_on == "the peak over the reach's first half"
 
 
 def test_short_reproduction_writes_its_report(tmp_path):

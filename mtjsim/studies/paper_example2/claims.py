@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from mtjsim.engine.report import mm
-from mtjsim.studies.kit import Claim, ClaimsMatrix, at_one_limit, judge
+from mtjsim.studies.kit import Alternative, Claim, ClaimsMatrix, at_one_limit, judge
 from mtjsim.studies.kit.claims import figure_text
 from mtjsim.studies.paper_example2.cases import CASES, LABELS, THRUSTERS, TORQUES
 
@@ -42,10 +42,10 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
         return m.get(law, {}).get(key)
 
     def claim(cid: str, statement: str, measured, unit: str, holds, criterion: str, not_measurable: str = "",
-              **extra) -> Claim:
+              rests_on: str = "", alternatives: tuple = (), **extra) -> Claim:
         return judge(cid, statement, criterion=criterion, unit=unit, measured=measured,
                      holds=None if holds is None else bool(holds), cases=CLAIM_CASES[cid], incomplete=missing,
-                     not_measurable=not_measurable, **extra)
+                     not_measurable=not_measurable, rests_on=rests_on, alternatives=alternatives, **extra)
 
     out = []
     r = _ratio(get("tj", "ee1_rms_m"), get("mtj", "ee1_rms_m"))
@@ -59,10 +59,14 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
     vals = [v for v in rows.values() if v is not None]  # a figure the run could not give: not measurable
     window = next((get(law, "switch_window_s") for law in m if get(law, "switch_window_s")), None)
     span = "" if window is None else f" in [t_s, t_s + {window[1] - window[0]:g} s]"
+    whole = {law: _ratio(get(law, "ee1_peak_after_switch_m"), get(law, "ee1_max_just_before_switch_m")) for law in m}
+    alt = Alternative("the peak over the whole reach and 5 s more", whole,
+                      None if None in whole.values() or len(whole) < len(CASES) else all(v > 2 for v in whole.values()))
     out.append(claim("switch_transient", "t ≈ 58 s: errors appear when the arms start moving (coupling and the "
                      "switch from joint to task space)", rows,
                      f"peak |e₁|{span} (the reach's first half) / max in the 5 s before",
                      None if len(vals) < len(rows) else all(v > 2 for v in vals), "> 2 for every law",
+                     rests_on="the peak over the reach's first half", alternatives=(alt,),
                      peak_t={law: get(law, "ee1_peak_switch_window_t") for law in m}))
     rows = {law: _ratio(get(law, "ee1_final_m"), get(law, "ee1_peak_after_switch_m")) for law in m}
     vals = [v for v in rows.values() if v is not None]

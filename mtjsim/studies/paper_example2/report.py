@@ -50,14 +50,17 @@ def along_lines(r: dict) -> list[str]:
 def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[str]:
     """example2.md, line by line."""
     lim = r["limits"]
-    out = ["# Example 2 reproduced: the 14-DOF free-flyer under TJ, MB and MTJ", "",
-           f"The manoeuvre of `example2.toml` ({r['duration_s']:g} s): the base approaches and turns "
-           f"while the object drifts in; the arms hold their joints until the object enters their workspace at "
-           f"t_s = {r['t_switch']:.2f} s, then reach for it (10 s, quintic) and track it. Table III's gains; MB with "
-           "every mass and inertia of its model 5 % off; MTJ with the paper's two threshold vectors in eq. (15b). "
-           f"Limits: thrusters ±{lim[0]:g} N and wheels ±{lim[3]:g} N·m per body axis, joints ±{lim[6]:g} N·m "
-           "(plant_fmu/models/README.md). e₁ is the first end effector's position error (true state).", "",
-           "## Claims", "", *matrix_lines(matrix), ""]
+    out = ["# Example 2 reproduced: the 14-DOF free-flyer under TJ, MB and MTJ", ""]
+    if r.get("quick"):
+        out += ["**A quick run** (`--quick`): the 10 ms runs only, none of the evidence readings; a claim that does "
+                "not hold here has no evidence run to say why.", ""]
+    out += [f"The manoeuvre of `example2.toml` ({r['duration_s']:g} s): the base approaches and turns "
+            f"while the object drifts in; the arms hold their joints until the object enters their workspace at "
+            f"t_s = {r['t_switch']:.2f} s, then reach for it (10 s, quintic) and track it. Table III's gains; MB with "
+            "every mass and inertia of its model 5 % off; MTJ with the paper's two threshold vectors in eq. (15b). "
+            f"Limits: thrusters ±{lim[0]:g} N and wheels ±{lim[3]:g} N·m per body axis, joints ±{lim[6]:g} N·m "
+            "(plant_fmu/models/README.md). e₁ is the first end effector's position error (true state).", "",
+            "## Claims", "", *matrix_lines(matrix), ""]
     out += ["### What shapes each reading", ""]
     out += [f"- **{b['label']}**: " + "; ".join(b["diagnosis"]) + "." for b in r["readings"].values()
             if b.get("diagnosis")]

@@ -71,6 +71,7 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
             readings[name] = (label.replace("1 ms", f"{opts.fine_dt * 1e3:g} ms"), opts.fine_dt,
                               (*sets, f"timing.dt={opts.fine_dt}"))
     results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
+                     "quick": not opts.evidence,
                      "limits": limits.tolist(), "readings": {}, "incomplete": []}
     matrix = ClaimsMatrix(labels=LABELS)
     results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
