@@ -86,6 +86,19 @@ class Command:
     stuck: bool = False
 
 
+def qpos_of_dofs(m) -> np.ndarray:
+    """Per velocity coordinate of a MuJoCo model, the index of its own position coordinate: a hinge's or a slide's,
+    a free joint's three translations; −1 where there is none (a free or ball joint's rotation: a quaternion)."""
+    out = np.full(m.nv, -1, dtype=int)
+    for j in range(m.njnt):
+        kind, qa, da = int(m.jnt_type[j]), int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+        if kind == 0:  # mjJNT_FREE: x y z then the quaternion; dofs v_xyz then ω
+            out[da:da + 3] = np.arange(qa, qa + 3)
+        elif kind in (2, 3):  # mjJNT_SLIDE, mjJNT_HINGE
+            out[da] = qa
+    return out
+
+
 class LawStep:
     """The controller's computation of one tick's command from one sensor set, without the bus: the reference at
     t_n = n·dt, the law with its memory (the memory of the set before), the actuation map, the frozen-sensor
@@ -98,8 +111,10 @@ class LawStep:
         self.codec, self.law, self.trajectory, self.dt, self.actuation = codec, law, trajectory, dt, actuation
         self.memory = law.initial_memory()
         self._last_reading: tuple[np.ndarray, np.ndarray] | None = None
-        self._same = np.zeros(0, dtype=int)  # per coordinate: consecutive sets with an identical reading
+        self._same = np.zeros(0, dtype=int)  # per velocity coordinate: consecutive sets with an identical reading
         self.stuck_detected_at: int | None = None
+        mj = getattr(getattr(law, "model", None), "model", None)
+        self._qpos_of = qpos_of_dofs(mj) if mj is not None else None
 
     def __call__(self, n: int, q: np.ndarray, qd: np.ndarray) -> Command:
         """The command for sensor set n (the readings q, q̇ as decoded from its frames)."""
@@ -120,14 +135,18 @@ class LawStep:
         check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
         q̇_i = 0 cannot be told from rest, and is not flagged either."""
         last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
-        if last is None:
-            self._same = np.zeros(len(q), dtype=int)
-            return False
         nv = len(qd)
-        same = [q[i] == last[0][i] and (i >= nv or qd[i] == last[1][i]) for i in range(len(q))]
+        pos = self._qpos_of if self._qpos_of is not None and len(self._qpos_of) == nv else \
+            (np.arange(nv) if len(q) == nv else np.full(nv, -1))
+        if last is None:
+            self._same = np.zeros(nv, dtype=int)
+            return False
+        # a velocity coordinate and its own position coordinate (a free base's rotation has none: its quaternion
+        # component is not the angle the rate integrates, and near identity it reads constant while turning)
+        same = [p >= 0 and q[p] == last[0][p] and qd[i] == last[1][i] for i, p in enumerate(pos)]
         self._same = np.where(same, self._same + 1, 0)
         moves = 2 * Q_SCALE / self.dt
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and i < nv and abs(qd[i]) > moves for i in range(len(q)))
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and abs(qd[i]) > moves for i in range(nv))
         if stuck and self.stuck_detected_at is None:
             self.stuck_detected_at = n
         return stuck
