@@ -30,8 +30,8 @@ def main() -> None:
         for law in CASES["fig4"]:
             extra = (f"controller.e_max={args.thresholds:g}", f"controller.edot_max={args.thresholds:g}")
             for h in args.steps:
-                job = rd.Job(str(Path(tmp) / f"{law}-{h}"), (*rd.case_sets("fig4", law, extra), f"timing.substep={h}"),
-                             args.duration)
+                job = rd.Job(str(Path(tmp) / f"{law}-{h}"),
+                             (*rd.case_sets("fig4", law, extra), f"timing.substep={h}", rd.NO_CHECK), args.duration)
                 s = rd.run_job(job)
                 evals = s["ticks"] * round(0.01 / h)
                 us = s["wall_s"] / evals * 1e6 if evals else float("nan")

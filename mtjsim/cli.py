@@ -48,6 +48,7 @@ def _plan(args: argparse.Namespace):
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    from mtjsim.engine import convergence
     from mtjsim.engine.execute import run
 
     plan = _plan(args)
@@ -64,11 +65,22 @@ def cmd_run(args: argparse.Namespace) -> None:
           f"rms error {summary['rms_error_m']:.3e} m "
           f"(steady {'-' if steady is None else f'{steady:.3e}'} m), max {summary['max_error_m']:.3e} m, "
           f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
+    check = summary.get("convergence")
+    if check and check["converged"]:
+        print(f"{out}: converged in its substep: {check['substep'] * 1e3:g} ms against "
+              f"{check['halved_substep'] * 1e3:g} ms (energy {check['change']['energy_J'] * 100:.2g} % apart; "
+              f"{check['folder']})")
     if summary["degraded"]:
-        text = "; ".join(summary["degraded_reasons"])
+        reasons = summary["degraded_reasons"]
+        text = "; ".join(reasons)
         if args.strict or plan.scenario.timing.strict:
             raise RunFailed(f"degraded run (--strict): {text}; results written to {out}")
-        print(f"mtjsim: warning: degraded run, its figures are not those of a healthy rig: {text}", file=sys.stderr)
+        unconverged = convergence.reason(summary)
+        if unconverged:
+            print(f"mtjsim: warning: {unconverged} (results written to {out})", file=sys.stderr)
+        rig = "; ".join(r for r in reasons if r != unconverged)
+        if rig:
+            print(f"mtjsim: warning: degraded run, its figures are not those of a healthy rig: {rig}", file=sys.stderr)
 
 
 def cmd_scenarios(args: argparse.Namespace) -> None:
@@ -197,7 +209,9 @@ def _parser() -> argparse.ArgumentParser:
                            "ff11:: group), virtual, udp_multicast, socketcan, or any python-can interface")
     scenario_arguments(run, "out/<scenario name>")
     run.add_argument("--no-plots", action="store_true", help="skip report.md's plots")
-    run.add_argument("--strict", action="store_true", help="a degraded run (see timing.strict) fails with exit 1")
+    run.add_argument("--strict", action="store_true",
+                     help="a degraded run (see timing.strict; a continuous run not converged in its substep, "
+                          "timing.substep_check) fails with exit 1")
     run.set_defaults(func=cmd_run)
 
     scen = sub.add_parser("scenarios", help="list the shipped scenarios (found by name from anywhere)")

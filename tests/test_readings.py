@@ -285,8 +285,8 @@ def test_identification_recovers_known_thresholds(tmp_path):
     truth = {}
     for law, sets in CASES["fig4"].items():
         extra = thresholds if law == "mtj" else ()
-        s = rd.run_job(rd.Job(str(tmp_path / "truth" / law), (*rd.CONTINUOUS, *sets, *extra, "timing.substep=1e-3"),
-                              duration, series=True))
+        sets = (*rd.CONTINUOUS, *sets, *extra, "timing.substep=1e-3", rd.NO_CHECK)
+        s = rd.run_job(rd.Job(str(tmp_path / "truth" / law), sets, duration, series=True))
         truth[law] = s["series"]
     n = round(t_known / 0.01)
     energy = {law: float(f"{truth[law]['energy'][n]:.3g}") for law in truth}

@@ -7,6 +7,11 @@ the rest is common: ``ticks.csv``, ``summary.json``, ``scenario.json`` (the reso
 nodes' own logs in ``nodes/``). A run that fails part-way still writes what it has, marked
 ``"partial": true`` with the reason, and its result says so: :func:`run` never raises for a failed
 run (studies decide what to do with it); the CLI turns it into exit status 1.
+
+A completed ``timing.control = "continuous"`` run checks its substep (:mod:`mtjsim.engine.convergence`,
+unless ``timing.substep_check = false``): the same plan once more at half the substep, in process and without
+plots, into ``convergence/h…/`` inside the run's folder; summary.json's ``convergence`` block compares the two,
+and a run that has not converged is degraded.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import json
 from pathlib import Path
 
 from bridge.node import peak_rss_kb
+from mtjsim.engine import convergence
 from mtjsim.engine.outdir import staged
 from mtjsim.engine.plan import RunPlan, check_bus_here
 from mtjsim.engine.progress import Progress
@@ -31,6 +37,9 @@ DEGRADED_SKIPPED = 0.05  # the controller skipped more than 5 % (no new sensor s
 def degradation(summary: dict, mode: str) -> list[str]:
     """Why a run's figures cannot be taken at face value (empty: they can)."""
     reasons = []
+    unconverged = convergence.reason(summary)  # a continuous run's substep check (any mode)
+    if unconverged:
+        reasons.append(unconverged)
     ticks = max(summary.get("ticks") or 0, 1)
     if summary.get("log_complete") is False:
         reasons.append(f"the CAN log is incomplete: {summary.get('log_incomplete_reason', '')}")
@@ -84,9 +93,9 @@ def run(plan: RunPlan, out: Path, *, plots: bool = True, progress: bool = False)
     return result
 
 
-def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
+def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool, label: str = "") -> RunResult:
     s = plan.scenario
-    bar = Progress(s.ticks, f"{plan.law_name} {plan.engine}") if progress else None
+    bar = Progress(s.ticks, f"{plan.law_name} {plan.engine}{label}") if progress else None
     if plan.engine == "inproc":
         from mtjsim.engine.engine_inproc import run_inproc
 
@@ -109,6 +118,16 @@ def _run(plan: RunPlan, out: Path, *, plots: bool, progress: bool) -> RunResult:
         extra["interrupted"] = True
     summary = summarize(log, law=plan.law_name, t_settle=s.metrics.t_settle, wall_s=wall, partial=failure is not None,
                         has_k=plan.has_regulating_factor, extra=extra)
+    if plan.law_timing.continuous and s.timing.substep_check and failure is None and not interrupted:
+        checks: list[RunResult] = []
+
+        def halved(p: RunPlan, folder: Path) -> dict:
+            checks.append(_run(p, folder, plots=False, progress=progress,
+                               label=f", substep check at {p.law_timing.step * 1e3:g} ms"))
+            return checks[-1].summary
+
+        summary["convergence"] = convergence.check_substep(plan, summary, out, halved)
+        interrupted = any(r.interrupted for r in checks)  # Ctrl-C during the check: the run stops there
     reasons = degradation(summary, s.timing.mode)
     summary["degraded"] = bool(reasons)
     summary["degraded_reasons"] = reasons

@@ -156,7 +156,8 @@ class Timing:
                             doc="engine = inproc: the command computed at tick n is applied from tick n + delay_ticks "
                                 "(transport delay, as a realtime rig with rt_wait = 0 has one tick of it)")
     strict: bool = _key(False, "bool", doc="a degraded run (realtime: deadline misses, late commands, a watchdog "
-                                           "trip; any: an incomplete CAN log) fails (exit 1) instead of a warning")
+                                           "trip; any: an incomplete CAN log; continuous: not converged in its "
+                                           "substep) fails (exit 1) instead of a warning")
     rt_phase: float = _key(0.25, "float", low=0.0, high=1.0,
                            doc="realtime: the controller's ticks, as a fraction of dt after the plant's")
     control: str = _key("sampled", "str", choices=CONTROL_READINGS,
@@ -170,6 +171,13 @@ class Timing:
     substep: float = _key(0.0, "float", low=0.0, unit="s",
                           doc="continuous: the step at which the law is evaluated and the FMU stepped (0: plant.h); "
                               "divides dt. Ignored when sampled")
+    substep_check: bool = _key(True, "bool",
+                               doc="continuous: after the run, the same plan once more at half the substep (in "
+                                   "process, no plots, into convergence/h…ms/ in the run's folder); energy, RMS "
+                                   "errors and the largest peak torque compared (summary.json convergence); not "
+                                   "converged: a warning naming both figures, and the run is degraded (--strict: "
+                                   "exit 1). false: no second run (for a caller that runs its own ladder of "
+                                   "substeps). Ignored when sampled")
     compute: float = _key(2e-4, "float", low=0.0, unit="s",
                           doc="bus.timing = wire: the controller's modelled time from the arrival of a tick's sensor "
                               "set to its command set's queueing (a constant, never a measured time: runs must not "

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from mtjsim.engine import convergence as cv
+from mtjsim.engine.convergence import TOL_ERR_ABS, TOL_ERR_REL, TOL_REL, step_label
 from mtjsim.engine.plan import load_scenario, make_plan
 from mtjsim.engine.results import energy_at_rows, peaks_at_rows
 from mtjsim.studies.kit import CaseRunner, execute
@@ -38,8 +40,13 @@ OTHER_FINEST = 6.25e-5
 # Kd/Kp = 2 s: after 2.5 of them (8 %) what is left is the tracking error the claims compare.
 TRACK_FROM_S = 5.0
 # Two successive substeps agree when the energy and the largest peak torque change by ≤ 1 %, and the
-# tracking and steady RMS errors by ≤ 2 % or ≤ 0.1 mm (the errors compared are millimetres).
-TOL_REL, TOL_ERR_REL, TOL_ERR_ABS = 0.01, 0.02, 1e-4
+# tracking and steady RMS errors by ≤ 2 % or ≤ 0.1 mm (the errors compared are millimetres): the tolerance
+# of a continuous run's own substep check (mtjsim.engine.convergence), on the tracking window's error too.
+LADDER_FIGURES: cv.Tolerances = {"energy_J": (TOL_REL, 0.0), cv.PEAK: (TOL_REL, 0.0),
+                                 "rms_error_tracking_m": (TOL_ERR_REL, TOL_ERR_ABS),
+                                 "rms_error_steady_m": (TOL_ERR_REL, TOL_ERR_ABS)}
+# A ladder is its own convergence check: its runs make none (timing.substep_check).
+NO_CHECK = "timing.substep_check=false"
 
 
 def workers_default() -> int:
@@ -113,22 +120,7 @@ def truncate(summary: dict, duration: float) -> dict:
 
 def _agree(a: dict, b: dict) -> tuple[bool, dict]:
     """Whether two runs of a ladder agree, and the changes from a to b."""
-    change: dict[str, float | None] = {}
-    ok = True
-    for key, rel, absolute in (("energy_J", TOL_REL, 0.0), ("peak", TOL_REL, 0.0),
-                               ("rms_error_tracking_m", TOL_ERR_REL, TOL_ERR_ABS),
-                               ("rms_error_steady_m", TOL_ERR_REL, TOL_ERR_ABS)):
-        x = max(a["peak_tau"]) if key == "peak" else a.get(key)
-        y = max(b["peak_tau"]) if key == "peak" else b.get(key)
-        if x is None and y is None:  # not measured by either (a run shorter than the window)
-            change[key] = None
-            continue
-        if x is None or y is None:
-            change[key], ok = None, False
-            continue
-        change[key] = abs(y - x) / abs(y) if y else abs(y - x)
-        ok &= abs(y - x) <= max(rel * abs(y), absolute)
-    return ok, change
+    return cv.compare(a, b, LADDER_FIGURES)
 
 
 @dataclass(frozen=True)
@@ -142,10 +134,6 @@ class Ladder:
     series: bool = False
 
 
-def step_label(h: float) -> str:
-    return f"h{h * 1e3:g}ms"
-
-
 def ladder(spec: Ladder) -> dict:
     """Runs the case at each substep, coarse to fine, until two successive completed runs agree
     (:func:`_agree`) or the steps run out. Returns the finest run's summary with ``ladder``: every step's
@@ -154,8 +142,8 @@ def ladder(spec: Ladder) -> dict:
     rungs, previous, last = [], None, None
     converged, change = False, None
     for h in spec.steps:
-        s = run_job(Job(str(Path(spec.out) / step_label(h)), (*spec.sets, f"timing.substep={h}"), spec.duration,
-                        spec.series))
+        s = run_job(Job(str(Path(spec.out) / step_label(h)), (*spec.sets, f"timing.substep={h}", NO_CHECK),
+                        spec.duration, spec.series))
         rung = {"substep": h, "completed": not s.get("partial"), "energy_J": s.get("energy_J"),
                 "rms_error_tracking_m": s.get("rms_error_tracking_m"),
                 "rms_error_steady_m": s.get("rms_error_steady_m"), "peak_tau": s.get("peak_tau"),
