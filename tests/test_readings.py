@@ -148,7 +148,7 @@ def test_continuous_reading_against_an_independent_integration(tmp_path, e_max):
     for h in (5e-4, 2.5e-4):
         _, ticks = run_case(tmp_path / f"h{h}", f"timing.duration={duration}", "timing.control=continuous",
                             f"timing.substep={h}", "bus.ideal=true", f"controller.e_max={e_max}",
-                            f"controller.edot_max={e_max}")
+                            f"controller.edot_max={e_max}", "timing.substep_check=false")  # its own ladder
         e = np.column_stack([ticks["e[1]"], ticks["e[2]"]])
         gaps[h] = np.abs(e - ref).max()
         assert gaps[h] < 0.15 * h, (h, gaps[h])
@@ -257,7 +257,7 @@ def test_the_engine_stepped_at_h_grows_as_the_stepped_loop_analysis_says(tmp_pat
     envelope (the largest |F| in each half second) is fitted."""
     _, ticks = run_case(tmp_path, "plant.fmu=point_mass", "trajectory.kind=hold", "trajectory.point=[0.0, 0.0]",
                         "controller.k_mode=one", "timing.control=continuous", "timing.substep=1e-3",
-                        "timing.duration=6", "bus.ideal=true")
+                        "timing.duration=6", "bus.ideal=true", "timing.substep_check=false")
     t, force = ticks["t"], np.abs(ticks["tau_cmd[1]"])  # J = I: the joint command is the task force
     assert np.abs(ticks["e[2]"]).max() == 0.0
     windows = [(a + 0.25, force[(t >= a) & (t < a + 0.5)].max()) for a in np.arange(2.0, 6.0, 0.5)]
