@@ -24,7 +24,8 @@ STEPS = (1e-3, 5e-4, 2.5e-4)
 
 def sets(h: float) -> list[str]:
     # no limits: the loop alone (the actuation map then cancels: what the law asks is what the plant gets)
-    return [*CONTINUOUS, f"timing.substep={h}", "actuators.tau_max=inf", f"timing.duration={DURATION}",
+    return [*CONTINUOUS, f"timing.substep={h}", "timing.substep_check=false", "actuators.tau_max=inf",
+            f"timing.duration={DURATION}",
             *CASES["mtj"]]
 
 

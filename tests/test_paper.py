@@ -81,6 +81,26 @@ def test_a_verdict_the_rms_window_decides_carries_both_figures():
     assert not {c.id: c for c in claims(fake_results(0.05, 0.01))}["fig4"].sensitive  # both windows agree
 
 
+def test_a_figure_that_had_not_converged_makes_its_claims_not_measurable():
+    from mtjsim.studies.paper_example1.claims import matrix
+
+    r = fake_results(0.05, 0.01)
+    for fig, laws in LAWS.items():
+        for law in laws:
+            r[fig][law].update(peak_tau=[10.0, 10.0], converged=True, substep=1.25e-4, moved=[], ladder=[])
+    rungs = [{"substep": h, "completed": True} for h in (1.25e-4, 6.25e-5, 3.125e-5)]
+    r["fig4"]["mtj"].update(converged=False, substep=3.125e-5, moved=["peak"], change={"peak": 0.475}, ladder=rungs)
+    m = matrix({"continuous": r}, {})
+    peaks = m.cell("fig4_peaks", "continuous")
+    assert peaks.verdict == "not measurable" and peaks.measured == 1.0  # kept for the record, never "holds"
+    assert peaks.reason == "not converged: MTJ of fig4: peak moved 47.5 % from 0.0625 to 0.03125 ms"
+    assert m.cell("fig4", "continuous").verdict == "holds"  # its figure (the tracking RMS) had converged
+    r["fig4"]["mtj"]["moved"] = ["rms_error_tracking_m", "peak"]
+    m = matrix({"continuous": r}, {})
+    assert m.cell("fig4", "continuous").verdict == "not measurable"
+    assert m.cell("energy_mtj", "continuous").verdict == "holds"  # 150 J against 156 J: its energy had converged
+
+
 def test_high_frequency_rms_separates_noise_from_motion():
     import numpy as np
 

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 from mtjsim.engine.report import mm
 from mtjsim.studies.kit import FAILS, Alternative, Claim, ClaimsMatrix, completed, did_not_complete, judge
+from mtjsim.studies.paper_example1 import readings as rd
 from mtjsim.studies.paper_example1.cases import (
     CLAIM_CASES,
     LABELS,
@@ -154,12 +155,6 @@ def why_reading(claim: Claim, res: dict, r: dict, reading: str) -> str:
         s = res[fig][law]
         if s.get("partial"):
             parts.append(f"{label(case)}: {did_not_complete(s)}")
-        elif s.get("converged") is False:
-            ch = s.get("change") or {}
-            detail = ", ".join(f"{k.replace('rms_error_', '').replace('_m', '')} {v * 100:.1f} %"
-                               for k, v in ch.items() if v is not None)
-            parts.append(f"{label(case)} did not converge by a substep of {s['substep'] * 1e3:g} ms"
-                         + (f" (last halving: {detail})" if detail else ""))
     cid = claim.id
     if cid in ("fig2", "fig3", "fig4"):
         k = res[cid]["mtj"].get("k_mean")
@@ -184,12 +179,25 @@ def why_reading(claim: Claim, res: dict, r: dict, reading: str) -> str:
     return "; ".join(parts)
 
 
+def unconverged_cases(results: dict, cid: str, figure: str) -> dict[str, str]:
+    """case → why its `figure` had not converged, for the cases claim `cid` needs (a continuous reading's
+    ladders; the sampled runs have none)."""
+    out = {}
+    for case in CLAIM_CASES.get(cid, ()):
+        fig, law = case.split("/")
+        why = rd.not_converged(results[fig][law], figure, label(case))
+        if why:
+            out[case] = why
+    return out
+
+
 def matrix(columns: dict[str, dict], r: dict) -> ClaimsMatrix:
     """The claims under each reading (`columns`: reading → {fig: {law: summary}}, the sampled first), each
     with why it holds or not."""
     m = ClaimsMatrix(labels=LABELS)
     for name, res in columns.items():
-        column = claims(res, metric=TRACKING)
+        column = claims(res, metric=TRACKING,
+                        unconverged=lambda cid, figure, res=res: unconverged_cases(res, cid, figure))
         for c in column:
             if name == "sampled":
                 c.why = why(c, r) if c.verdict == FAILS and "evidence" in r else ""

@@ -73,18 +73,19 @@ def tracking_rms(t: np.ndarray, err: np.ndarray, start: float = TRACK_FROM_S, en
 
 @dataclass(frozen=True)
 class Job:
-    """One in-process run of Example 1: its folder, its --set lines, its duration."""
+    """One in-process run of Example 1 (or of `scenario`'s): its folder, its --set lines, its duration."""
 
     out: str
     sets: tuple[str, ...]
     duration: float
     series: bool = False  # return the per-row error norm and energy (for the identification)
+    scenario: str = ""  # the scenario file the sets apply to ("": Example 1's)
 
 
 def run_job(job: Job) -> dict:
     """Runs one job; its summary with ``rms_error_tracking_m`` (and ``series`` if asked). A run that did
     not complete keeps ``partial`` and ``failure``; Ctrl-C stops everything."""
-    s = load_scenario(SCENARIO, [*job.sets, f"timing.duration={job.duration}"])
+    s = load_scenario(job.scenario or SCENARIO, [*job.sets, f"timing.duration={job.duration}"])
     r = execute(make_plan(s), Path(job.out))
     out = dict(r.summary)
     out["out"] = job.out
@@ -118,11 +119,6 @@ def truncate(summary: dict, duration: float) -> dict:
     return out
 
 
-def _agree(a: dict, b: dict) -> tuple[bool, dict]:
-    """Whether two runs of a ladder agree, and the changes from a to b."""
-    return cv.compare(a, b, LADDER_FIGURES)
-
-
 @dataclass(frozen=True)
 class Ladder:
     """A case of the continuous reading on a ladder of substeps."""
@@ -132,27 +128,31 @@ class Ladder:
     duration: float
     steps: tuple[float, ...] = STEPS
     series: bool = False
+    scenario: str = ""  # as Job's
 
 
 def ladder(spec: Ladder) -> dict:
-    """Runs the case at each substep, coarse to fine, until two successive completed runs agree
-    (:func:`_agree`) or the steps run out. Returns the finest run's summary with ``ladder``: every step's
-    figures, ``substep`` (the step the figures are from), ``converged`` and ``change`` (from the step
-    before)."""
+    """Runs the case at each substep, coarse to fine, until two successive completed runs agree on every
+    figure of :data:`LADDER_FIGURES` (:func:`mtjsim.engine.convergence.agreement`) or the steps run out.
+    Returns the finest run's summary with ``ladder``: every step's figures, ``substep`` (the step the figures
+    are from), ``converged``, ``change`` (from the step before) and ``moved`` (the figures that had not
+    converged there; None: no two completed steps to compare)."""
     rungs, previous, last = [], None, None
-    converged, change = False, None
+    converged, change, moved = False, None, None
     for h in spec.steps:
         s = run_job(Job(str(Path(spec.out) / step_label(h)), (*spec.sets, f"timing.substep={h}", NO_CHECK),
-                        spec.duration, spec.series))
+                        spec.duration, spec.series, spec.scenario))
         rung = {"substep": h, "completed": not s.get("partial"), "energy_J": s.get("energy_J"),
                 "rms_error_tracking_m": s.get("rms_error_tracking_m"),
                 "rms_error_steady_m": s.get("rms_error_steady_m"), "peak_tau": s.get("peak_tau"),
                 "wall_s": s.get("wall_s")}
         rungs.append(rung)
         last = s
-        change = None
+        change, moved = None, None
         if rung["completed"] and previous is not None:
-            converged, change = _agree(previous, s)
+            each = cv.agreement(previous, s, LADDER_FIGURES)
+            converged = all(ok for ok, _ in each.values())
+            change, moved = {k: c for k, (_, c) in each.items()}, [k for k, (ok, _) in each.items() if not ok]
             if converged:
                 break
         previous = s if rung["completed"] else None  # the last completed run just before this step
@@ -161,7 +161,25 @@ def ladder(spec: Ladder) -> dict:
     last["substep"] = rungs[-1]["substep"]
     last["converged"] = converged
     last["change"] = change
+    last["moved"] = moved
     return last
+
+
+def not_converged(summary: dict, figure: str, name: str) -> str | None:
+    """Why `figure` (a key of :data:`LADDER_FIGURES`) of a ladder's run had not converged (None: it had, or the
+    run is not a ladder's): "MTJ of fig4: peak moved 47.5 % from 0.0625 to 0.03125 ms"."""
+    if "ladder" not in summary or summary.get("converged") or summary.get("partial"):
+        return None
+    moved = summary.get("moved")
+    done = [g for g in summary["ladder"] if g["completed"]]
+    if moved is None:
+        return f"{name}: no two completed substeps to compare (the finest {summary['substep'] * 1e3:g} ms)"
+    if figure not in moved:
+        return None
+    change = (summary.get("change") or {}).get(figure)
+    by = "" if change is None else f" {change * 100:.1f} %"
+    return (f"{name}: {figure.replace('rms_error_', 'RMS ').replace('_m', '').replace('_J', '')} moved{by} from "
+            f"{done[-2]['substep'] * 1e3:g} to {done[-1]['substep'] * 1e3:g} ms")
 
 
 def case_sets(fig: str, law: str, extra: Iterable[str] = ()) -> tuple[str, ...]:
