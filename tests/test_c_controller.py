@@ -139,10 +139,11 @@ def test_the_c_law_computes_mtjsims_commands(c_ctrl, tmp_path, law):
     assert c.shape == (len(ref), 6)
     diff = np.abs(c - ref[:, 1:]).max(axis=0)
     print(law, "max |C − mtjsim| per column", dict(zip(COLUMNS[1:], diff.tolist(), strict=True)))
-    # the same formulas in the same order (MuJoCo's kinematics, NumPy's products): k and e to the last bit (libm's
-    # sin, cos, exp on both sides), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's: exact with FMA,
-    # 2.5e-14 N·m in the CI's VM)
-    assert diff[2:6].max() == 0 and diff[0:2].max() < 1e-9
+    # the same formulas in the same order (MuJoCo's kinematics, NumPy's products): e and k to within a few units in
+    # the last place (k = exp(·): libm's in C, NumPy's own vectorised exp in mtjsim, which may differ by one ulp —
+    # seen once, 1.1e-16, in a clean-clone run), τ within 1e-9 (NumPy's BLAS kernel for J q̇ is the CPU's: exact
+    # with FMA, 2.5e-14 N·m in the CI's VM)
+    assert diff[2:6].max() <= 4 * np.finfo(float).eps and diff[0:2].max() < 1e-9
     # what goes on the bus is the same: the commands' raw values (and so what the plant applies) are equal
     np.testing.assert_array_equal(quantised(c[:, 0:2]), quantised(ref[:, 1:3]))
     np.testing.assert_array_equal(quantised(ref[:, 1:3]), np.c_[ticks["tau_cmd[1]"], ticks["tau_cmd[2]"]])
