@@ -36,6 +36,8 @@ import numpy as np
 
 from controller import analysis as an
 
+ROOT_TOL = 1e-9  # a root: σ_min(P(s)) ≤ this × the size of P(s)'s terms (DelayedLoop.is_root)
+
 
 def _as_matrix(m) -> np.ndarray:
     return np.atleast_2d(np.asarray(m, dtype=float))
@@ -79,6 +81,18 @@ class DelayedLoop:
         """det P(s)."""
         return complex(np.linalg.det(self.matrix(s)[0]))
 
+    def is_root(self, s: complex, tol: float = ROOT_TOL) -> bool:
+        """Whether P(s) is singular to within `tol`: its smallest singular value at most `tol` times the size of its
+        terms (:meth:`term_scale`). (det P against the size of its terms to the n-th power is no test with many axes:
+        det P of 14 axes whose masses span three decades is 1e-20 of that where P(s) is far from singular.)"""
+        sv = np.linalg.svd(self.matrix(s)[0], compute_uv=False)
+        return bool(sv[-1] <= tol * self.term_scale(s))
+
+    def term_scale(self, s: complex) -> float:
+        """The size of P(s)'s terms: |M s²|(1 + |k|) + |Kd s| + |Kp| (largest of each)."""
+        m = np.max(np.abs(np.linalg.eigvals(self.m)))
+        return float(m * abs(s) ** 2 * (1 + np.max(np.abs(self.k))) + np.max(self.kd) * abs(s) + np.max(self.kp))
+
     def scale(self, s: complex) -> float:
         """The size of det P's terms at s, for a relative residual."""
         m = np.max(np.abs(np.linalg.eigvals(self.m)))
@@ -103,7 +117,7 @@ def _newton(loop: DelayedLoop, s: complex, iterations: int = 80) -> complex | No
         s = s - step
         if abs(step) <= 1e-13 * max(1.0, abs(s)):
             break
-    if not np.isfinite(s) or abs(loop.characteristic(s)) > 1e-8 * loop.scale(s):
+    if not np.isfinite(s) or not loop.is_root(s):
         return None
     return complex(s)
 
