@@ -140,3 +140,32 @@ def test_short_reproduction_writes_its_report(tmp_path):
     assert_tables_consistent(md)
     assert "## Linear analysis along the manoeuvre" in md
     assert "## Linear analysis at the manoeuvre's start" in md and "Why the claims that do not hold" in md
+
+
+def test_the_full_reproduction_has_every_reading_in_the_papers_layout(tmp_path):
+    """Not --quick (1 s runs): the 1 ms readings with their memory, the 1 ms one with the paper's 10 ms memory (TJ
+    and MB shared with the 1 ms reading), the continuous reading's ladders and its delayed loop, the 10 ms design."""
+    out = tmp_path / "paper"
+    r = mtjsim("paper", "example2", "--duration", "1", "--interface", "inproc", "--jobs", "1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    data = json.loads((out / "example2.json").read_text())
+    readings = data["readings"]
+    assert set(readings) == {"10ms", "1ms", "1ms_ideal", "1ms_ideal_unlimited", "1ms_memory10", "continuous",
+                             "10ms_design"}
+    assert "MTJ memory 1 ms" in readings["1ms"]["label"] and "MTJ memory 10 ms" in readings["1ms_memory10"]["label"]
+    assert readings["1ms_memory10"]["ticks"]["tj"] == readings["1ms"]["ticks"]["tj"]  # no memory: the same run
+    assert readings["1ms_memory10"]["ticks"]["mtj"] != readings["1ms"]["ticks"]["mtj"]
+    ladder = readings["continuous"]["summaries"]["mtj"]["ladder"]
+    assert [g["substep"] for g in ladder][:2] == [5e-4, 2.5e-4]
+    for g in data["delayed_loop"]["stepped"]:  # the hold's tilt predicts the stepped loop's growth
+        assert g["growth_per_s"] == pytest.approx(g["tilt_predicted_per_s"], rel=0.15)
+    assert data["delayed_loop"]["abscissa"] < 0  # the continuous loop itself: stable (without margin)
+    design = data["design"]
+    assert all(rho < 1 for rho in design["worst_along"].values())
+    assert readings["10ms_design"]["summaries"]["mtj"]["cmd_clipped_ticks"] == 0
+    for reading in readings:
+        for name in (f"fig6_{reading}.png", f"fig7_{reading}.png"):
+            assert (out / name).stat().st_size > 0, name
+    md = (out / "example2.md").read_text()
+    assert_tables_consistent(md)
+    assert "## The continuous reading: convergence of each law" in md and "## A free-flyer controller that works" in md

@@ -161,10 +161,11 @@ def _paper_arguments(paper: argparse.ArgumentParser) -> None:
                        help="simulated seconds per case (default: example1 20, example2 the scenario's 80)")
     paper.add_argument("--interface", default="auto", help="bus.interface for the runs (default auto)")
     paper.add_argument("--quick", action="store_true", help="the runs and claims only: no extra evidence, no noise, "
-                       "no identification nor 10 ms study, continuous ladders stopped at 0.25 ms (example2: no "
-                       "dt = 1 ms runs)")
+                       "no identification nor 10 ms study, continuous ladders stopped at 0.25 ms (example2: the 10 ms "
+                       "runs only: no dt = 1 ms runs, continuous reading or 10 ms design)")
     paper.add_argument("--jobs", type=int, default=None, metavar="N",
-                       help="example1: processes for the in-process runs (default: up to 2)")
+                       help="processes for the in-process runs (example2: the continuous reading's ladders; "
+                       "default: up to 2)")
 
 
 def _faults_arguments(faults: argparse.ArgumentParser) -> None:

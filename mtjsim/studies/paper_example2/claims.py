@@ -28,24 +28,33 @@ def _ratio(a: float | None, b: float | None) -> float | None:
     return None if a is None or b is None or b == 0 else a / b
 
 
-def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, need: list | None = None) -> list[Claim]:
+def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, need: list | None = None,
+           unconverged: dict[str, str] | None = None, not_measurable: dict[str, str] | None = None) -> list[Claim]:
     """The paper's statements about Example 2 against one reading's runs (`m`: law → metrics of the runs
     that completed; `incomplete`: law → why its run did not). A claim that needs a law without metrics is
     not measurable (kit.judge), "for every law" included. `limits`: the actuators' limits (the thrust
     comparison is not measurable where the compared laws all sit at them); `need`: what the planned
     manoeuvre needs of each actuator after the switch (the reference run's peaks: the base-torque claim is
-    not measurable on a geometry that needs next to nothing of that wheel)."""
+    not measurable on a geometry that needs next to nothing of that wheel); `unconverged`: law → why its run had
+    not converged in its substep (the continuous reading: a claim that needs it is not measurable);
+    `not_measurable`: claim id → why the reading cannot measure it (e.g. a design whose MTJ has a constant k)."""
     missing = {law: f"{LABELS[law]}: {(incomplete or {}).get(law, 'did not complete')}" for law in CASES
                if law not in m}
 
     def get(law: str, key: str):
         return m.get(law, {}).get(key)
 
+    reading_cannot = dict(not_measurable or {})
+    end = min((get(law, "duration") or math.inf for law in m), default=math.inf)
+    if end < 20.0:
+        reading_cannot.setdefault("mtj_k", f"the runs last {end:g} s: less than the claim's two 10 s windows")
+
     def claim(cid: str, statement: str, measured, unit: str, holds, criterion: str, not_measurable: str = "",
               rests_on: str = "", alternatives: tuple = (), **extra) -> Claim:
         return judge(cid, statement, criterion=criterion, unit=unit, measured=measured,
                      holds=None if holds is None else bool(holds), cases=CLAIM_CASES[cid], incomplete=missing,
-                     not_measurable=not_measurable, rests_on=rests_on, alternatives=alternatives, **extra)
+                     unconverged=unconverged, not_measurable=not_measurable or reading_cannot.get(cid, ""),
+                     rests_on=rests_on, alternatives=alternatives, **extra)
 
     out = []
     r = _ratio(get("tj", "ee1_rms_m"), get("mtj", "ee1_rms_m"))
@@ -104,7 +113,6 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
     t_s = next((get(law, "t_switch") for law in m), math.nan)
     ok = len(first) == len(m) and all(v is not None and t_s - 2.0 <= v <= t_s + 10.0 for v in first.values())
     wheel_limit = None if limits is None else float(limits[TORQUES.start])
-    end = min((get(law, "duration") or math.inf for law in m), default=math.inf)
     unmeasured = f"the runs end at {end:g} s, before the switch's window" if end < t_s + 10.0 else ""
     light = need is not None and wheel_limit is not None and need[TORQUES.start] < NEED_FRACTION * wheel_limit
     if not unmeasured and light:
@@ -130,20 +138,44 @@ def _lin_key(dt: float) -> str:
     return f"{dt * 1e3:g}ms"
 
 
-def diagnosis(block: dict, lin: dict) -> list[str]:
-    """What shapes a reading's runs, from the linear analysis at its dt and the runs' saturation."""
-    key, m, out = _lin_key(block["dt"]), block["metrics"], []
+def diagnosis(block: dict, r: dict) -> list[str]:
+    """What shapes a reading's runs: the linear analysis at its dt (the continuous reading: the delayed loop's),
+    and the runs' saturation."""
+    lin, m, out = r["linear"], block["metrics"], []
+    if block["dt"] is None:
+        dl = r.get("delayed_loop")
+        if dl:
+            top = dl["stepped"][-1]
+            out.append(f"MTJ's continuous loop at k = 1 has its rightmost roots on the neutral chain (abscissa "
+                       f"{dl['abscissa']:.2g} s⁻¹: stable without margin); stepped at h with a hold it grows at about "
+                       f"λ_max(M⁻¹Kd)·h/(2Δt) (λ_max = {dl['lambda_max_minv_kd']:.4g} s⁻¹, the wrist's): "
+                       + ", ".join(f"{g['growth_per_s']:.3g} s⁻¹ at {g['substep'] * 1e3:g} ms (predicted "
+                                   f"{g['tilt_predicted_per_s']:.3g})" for g in dl["stepped"])
+                       + f" (the finest, {top['substep'] * 1e3:g} ms, included): it grows from the round-off floor "
+                         "until the limits hold it, so halving h only delays it")
+        first = {law: x["first_saturation_s"] for law, x in block["summaries"].items() if x.get("first_saturation_s")}
+        if first:
+            out.append("first command beyond a limit, per substep: " + "; ".join(
+                f"{LABELS[law]} " + ", ".join(f"{h} {'never' if v is None else f'{v:.2f} s'}" for h, v in x.items())
+                for law, x in first.items()))
+        out.extend(block.get("unconverged", {}).values())
+    key = _lin_key(block["dt"]) if block["dt"] is not None else None
     unstable = {law: e[key]["spectral_radius"] for law, e in lin.items() if key in e
-                and e[key]["spectral_radius"] >= 1.0 and law != "mtj"}
+                and e[key]["spectral_radius"] >= 1.0 and law != "mtj"} if key and "design" not in block["label"] else {}
     if unstable:
         out.append("the sampled loops of " + ", ".join(f"{LABELS[law]} (spectral radius {rho:.4g})"
                                                       for law, rho in unstable.items())
                    + " are unstable at the manoeuvre's start: their commands grow until the actuators' limits "
                      "hold them")
-    if "mb" in lin and key in lin["mb"] and lin["mb"][key]["dt_kd_lambda_max"] > 2:
+    if key and "design" in block["label"] and r.get("design"):
+        d = r["design"]
+        out.append("the design's sampled loops are stable at every analysed point of the manoeuvre (largest spectral "
+                   "radius " + ", ".join(f"{k} {v:.6g}" for k, v in d["worst_along"].items()) + ")")
+    if key and "design" not in block["label"] and "mb" in lin and key in lin["mb"] and \
+            lin["mb"][key]["dt_kd_lambda_max"] > 2:
         out.append(f"MB's decoupled loop ë = u has Kd·dt = {lin['mb'][key]['dt_kd_lambda_max']:g} > 2: unstable "
                    "whatever the plant and its model")
-    mtj = lin.get("mtj", {}).get(key)
+    mtj = lin.get("mtj", {}).get(key) if key and "design" not in block["label"] else None
     if mtj is not None:
         kb = mtj.get("k_boundary")
         if kb is not None and math.isnan(kb):
@@ -166,6 +198,12 @@ def why(c: Claim, reading: str, r: dict, matrix: ClaimsMatrix) -> str:
     """The reason a claim does not hold in `reading`: its figures, and what the other readings show."""
     block = r["readings"][reading]
     m, cid, parts = block["metrics"], c.id, []
+    if "design" in reading:  # its gains are not Table III's: the Table III readings' explanations do not apply
+        return f"measured {figure_text(c.measured, LABELS)} (see the 10 ms design's section)"
+    if block["dt"] is None:  # the continuous reading: its figures, and what shapes it (the delayed loop)
+        return (f"measured {figure_text(c.measured, LABELS)}; see what shapes this reading: MTJ's stepped delayed "
+                "loop grows from the round-off floor until the limits hold it" if "mtj" in c.cases else
+                f"measured {figure_text(c.measured, LABELS)}")
 
     def other(name: str) -> Claim | None:  # the same claim under another reading (None: this one, or not run)
         return None if name == reading else matrix.cell(cid, name)

@@ -47,7 +47,7 @@ def figures(out: Path, r: dict) -> list[tuple[str, str]]:
         laws = [law for law in CASES if law in block["metrics"]]
         if not laws:
             continue
-        panels = [Panel(PANELS[law], out / "runs" / reading / law / "ticks.csv") for law in laws]
+        panels = [Panel(PANELS[law], Path(block["ticks"][law])) for law in laws]
         components = [(f"e[{EE1.start + 1 + i}]", f"e₁({axis}) / mm") for i, axis in enumerate("xyz")]
         name = error_grid(out / f"fig6_{reading}.png", panels, components,
                           f"Fig. 6: first end effector's errors, {block['label']} (dashed: the switch)", scale=1e3,
@@ -56,7 +56,7 @@ def figures(out: Path, r: dict) -> list[tuple[str, str]]:
 
         f, axes = plt.subplots(len(laws), 2, sharex=True, figsize=(10, 2.6 * len(laws)), squeeze=False)
         for j, law in enumerate(laws):
-            t = read_ticks(out / "runs" / reading / law / "ticks.csv")
+            t = read_ticks(Path(block["ticks"][law]))
             for col, (group, unit, name) in enumerate(((THRUSTERS, "N", "thruster force"),
                                                        (TORQUES, "N·m", "base torque"))):
                 ax = axes[j][col]
@@ -79,8 +79,8 @@ def figures(out: Path, r: dict) -> list[tuple[str, str]]:
             axes[-1][1].set_xlabel("t / s")
         f.suptitle(f"Fig. 7: forces and torques on the spacecraft (body frame), {block['label']}")
         plots.append((save_figure(f, out / f"fig7_{reading}.png", dpi=100), f"Fig. 7, {block['label']}"))
-    curves = [(f"base position, {block['label']}", out / "runs" / reading / "mtj" / "ticks.csv",
-               ("k[1]", "k[2]", "k[3]")) for reading, block in r["readings"].items() if "mtj" in block["metrics"]]
+    curves = [(f"base position, {block['label']}", Path(block["ticks"]["mtj"]), ("k[1]", "k[2]", "k[3]"))
+              for block in r["readings"].values() if "mtj" in block["metrics"]]
     if curves:
         plots.append((regulating_factor(out / "mtj_k.png", curves, "MTJ regulating factor of the base position",
                                         ylabel="k (mean of 3)"), "MTJ regulating factor"))

@@ -47,6 +47,75 @@ def along_lines(r: dict) -> list[str]:
     return out
 
 
+def continuous_lines(r: dict) -> list[str]:
+    """The continuous reading: each law's ladder, and MTJ's delayed loop."""
+    block = r["readings"].get("continuous")
+    if not block:
+        return []
+    out = ["", "## The continuous reading: convergence of each law", "",
+           "In process on an ideal channel, the laws evaluated every substep h with MTJ's memory F(t − 10 ms) and the "
+           "paper's thresholds; h halved until two successive runs agree (energy and largest peak within 1 %, RMS "
+           "errors within 2 % or 0.1 mm). A claim that needs a law that had not converged is not measurable.", ""]
+    rows = []
+    for law, x in block["summaries"].items():
+        for g in x.get("ladder") or []:
+            first = (x.get("first_saturation_s") or {}).get(f"{g['substep'] * 1e3:g}ms")
+            rows.append([LABELS[law], f"{g['substep'] * 1e3:g}", fmt_value(g["energy_J"]),
+                         mm(g["rms_error_tracking_m"]), fmt_value(max(g["peak_tau"]) if g.get("peak_tau") else None),
+                         "–" if first is None else f"{first:.2f}",
+                         fmt_value(x.get("converged")) if g["substep"] == x.get("substep") else ""])
+    out += md_table(["law", "substep / ms", "energy / J", "RMS |e| t ≥ 5 s / mm", "largest peak",
+                     "first beyond a limit / s", "converged"], rows)
+    dl = r.get("delayed_loop")
+    if dl:
+        roots = ", ".join(f"{z[0]:.3g} + {z[1]:.5g}j" for z in dl["roots"][:4])
+        out += ["", "MTJ's delayed loop at the manoeuvre's start, k = 1 (`controller/delay_analysis.py`): rightmost "
+                f"roots of det((I − K e^(−sΔt)) M s² + Kd s + Kp) {roots} s⁻¹ (all on the chain near j2πn/Δt); "
+                "stepped at h with a hold:", ""]
+        out += md_table(["h / ms", "growth of the stepped loop / s⁻¹", "its frequency / Hz",
+                         "hold's tilt λ_max(M⁻¹Kd)·h/(2Δt) / s⁻¹"],
+                        ([f"{g['substep'] * 1e3:g}", f"{g['growth_per_s']:.4g}", f"{g['frequency_hz']:.4g}",
+                          f"{g['tilt_predicted_per_s']:.4g}"] for g in dl["stepped"]))
+    return out
+
+
+def design_lines(r: dict) -> list[str]:
+    """The 10 ms design: its gains, its loops' spectral radii, its runs against TJ at equal peaks."""
+    d = r.get("design")
+    if not d:
+        return []
+    c = d["constants"]
+    out = ["", "## A free-flyer controller that works at 10 ms (`mtjsim run example2-10ms`)", "",
+           f"From the sampled linear analysis (`mtjsim/studies/paper_example2/sampled_design.py`): per task block "
+           f"Table III's gains where the sampled loop is stable with them, else Kd lowered to dt·Kd·λ_max = "
+           f"{c['KD_DT_LAMBDA']:g} with Table III's Kp/Kd; MTJ with a constant k = {d['k']:g} (its boundary "
+           f"{d['k_boundary']:.6g}: 1 − k = {c['K_MARGIN']:g}·(1 − k_b)); MB with Kd·dt = {c['MB_KD_DT']:g} "
+           f"(Kp {d['mb_kp']:g}, Kd {d['mb_kd']:g}); TJ with the same gains (the claims' column), and TJ at MTJ's "
+           "low-frequency stiffness Kp/(1 − k) (equal peaks, or lower).", ""]
+    out += md_table(["block", "λ_max(M⁻¹)", "Kp / Kd", "TJ at MTJ's stiffness: Kp / Kd"],
+                    ([name, f"{b['lambda_max']:.4g}", f"{b['kp']:g} / {b['kd']:g}", f"{b['tj_kp']:g} / {b['tj_kd']:g}"]
+                     for name, b in d["blocks"].items()))
+    names = {"mtj": "MTJ", "mb": "MB", "tj": "TJ at MTJ's stiffness", "tj_same": "TJ, the same gains"}
+    out += ["", "Spectral radius of each loop at the start and the largest along the manoeuvre (every 0.5 s): "
+            + "; ".join(f"{names[k]} {d['start'][k]:.6g} / {d['worst_along'][k]:.6g}" for k in names) + ".", ""]
+    block = r["readings"].get("10ms_design", {})
+    runs = {law: block.get("metrics", {}).get(law) for law in ("mtj", "mb", "tj")}
+    runs = {("tj_same" if k == "tj" else k): v for k, v in runs.items()}
+    runs["tj"] = r.get("design_tj_stiff")
+    rows = []
+    for key, x in runs.items():
+        if not x or "failure" in x:
+            rows.append([names[key], (x or {}).get("failure", "not run"), *["–"] * 5])
+            continue
+        rows.append([names[key], mm(x["ee1_rms_m"]), fmt_value(max(x["thrusters"]["peak_applied"])),
+                     fmt_value(max(x["torques"]["peak_applied"])), fmt_value(max(x["joints"]["peak_applied"])),
+                     f"{100 * x['thrusters']['fraction']:.2g} % / {100 * x['torques']['fraction']:.2g} %",
+                     fmt_value(x["ee1_peak_switch_window_m"] * 1e3 if x.get("ee1_peak_switch_window_m") else None)])
+    out += md_table(["run", "RMS |e₁| / mm", "peak thrust / N", "peak wheel / N·m", "peak joint / N·m",
+                     "time beyond a thruster / wheel limit", "peak |e₁| after the switch / mm"], rows)
+    return out
+
+
 def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[str]:
     """example2.md, line by line."""
     lim = r["limits"]
@@ -86,6 +155,8 @@ def lines(r: dict, matrix: ClaimsMatrix, plots: list[tuple[str, str]]) -> list[s
                          f"{v['dt_kd_lambda_max']:.3g}", kb_text])
     out += md_table(["law", "cond J", "dt", "spectral radius", "dt·λ_max(Kd M⁻¹)", "MTJ k boundary"], rows)
     out += along_lines(r)
+    out += continuous_lines(r)
+    out += design_lines(r)
     need = r["plan_needs"]
     out += ["", "## What the planned manoeuvre needs of each actuator (the rule of the limits: twice this)", ""]
     out += md_table(["", "thrusters x/y/z / N", "wheels x/y/z / N·m", "joints (max) / N·m"],

@@ -170,6 +170,19 @@ def check_along(d: Design, times, qs, dt: float = DT) -> dict:
     return {law: along(d.sets(law), dt, times, qs, k_boundary=False) for law in LAWS}
 
 
+def summary(d: Design, times, qs, dt: float = DT) -> dict:
+    """The design for a report: its gains per block, MTJ's k and boundary, MB's gains, each law's spectral radius
+    at the start and the largest along the manoeuvre (at the configurations `qs`)."""
+    s = load_scenario(BASE)
+    along = check_along(d, times, qs, dt)
+    return {"blocks": {name: {"lambda_max": d.lambda_max[name], "kp": float(d.kp[b][0]), "kd": float(d.kd[b][0]),
+                              "tj_kp": float(d.tj_kp[b][0]), "tj_kd": float(d.tj_kd[b][0])} for name, b in blocks(s)},
+            "k": d.k, "k_boundary": d.k_boundary, "mb_kp": d.mb_kp, "mb_kd": d.mb_kd,
+            "start": start_radii(d, dt), "worst_along": {law: max(r["spectral_radius"] for r in rows)
+                                                          for law, rows in along.items()},
+            "constants": {"KD_DT_LAMBDA": KD_DT_LAMBDA, "K_MARGIN": K_MARGIN, "MB_KD_DT": MB_KD_DT, "MB_ZETA": MB_ZETA}}
+
+
 def measure(folder, limits=None) -> dict:
     """A run's figures (its ``ticks.csv``, ``summary.json``): RMS |e₁| of the first end effector and of the
     base position error, the peak thruster force, wheel torque and joint torque (commanded), the fraction of

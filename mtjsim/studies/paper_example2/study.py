@@ -14,11 +14,13 @@ report says why, from these figures. Writes example2.json, example2.md, example2
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from mtjsim.engine.convergence import step_label
+from mtjsim.engine.errors import BadInput
 from mtjsim.engine.plan import make_plan, make_reference
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.kit import (
@@ -32,9 +34,21 @@ from mtjsim.studies.kit import (
     study_folder,
     transport,
 )
+from mtjsim.studies.paper_example1 import readings as rd
+from mtjsim.studies.paper_example2 import continuous
+from mtjsim.studies.paper_example2 import sampled_design as sd
 from mtjsim.studies.paper_example2.along import along_laws, states_from
 from mtjsim.studies.paper_example2.along import summary as along_summary
-from mtjsim.studies.paper_example2.cases import CASES, EVIDENCE, LABELS, scenario
+from mtjsim.studies.paper_example2.cases import (
+    CASES,
+    CONTINUOUS,
+    CONTINUOUS_STEPS,
+    EVIDENCE,
+    LABELS,
+    MEMORY_DELAY,
+    MEMORY_ONLY,
+    scenario,
+)
 from mtjsim.studies.paper_example2.claims import claims, diagnosis, why
 from mtjsim.studies.paper_example2.evidence import linear_analysis, plan_needs
 from mtjsim.studies.paper_example2.figures import figures
@@ -49,8 +63,19 @@ SHORT = ("ticks", "sim_s", "wall_s", "real_time_factor", "rms_error_m", "max_err
 class Options:
     duration: float | None = None  # None: the scenario's (80 s)
     interface: str = "auto"
-    evidence: bool = True  # the dt = 1 ms runs (EVIDENCE)
+    evidence: bool = True  # the dt = 1 ms runs (EVIDENCE), the continuous reading, the 10 ms design
     fine_dt: float = 0.001
+    steps: tuple[float, ...] = CONTINUOUS_STEPS  # the continuous reading's ladder
+    workers: int = field(default_factory=rd.workers_default)  # processes for the continuous reading's ladders
+
+
+EVIDENCE_TEXT = ", the dt = 1 ms evidence and the continuous reading in-process, the 10 ms design"
+CONTINUOUS_LABEL = f"continuous, memory F(t − {MEMORY_DELAY * 1e3:g} ms)"
+DESIGN_LABEL = "10 ms design (sampled_design), over the bus"
+
+
+def _block(label: str, dt: float | None) -> dict:
+    return {"label": label, "dt": dt, "summaries": {}, "metrics": {}, "ticks": {}}
 
 
 def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = None) -> dict:
@@ -65,42 +90,84 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     common = {"t_switch": ref.t_switch, "reach_time": base.trajectory.reach_time,
               "accel_end": 0.5 * base.trajectory.base_move_time, "limits": limits, "duration": duration}
     where = "in-process" if opts.interface == "inproc" else "over the bus"
-    readings = {"10ms": (f"dt = {base.timing.dt * 1e3:g} ms, {where}", base.timing.dt, (transport(opts.interface),))}
+    bus = (transport(opts.interface),)
+    readings: dict = {"10ms": (f"dt = {base.timing.dt * 1e3:g} ms, {where} (MTJ memory 10 ms)", base.timing.dt, bus,
+                               CASES)}
     if opts.evidence:
         for name, (label, sets) in EVIDENCE.items():
             readings[name] = (label.replace("1 ms", f"{opts.fine_dt * 1e3:g} ms"), opts.fine_dt,
-                              (*sets, f"timing.dt={opts.fine_dt}"))
+                              (*sets, f"timing.dt={opts.fine_dt}"), CASES)
+        d = sd.design(base.timing.dt)
+        readings["10ms_design"] = (DESIGN_LABEL.replace("over the bus", where), base.timing.dt, bus,
+                                   {law: d.sets("tj_same" if law == "tj" else law) for law in CASES})
     results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
-                     "quick": not opts.evidence,
-                     "limits": limits.tolist(), "readings": {}, "incomplete": []}
+                     "quick": not opts.evidence, "limits": limits.tolist(), "readings": {}, "incomplete": []}
     matrix = ClaimsMatrix(labels=LABELS)
     results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
     need = results["plan_needs"]["peak_after_switch"]
-    runner.phase("runs", len(readings) * len(CASES))
-    for reading, (label, dt, sets) in readings.items():
-        block: dict = {"label": label, "dt": dt, "summaries": {}, "metrics": {}}
-        failures = {}
-        for law, law_sets in CASES.items():
+
+    def measured(block: dict, law: str, summary: dict, folder: Path, full: tuple[str, ...], failures: dict) -> None:
+        block["summaries"][law] = pick(summary, SHORT)
+        block["ticks"][law] = str(folder / "ticks.csv")
+        if not completed(summary):
+            failures[law] = did_not_complete(summary)
+            results["incomplete"].append(f"{block['label']} {LABELS[law]}: {summary.get('failure')}")
+            return
+        block["metrics"][law] = metrics(read_ticks(folder / "ticks.csv"), cond=cond_along(scenario(full), folder),
+                                        **common)
+
+    runner.phase("runs", sum(len(cases) - (name in MEMORY_ONLY) * (len(cases) - 1)
+                             for name, (_, _, _, cases) in readings.items()))
+    for reading, (label, dt, sets, cases) in readings.items():
+        block, failures = _block(label, dt), {}
+        for law, law_sets in cases.items():
+            if reading in MEMORY_ONLY and law != "mtj":  # no memory: the same run as the reading's it names
+                other = results["readings"][MEMORY_ONLY[reading]]
+                for key in ("summaries", "metrics", "ticks"):
+                    if law in other[key]:
+                        block[key][law] = other[key][law]
+                if law not in other["metrics"]:
+                    failures[law] = other["summaries"][law].get("failure") or "did not complete"
+                continue
             folder = out / "runs" / reading / law
             full = (*sets, *law_sets, f"timing.duration={duration}")
-            summary = runner.run(f"{reading}/{law}", make_plan(scenario(full)), folder).summary
-            block["summaries"][law] = pick(summary, SHORT)
-            if not completed(summary):
-                failures[law] = did_not_complete(summary)
-                results["incomplete"].append(f"{reading} {LABELS[law]}: {summary.get('failure')}")
-                continue
-            cond = cond_along(scenario(full), folder)
-            block["metrics"][law] = metrics(read_ticks(folder / "ticks.csv"), cond=cond, **common)
-        matrix.add(reading, claims(block["metrics"], failures, limits=limits, need=need), label)
+            measured(block, law, runner.run(f"{reading}/{law}", make_plan(scenario(full)), folder).summary, folder,
+                     full, failures)
+        cannot = {"mtj_k": "the design's MTJ has a constant k (a leaky memory): the claim is about eq. (15b)'s"} \
+            if reading == "10ms_design" else None
+        matrix.add(reading, claims(block["metrics"], failures, limits=limits, need=need, not_measurable=cannot), label)
         results["readings"][reading] = block
+    if opts.evidence:
+        block, failures = _block(CONTINUOUS_LABEL, None), {}
+        ladders = continuous.ladders(out / "runs" / "continuous", duration, opts.steps, opts.workers, runner)
+        for law, summary in ladders.items():
+            full = (*CONTINUOUS, *CASES[law], f"timing.duration={duration}")
+            measured(block, law, summary, Path(summary["out"]), full, failures)
+            block["summaries"][law].update(substep=summary.get("substep"), converged=summary.get("converged"),
+                                           ladder=summary.get("ladder"),
+                                           first_saturation_s={f"{g['substep'] * 1e3:g}ms": continuous.first_saturation(
+                                               out / "runs" / "continuous" / law / step_label(g["substep"]) /
+                                               "ticks.csv", limits) for g in summary.get("ladder", [])})
+        block["unconverged"] = continuous.unconverged(ladders)
+        matrix.add("continuous", claims(block["metrics"], failures, limits=limits, need=need,
+                                        unconverged=block["unconverged"]), CONTINUOUS_LABEL)
+        results["readings"]["continuous"] = block
+        results["delayed_loop"] = continuous.delayed_loop(opts.steps)
+        folder = out / "runs" / "10ms_design" / "tj_stiff"  # TJ at MTJ's low-frequency stiffness: equal peaks
+        full = (*bus, *d.sets("tj"), f"timing.duration={duration}")
+        stiff = runner.run("10ms_design/tj_stiff", make_plan(scenario(full)), folder).summary
+        results["design_tj_stiff"] = (metrics(read_ticks(folder / "ticks.csv"), **common) if completed(stiff)
+                                      else {"failure": did_not_complete(stiff)})
     dts = (base.timing.dt, opts.fine_dt) if opts.evidence else (base.timing.dt,)
     results["linear"] = linear_analysis(dts)
     times, qs = states_from(out / "runs" / "plan_needs" / "ticks.csv")
+    if opts.evidence:
+        results["design"] = sd.summary(d, times, qs, base.timing.dt)
     results["along"] = along_laws(CASES, dts, times, qs)
     results["along_summary"] = {key: {law: along_summary(rows, ref.t_switch) for law, rows in laws.items()}
                                 for key, laws in results["along"].items()}
     for reading, block in results["readings"].items():
-        block["diagnosis"] = diagnosis(block, results["linear"])
+        block["diagnosis"] = diagnosis(block, results)
         for c in matrix.column(reading):
             if c.verdict == FAILS:
                 c.why = why(c, reading, results, matrix)
@@ -116,10 +183,14 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
 def main(args) -> Outcome:
     """``mtjsim paper example2``."""
     out = Path(args.out)
-    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick)
+    jobs = getattr(args, "jobs", None)
+    jobs = rd.workers_default() if jobs is None else jobs
+    if jobs < 1:
+        raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
+    opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, workers=jobs)
     length = f"{args.duration:g} s" if args.duration else "the whole manoeuvre"
     with study_folder(out, f"Reproducing the paper's Example 2 over the bus ({args.interface}), {length} per law"
-                           f"{'' if args.quick else ', and the dt = 1 ms evidence in-process'}") as tmp:
+                           f"{'' if args.quick else EVIDENCE_TEXT}") as tmp:
         r = reproduce(tmp, opts)
     m = r["matrix"]
     notes = [f"* {b['label']}: " + "; ".join(b["diagnosis"]) for b in r["readings"].values() if b.get("diagnosis")]
