@@ -4,12 +4,16 @@ reproduced through the real co-simulation path.
 TJ, MB (computed torque with its model's masses and inertias 5 % off) and MTJ with Table III's gains
 each run the whole manoeuvre (``mtjsim/scenarios/example2.toml``) as two processes over the default bus,
 lockstep, at the paper's 10 ms. The claims table is computed from those runs (:mod:`.claims`, a pure
-function of each run's :mod:`.metrics`); the same claims are evaluated on evidence runs at dt = 1 ms
-(in-process, the same channel), beside the linear analysis of each law at the manoeuvre's start
-(spectral radius of the sampled loop, MTJ's k boundary) and along the manoeuvre every 0.5 s
-(:mod:`.along`), what the planned manoeuvre needs of each
-actuator (the rule the limits follow) and cond(J) along every run. Where a claim does not hold the
-report says why, from these figures. Writes example2.json, example2.md, example2.html and the figures.
+function of each run's :mod:`.metrics`) and, as further readings (columns): evidence runs at dt = 1 ms
+in-process (the same channel, an ideal one, one without limits: MTJ's memory then 1 ms old) and at 1 ms
+with the paper's 10 ms memory; the continuous reading that reproduced Example 1 (:mod:`.continuous`: the
+laws every substep, MTJ's memory F(t − 10 ms), each law on a ladder of substeps, a law that had not
+converged measuring nothing); and the 10 ms design (:mod:`.sampled_design`) over the bus, with TJ at MTJ's
+stiffness beside it. Beside them: the linear analysis of each law at the manoeuvre's start (spectral radius
+of the sampled loop, MTJ's k boundary) and along the manoeuvre every 0.5 s (:mod:`.along`), MTJ's delayed
+loop, what the planned manoeuvre needs of each actuator (the rule the limits follow) and cond(J) along
+every run. Where a claim does not hold the report says why, from these figures. Writes example2.json,
+example2.md, example2.html and the figures (Figs. 6 and 7 for every reading).
 """
 
 from __future__ import annotations
