@@ -93,12 +93,6 @@ class DelayedLoop:
         m = np.max(np.abs(np.linalg.eigvals(self.m)))
         return float(m * abs(s) ** 2 * (1 + np.max(np.abs(self.k))) + np.max(self.kd) * abs(s) + np.max(self.kp))
 
-    def scale(self, s: complex) -> float:
-        """The size of det P's terms at s, for a relative residual."""
-        m = np.max(np.abs(np.linalg.eigvals(self.m)))
-        return float((m * abs(s) ** 2 * (1 + np.max(np.abs(self.k))) + np.max(self.kd) * abs(s) + np.max(self.kp))
-                     ** self.n)
-
 
 def characteristic(m, kp, kd, k, delay: float) -> Callable[[complex], complex]:
     """s ↦ det((I − K e^{−sΔt}) M s² + Kd s + Kp); on a point mass m s² (1 − k e^{−sΔt}) + Kd s + Kp."""

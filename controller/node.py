@@ -86,16 +86,29 @@ class Command:
     stuck: bool = False
 
 
-def qpos_of_dofs(m) -> np.ndarray:
-    """Per velocity coordinate of a MuJoCo model, the index of its own position coordinate: a hinge's or a slide's,
-    a free joint's three translations; −1 where there is none (a free or ball joint's rotation: a quaternion)."""
-    out = np.full(m.nv, -1, dtype=int)
+# A free or ball joint's rotation rate against its quaternion: over the STUCK_TICKS − 1 intervals a turn of |ω| dt
+# per tick changes the largest quaternion component by at least (STUCK_TICKS − 1)·|ω| dt / 4; it is checked only
+# where that is several units of the readings' resolution (|ω| dt above ROTATION_MOVES units), so that a slow turn
+# read through the quantised quaternion is never taken for a frozen one.
+ROTATION_MOVES = 8.0
+
+
+def coordinates_of_dofs(m) -> list[tuple[np.ndarray, float]]:
+    """Per velocity coordinate of a MuJoCo model: its own position coordinates (a hinge's or a slide's; a free
+    joint's translation; a free or ball joint's rotation: its whole quaternion) and how many units of the
+    position's resolution |q̇|·dt must exceed before a reading that does not change is taken for a frozen one."""
+    out: list[tuple[np.ndarray, float]] = [(np.zeros(0, dtype=int), np.inf)] * m.nv
     for j in range(m.njnt):
         kind, qa, da = int(m.jnt_type[j]), int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
         if kind == 0:  # mjJNT_FREE: x y z then the quaternion; dofs v_xyz then ω
-            out[da:da + 3] = np.arange(qa, qa + 3)
+            for i in range(3):
+                out[da + i] = (np.array([qa + i]), 2.0)
+                out[da + 3 + i] = (np.arange(qa + 3, qa + 7), ROTATION_MOVES)
+        elif kind == 1:  # mjJNT_BALL: the quaternion; dofs ω
+            for i in range(3):
+                out[da + i] = (np.arange(qa, qa + 4), ROTATION_MOVES)
         elif kind in (2, 3):  # mjJNT_SLIDE, mjJNT_HINGE
-            out[da] = qa
+            out[da] = (np.array([qa]), 2.0)
     return out
 
 
@@ -114,7 +127,7 @@ class LawStep:
         self._same = np.zeros(0, dtype=int)  # per velocity coordinate: consecutive sets with an identical reading
         self.stuck_detected_at: int | None = None
         mj = getattr(getattr(law, "model", None), "model", None)
-        self._qpos_of = qpos_of_dofs(mj) if mj is not None else None
+        self._coords = coordinates_of_dofs(mj) if mj is not None else None
 
     def __call__(self, n: int, q: np.ndarray, qd: np.ndarray) -> Command:
         """The command for sensor set n (the readings q, q̇ as decoded from its frames)."""
@@ -129,24 +142,25 @@ class LawStep:
         return Command(out, tau, clipped)
 
     def sensor_stuck(self, n: int, q: np.ndarray, qd: np.ndarray) -> bool:
-        """A coordinate whose reading (q_i and q̇_i, to the last bit) has not changed for STUCK_TICKS sets while
-        its own velocity reading says it moves (|q̇_i|·dt above two steps of the position's resolution): the
-        two disagree, a frozen sensor. An arm at rest reads constant legitimately and is never flagged (so the
-        check cannot latch: withholding commands stops the arm, not the inconsistency); a reading frozen at
-        q̇_i = 0 cannot be told from rest, and is not flagged either."""
+        """A coordinate whose reading (q̇_i and its own position coordinates, to the last bit) has not changed for
+        STUCK_TICKS sets while its velocity reading says it moves (|q̇_i|·dt above two steps of the position's
+        resolution; a rotation's quaternion: :data:`ROTATION_MOVES`): the two disagree, a frozen sensor. An arm
+        at rest reads constant legitimately and is never flagged (so the check cannot latch: withholding commands
+        stops the arm, not the inconsistency); a reading frozen at q̇_i = 0 cannot be told from rest, and is not
+        flagged either. Without the law's model to pair them (nq ≠ nv and no model), a velocity coordinate is
+        checked against the whole position reading: a whole frozen frame is still caught."""
         last, self._last_reading = self._last_reading, (q.copy(), qd.copy())
         nv = len(qd)
-        pos = self._qpos_of if self._qpos_of is not None and len(self._qpos_of) == nv else \
-            (np.arange(nv) if len(q) == nv else np.full(nv, -1))
+        coords = self._coords if self._coords is not None and len(self._coords) == nv else \
+            [(np.array([i]), 2.0) for i in range(nv)] if len(q) == nv else [(np.arange(len(q)), 2.0)] * nv
         if last is None:
             self._same = np.zeros(nv, dtype=int)
             return False
-        # a velocity coordinate and its own position coordinate (a free base's rotation has none: its quaternion
-        # component is not the angle the rate integrates, and near identity it reads constant while turning)
-        same = [p >= 0 and q[p] == last[0][p] and qd[i] == last[1][i] for i, p in enumerate(pos)]
+        same = [len(p) > 0 and bool(np.array_equal(q[p], last[0][p])) and qd[i] == last[1][i]
+                for i, (p, _) in enumerate(coords)]
         self._same = np.where(same, self._same + 1, 0)
-        moves = 2 * Q_SCALE / self.dt
-        stuck = any(self._same[i] >= STUCK_TICKS - 1 and abs(qd[i]) > moves for i in range(nv))
+        stuck = any(self._same[i] >= STUCK_TICKS - 1 and abs(qd[i]) * self.dt > units * Q_SCALE
+                    for i, (_, units) in enumerate(coords))
         if stuck and self.stuck_detected_at is None:
             self.stuck_detected_at = n
         return stuck

@@ -67,9 +67,10 @@ def cmd_run(args: argparse.Namespace) -> None:
           f"energy {summary['energy_J']:.1f} J, {summary['real_time_factor']:.0f}x real time")
     check = summary.get("convergence")
     if check and check["converged"]:
+        apart = check["change"].get("energy_J")
         print(f"{out}: converged in its substep: {check['substep'] * 1e3:g} ms against "
-              f"{check['halved_substep'] * 1e3:g} ms (energy {check['change']['energy_J'] * 100:.2g} % apart; "
-              f"{check['folder']})")
+              f"{check['halved_substep'] * 1e3:g} ms (energy "
+              f"{'not measured' if apart is None else f'{apart * 100:.2g} % apart'}; {check['folder']})")
     if summary["degraded"]:
         reasons = summary["degraded_reasons"]
         text = "; ".join(reasons)

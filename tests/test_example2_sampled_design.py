@@ -11,9 +11,9 @@ import pytest
 from inproc_helpers import mtjsim
 
 from bridge.bus import fresh_multicast
-from controller.node import qpos_of_dofs
+from controller.node import LawStep, coordinates_of_dofs
 from controller.robot_model import RobotModel
-from mtjsim.engine.plan import load_scenario, plant_spec
+from mtjsim.engine.plan import initial_q, load_scenario, make_plan, plant_spec
 from mtjsim.studies.paper_example2 import sampled_design as sd
 from mtjsim.studies.paper_example2.along import reference_states
 
@@ -70,12 +70,35 @@ def test_table_iii_gains_are_not_stable_with_the_same_check(design):
     assert sd.start_radii(d)["mtj"] > 1
 
 
-def test_the_frozen_sensor_check_pairs_a_free_base_rate_with_its_own_coordinate():
+def test_the_frozen_sensor_check_pairs_a_free_base_rate_with_its_own_coordinates():
     s = load_scenario(sd.SCENARIO)
     m = RobotModel(plant_spec(s, build=False).mjcf, task=s.controller.task).model
-    pos = qpos_of_dofs(m)
-    assert m.nq == m.nv + 1 and list(pos[:6]) == [0, 1, 2, -1, -1, -1]  # the base's rotation has no single q
-    assert list(pos[6:]) == list(range(7, m.nq))
+    coords = coordinates_of_dofs(m)
+    assert [list(p) for p, _ in coords[:3]] == [[0], [1], [2]]
+    assert all(list(p) == [3, 4, 5, 6] for p, _ in coords[3:6])  # the base's rotation: its whole quaternion
+    assert [list(p) for p, _ in coords[6:]] == [[i] for i in range(7, m.nq)]
+
+
+def test_a_slowly_turning_base_is_not_a_frozen_sensor_and_a_frozen_quaternion_is():
+    """The base turning at 0.02 rad/s, read through the frames' quantisation: the quaternion's components change
+    by ~1e-4 a tick, w hardly at all (the old pairing of q[4] = w with q̇[4] = ω_x flagged this at tick 42 and
+    stopped the run); frozen while ω says it turns, it is flagged."""
+    plan = make_plan(load_scenario(sd.SCENARIO, ["engine=inproc"]))
+    step = LawStep(plan.codec, plan.law, plan.reference, sd.DT, plan.plant_node.actuation)
+    q0 = initial_q(plan.scenario, plan.spec)
+    omega = np.array([0.0, 0.0, 0.02])
+    qd = np.zeros(plan.spec.nv)
+    qd[3:6] = omega
+    for n in range(60):
+        q = q0.copy()
+        angle = 0.02 * n * sd.DT
+        q[3:7] = [np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)]
+        q_meas, qd_meas = plan.codec.quantise_sensors(q, qd)
+        assert not step(n, q_meas, qd_meas).stuck, n
+    frozen = LawStep(plan.codec, plan.law, plan.reference, sd.DT, plan.plant_node.actuation)
+    q_meas, qd_meas = plan.codec.quantise_sensors(q0, qd)
+    flags = [frozen(n, q_meas, qd_meas).stuck for n in range(5)]
+    assert flags == [False, False, True, True, True]
 
 
 def test_a_bus_run_of_the_shipped_scenario(tmp_path):

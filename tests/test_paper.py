@@ -93,7 +93,7 @@ def test_a_figure_that_had_not_converged_makes_its_claims_not_measurable():
     m = matrix({"continuous": r}, {})
     peaks = m.cell("fig4_peaks", "continuous")
     assert peaks.verdict == "not measurable" and peaks.measured == 1.0  # kept for the record, never "holds"
-    assert peaks.reason == "not converged: MTJ of fig4: peak moved 47.5 % from 0.0625 to 0.03125 ms"
+    assert peaks.reason == "not converged: MTJ of fig4: largest peak torque moved 47.5 % from 0.0625 to 0.03125 ms"
     assert m.cell("fig4", "continuous").verdict == "holds"  # its figure (the tracking RMS) had converged
     r["fig4"]["mtj"]["moved"] = ["rms_error_tracking_m", "peak"]
     m = matrix({"continuous": r}, {})

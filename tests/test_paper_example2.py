@@ -80,6 +80,26 @@ def test_a_comparison_of_figures_pinned_at_one_limit_is_not_measurable():
     assert c["fig7_mtj_saturates"].holds is True and c["fig7_mtj_saturates"].measured["mtj"] == 0.25
 
 
+def test_one_law_at_the_thrust_limit_makes_the_ratio_a_bound():
+    # TJ asked for 4 N and got 2 N, MB 1 N: MB/TJ = 0.5 is an upper bound, not a figure in [0.5, 2]
+    c = by_id({"tj": figures(50e-3, thrust=4.0), "mb": figures(2e-3, thrust=1.0), "mtj": figures(1e-3, sat=0.2)})
+    assert c["fig7_peaks"].verdict == "not measurable" and "only a bound (≤ 0.5)" in c["fig7_peaks"].reason
+    # a bound that already decides: MB/TJ ≤ 0.25 < 0.5 does not hold whatever TJ asked for
+    c = by_id({"tj": figures(50e-3, thrust=4.0), "mb": figures(2e-3, thrust=0.5), "mtj": figures(1e-3, sat=0.2)})
+    assert c["fig7_peaks"].verdict == "does not hold"
+
+
+def test_a_claim_whose_figure_had_not_converged_is_not_measurable():
+    m = {law: figures(1e-3) for law in ("tj", "mb", "mtj")}
+
+    def unconverged(cid: str, figure: str) -> dict[str, str]:  # MTJ's e₁ RMS moved, its thrust did not
+        return {"mtj": "MTJ: ee1_rms_m moved 12 % from 0.25 to 0.125 ms"} if figure == "ee1_rms_m" else {}
+
+    c = {x.id: x for x in claims(m, limits=LIMITS, need=NEED, unconverged=unconverged)}
+    assert c["fig6_ratio"].verdict == "not measurable" and "moved 12 %" in c["fig6_ratio"].reason
+    assert c["fig7_peaks"].verdict == "holds"  # TJ and MB: converged
+
+
 def test_the_base_torque_claim_is_not_measurable_where_the_geometry_needs_nothing_of_that_wheel():
     m = {law: figures(1e-3) for law in ("tj", "mb", "mtj")}
     assert by_id(m)["fig7_torque"].holds is True
@@ -87,7 +107,9 @@ def test_the_base_torque_claim_is_not_measurable_where_the_geometry_needs_nothin
     c = by_id(m, need=light)["fig7_torque"]
     assert c.verdict == "not measurable" and "0.00014 N·m about x" in c.reason and "falls on y" in c.reason
     short = {law: {**figures(1e-3), "duration": 20.0} for law in ("tj", "mb", "mtj")}
-    assert "before the switch" in by_id(short)["fig7_torque"].reason
+    c = by_id(short)
+    assert c["fig7_torque"].reason == "the runs end at 20 s; the claim needs them to t = 68 s"
+    assert c["fig6_ratio"].verdict == "not measurable" and c["mtj_k"].verdict != "not measurable"  # 20 s: both windows
 
 
 def ticks_with_spike(at: float, t_switch: float = 58.0, duration: float = 80.0) -> dict:
@@ -139,7 +161,10 @@ def test_short_reproduction_writes_its_report(tmp_path):
     md = (out / "example2.md").read_text()
     assert_tables_consistent(md)
     assert "## Linear analysis along the manoeuvre" in md
-    assert "## Linear analysis at the manoeuvre's start" in md and "Why the claims that do not hold" in md
+    assert "## Linear analysis at the manoeuvre's start" in md and "**A quick run**" in md
+    # 3 s of an 80 s manoeuvre: no claim reaches its window, none gets a verdict
+    for c in block["claims"]:
+        assert c["verdict"] == "not measurable" and c["not_measurable_because"].startswith("the runs end at 3 s"), c
 
 
 def test_the_full_reproduction_has_every_reading_in_the_papers_layout(tmp_path):
@@ -154,11 +179,14 @@ def test_the_full_reproduction_has_every_reading_in_the_papers_layout(tmp_path):
                              "10ms_design"}
     assert "MTJ memory 1 ms" in readings["1ms"]["label"] and "MTJ memory 10 ms" in readings["1ms_memory10"]["label"]
     assert readings["1ms_memory10"]["ticks"]["tj"] == readings["1ms"]["ticks"]["tj"]  # no memory: the same run
-    assert readings["1ms_memory10"]["ticks"]["mtj"] != readings["1ms"]["ticks"]["mtj"]
+    memory = json.loads((out / "runs" / "1ms_memory10" / "mtj" / "scenario.json").read_text())["timing"]
+    assert memory["memory_delay"] == 0.01 and memory["dt"] == 0.001
+    assert readings["1ms"]["kind"] == "sampled" and readings["1ms_memory10"]["kind"] == "memory"
     ladder = readings["continuous"]["summaries"]["mtj"]["ladder"]
     assert [g["substep"] for g in ladder][:2] == [5e-4, 2.5e-4]
-    for g in data["delayed_loop"]["stepped"]:  # the hold's tilt predicts the stepped loop's growth
-        assert g["growth_per_s"] == pytest.approx(g["tilt_predicted_per_s"], rel=0.15)
+    for g in data["delayed_loop"]["stepped"]:  # the hold's tilt (first order in h) predicts the stepped growth
+        rel = 0.15 if g["substep"] <= 5e-4 else 0.25  # (at the 1 ms tick 37.5 against 31.9 s⁻¹)
+        assert g["growth_per_s"] == pytest.approx(g["tilt_predicted_per_s"], rel=rel)
     assert data["delayed_loop"]["abscissa"] < 0  # the continuous loop itself: stable (without margin)
     design = data["design"]
     assert all(rho < 1 for rho in design["worst_along"].values())

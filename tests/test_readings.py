@@ -208,7 +208,24 @@ def test_delayed_loop_roots_against_a_simulation_of_the_point_mass(m, kp, kd, k)
     rate, freq = envelope(t, x, 0.5)
     assert rate == pytest.approx(top.real, rel=0.1)
     assert freq == pytest.approx(top.imag, rel=0.1)
-    assert abs(da.characteristic(m, kp, kd, k, DELAY)(top)) < 1e-6 * da.DelayedLoop.of(m, kp, kd, k, DELAY).scale(top)
+    assert da.DelayedLoop.of(m, kp, kd, k, DELAY).is_root(top)
+
+
+def test_a_root_is_where_p_is_singular_not_where_its_determinant_is_small():
+    """14 axes whose masses span three decades (as the free-flyer's task space): det P is tiny against the size of
+    its terms to the 14th power wherever s is, singular or not; the roots found are the axes' own (each a point
+    mass's), and with k = 1 none grows (the chain approaches the axis from the left)."""
+    masses, kp, kd, k = np.geomspace(0.2, 170.0, 14), 150.0, 300.0, 1.0
+    m = np.diag(masses)
+    loop = da.DelayedLoop.of(m, kp, kd, k, DELAY)
+    far = complex(61.46, 90.26)  # P(s) far from singular here, yet |det P| < 1e-8 · (size of its terms)^14
+    assert abs(loop.characteristic(far)) < 1e-8 * loop.term_scale(far) ** 14 and not loop.is_root(far)
+    roots = da.rightmost_roots(m, kp, kd, k, DELAY, count=8)
+    assert len(roots) == 8 and all(loop.is_root(r) for r in roots)
+    for r in roots:  # each is a root of one axis's scalar equation
+        assert min(abs(da.characteristic(mi, kp, kd, k, DELAY)(r)) /
+                   (mi * abs(r) ** 2 * (1 + k) + kd * abs(r) + kp) for mi in masses) < 1e-9, r
+    assert max(r.real for r in roots) < 0
 
 
 def test_pade_poles_agree_with_the_direct_roots():

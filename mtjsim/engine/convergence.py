@@ -118,6 +118,14 @@ _NAMES = {"energy_J": ("energy", "J", "{:.4g}"), "rms_error_m": ("RMS error", "m
           "rms_error_steady_m": ("steady RMS error", "m", "{:.4e}"), PEAK: ("largest peak torque", "", "{:.4g}")}
 
 
+def figure_name(key: str) -> str:
+    """A figure's name in words (``energy``, ``largest peak torque``; a study's own figure: its key)."""
+    return _NAMES[key][0] if key in _NAMES else _OTHER_NAMES.get(key, key)
+
+
+_OTHER_NAMES = {"rms_error_tracking_m": "tracking RMS error"}
+
+
 def describe(block: Mapping, keys: Sequence[str] | None = None) -> str:
     """The block's figures in words, those that moved first (all of :data:`RUN_FIGURES`, or `keys`):
     ``energy 46.87 J at h = 1 ms, 38.27 J at h/2 = 0.5 ms (22.5 % change, tolerance 1 %); …``."""

@@ -21,6 +21,7 @@ way round for every study; :func:`matrix_lines` is its one printer (the report's
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -135,7 +136,7 @@ def judge(cid: str, statement: str, *, criterion: str, measured: Any, holds: boo
 def at_one_limit(peaks: Mapping[str, float], limit: float, rel: float = 1e-3) -> bool:
     """Whether every case's figure sits at `limit` (within `rel`): a comparison of such figures measures the
     limit, not the cases (a saturation every law shares, a command pinned at its frames' encoding ceiling)."""
-    return bool(peaks) and all(abs(v - limit) <= rel * abs(limit) for v in peaks.values())
+    return bool(peaks) and math.isfinite(limit) and all(abs(v - limit) <= rel * abs(limit) for v in peaks.values())
 
 
 @dataclass

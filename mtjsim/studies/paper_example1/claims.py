@@ -66,7 +66,9 @@ def claims(results: dict, metric: str = TRACKING, alternative: str | None = ALTE
         alts = []
         if alternative:
             x = ratio(fig, a, b, alternative)
-            alts.append(Alternative(window_text(alternative, results), x, None if x is None else test(x)))
+            moving = unconverged(cid, alternative) if unconverged else {}  # an unconverged figure decides nothing
+            alts.append(Alternative(window_text(alternative, results) + (" (not converged)" if moving else ""), x,
+                                    None if x is None or moving else test(x)))
         return claim(cid, statement, r, r is not None and test(r), f"{LABELS[a]}/{LABELS[b]} RMS |e|", criterion,
                      metric, alts)
 

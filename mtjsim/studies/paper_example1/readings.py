@@ -13,92 +13,47 @@ ladder. Runs are independent in-process runs, so they go to a pool of worker pro
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mtjsim.engine import convergence as cv
-from mtjsim.engine.convergence import TOL_ERR_ABS, TOL_ERR_REL, TOL_REL, step_label
-from mtjsim.engine.plan import load_scenario, make_plan
-from mtjsim.engine.results import energy_at_rows, peaks_at_rows
-from mtjsim.studies.kit import CaseRunner, execute
+from mtjsim.engine.plan import load_scenario
+from mtjsim.studies.kit import CaseRunner
+from mtjsim.studies.kit import ladder as lad
+from mtjsim.studies.kit.ladder import (
+    NO_CHECK,
+    TRACK_FROM_S,
+    not_converged,
+    pool_map,
+    run_job,
+    tracking_rms,
+    workers_default,
+)
 from mtjsim.studies.paper_example1.cases import CASES, SCENARIO
 
 MEMORY_DELAY = 0.01  # s: the paper's Δt_n
-CONTINUOUS = ("engine=inproc", "bus.ideal=true", "timing.control=continuous", f"timing.memory_delay={MEMORY_DELAY}")
+CONTINUOUS = lad.continuous_sets(MEMORY_DELAY)
 # Substeps (s), coarse to fine; each divides the 10 ms tick and the memory delay.
 STEPS = (1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5, 3.125e-5)
 QUICK_FINEST = 2.5e-4  # --quick stops the ladders here
 # Figs. 2 and 3's ladders stop here (each halving doubles a run's cost); Fig. 4's, the convergence figure,
 # go on to the finest step.
 OTHER_FINEST = 6.25e-5
-# Tracking error: RMS of |e| over t ≥ 5 s. MTJ's initial error decays by eq. (17), time constant
-# Kd/Kp = 2 s: after 2.5 of them (8 %) what is left is the tracking error the claims compare.
-TRACK_FROM_S = 5.0
-# Two successive substeps agree when the energy and the largest peak torque change by ≤ 1 %, and the
-# tracking and steady RMS errors by ≤ 2 % or ≤ 0.1 mm (the errors compared are millimetres): the tolerance
-# of a continuous run's own substep check (mtjsim.engine.convergence), on the tracking window's error too.
-LADDER_FIGURES: cv.Tolerances = {"energy_J": (TOL_REL, 0.0), cv.PEAK: (TOL_REL, 0.0),
-                                 "rms_error_tracking_m": (TOL_ERR_REL, TOL_ERR_ABS),
-                                 "rms_error_steady_m": (TOL_ERR_REL, TOL_ERR_ABS)}
-# A ladder is its own convergence check: its runs make none (timing.substep_check).
-NO_CHECK = "timing.substep_check=false"
-
-
-def workers_default() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
-
-
-def pool_map(fn: Callable, jobs: Sequence, workers: int, runner: CaseRunner | None = None,
-             phase: str = "in-process runs") -> list:
-    """fn over jobs, in order: in this process (workers ≤ 1) or in a pool of worker processes, through the
-    study's case runner (its progress; a fresh one without)."""
-    runner = runner or CaseRunner("mtjsim paper example1")
-    return runner.map(fn, jobs, workers, keys=[_job_name(j) for j in jobs], phase=phase)
-
-
-def _job_name(job) -> str:
-    """A job's folder below the study's (its last parts: ``continuous/fig4/tj``)."""
-    return "/".join(Path(job.out).parts[-3:])
-
-
-def tracking_rms(t: np.ndarray, err: np.ndarray, start: float = TRACK_FROM_S, end: float = np.inf) -> float | None:
-    keep = (t >= start - 1e-9) & (t < end - 1e-9)
-    return float(np.sqrt(np.mean(err[keep] ** 2))) if keep.any() else None
+# The figures a ladder compares (the energy, the largest peak torque, the tracking and steady RMS errors) and
+# their tolerances: the kit's, those of a continuous run's own substep check.
+LADDER_FIGURES: cv.Tolerances = lad.FIGURES
+__all__ = ["NO_CHECK", "TRACK_FROM_S", "not_converged", "pool_map", "run_job", "tracking_rms", "workers_default"]
 
 
 @dataclass(frozen=True)
-class Job:
-    """One in-process run of Example 1 (or of `scenario`'s): its folder, its --set lines, its duration."""
+class Job(lad.Job):
+    """One in-process run of Example 1 (kit.ladder.Job on example1.toml)."""
 
-    out: str
-    sets: tuple[str, ...]
-    duration: float
-    series: bool = False  # return the per-row error norm and energy (for the identification)
-    scenario: str = ""  # the scenario file the sets apply to ("": Example 1's)
-
-
-def run_job(job: Job) -> dict:
-    """Runs one job; its summary with ``rms_error_tracking_m`` (and ``series`` if asked). A run that did
-    not complete keeps ``partial`` and ``failure``; Ctrl-C stops everything."""
-    s = load_scenario(job.scenario or SCENARIO, [*job.sets, f"timing.duration={job.duration}"])
-    r = execute(make_plan(s), Path(job.out))
-    out = dict(r.summary)
-    out["out"] = job.out
-    log = r.log
-    t = log.data["t"][: log.rows]
-    err = np.linalg.norm(log.data["e"][: log.rows], axis=1)
-    out["rms_error_tracking_m"] = tracking_rms(t, err) if r.ok else None
-    out["track_from_s"] = TRACK_FROM_S
-    if job.series:
-        out["series"] = {"t": t.tolist(), "err": err.tolist(), "energy": energy_at_rows(log).tolist(),
-                         "peak": max(r.summary["peak_tau"]) if r.summary["peak_tau"] else None,
-                         "peak_rows": peaks_at_rows(log).tolist(), "t_settle": s.metrics.t_settle}
-    return out
+    scenario: str = str(SCENARIO)
 
 
 def truncate(summary: dict, duration: float) -> dict:
@@ -116,70 +71,21 @@ def truncate(summary: dict, duration: float) -> dict:
                rms_error_m=float(np.sqrt(np.mean(err**2))), max_error_m=float(err.max()), final_error_m=float(err[-1]),
                rms_error_steady_m=tracking_rms(t, err, series["t_settle"]), peak_tau=peaks.max(axis=0).tolist(),
                rms_error_tracking_m=tracking_rms(t, err), truncated_from_s=summary.get("sim_s"))
+    if "ladder" in summary:  # its convergence was judged over the whole runs, not at this duration: said so
+        out["ladder_duration_s"] = summary.get("sim_s")
     return out
 
 
 @dataclass(frozen=True)
-class Ladder:
-    """A case of the continuous reading on a ladder of substeps."""
+class Ladder(lad.Ladder):
+    """A case of Example 1's continuous reading on a ladder of substeps (kit.ladder.Ladder on example1.toml)."""
 
-    out: str
-    sets: tuple[str, ...]
-    duration: float
     steps: tuple[float, ...] = STEPS
-    series: bool = False
-    scenario: str = ""  # as Job's
+    scenario: str = str(SCENARIO)
+    tolerances: cv.Tolerances = field(default_factory=lambda: dict(LADDER_FIGURES))
 
 
-def ladder(spec: Ladder) -> dict:
-    """Runs the case at each substep, coarse to fine, until two successive completed runs agree on every
-    figure of :data:`LADDER_FIGURES` (:func:`mtjsim.engine.convergence.agreement`) or the steps run out.
-    Returns the finest run's summary with ``ladder``: every step's figures, ``substep`` (the step the figures
-    are from), ``converged``, ``change`` (from the step before) and ``moved`` (the figures that had not
-    converged there; None: no two completed steps to compare)."""
-    rungs, previous, last = [], None, None
-    converged, change, moved = False, None, None
-    for h in spec.steps:
-        s = run_job(Job(str(Path(spec.out) / step_label(h)), (*spec.sets, f"timing.substep={h}", NO_CHECK),
-                        spec.duration, spec.series, spec.scenario))
-        rung = {"substep": h, "completed": not s.get("partial"), "energy_J": s.get("energy_J"),
-                "rms_error_tracking_m": s.get("rms_error_tracking_m"),
-                "rms_error_steady_m": s.get("rms_error_steady_m"), "peak_tau": s.get("peak_tau"),
-                "wall_s": s.get("wall_s")}
-        rungs.append(rung)
-        last = s
-        change, moved = None, None
-        if rung["completed"] and previous is not None:
-            each = cv.agreement(previous, s, LADDER_FIGURES)
-            converged = all(ok for ok, _ in each.values())
-            change, moved = {k: c for k, (_, c) in each.items()}, [k for k, (ok, _) in each.items() if not ok]
-            if converged:
-                break
-        previous = s if rung["completed"] else None  # the last completed run just before this step
-    assert last is not None
-    last["ladder"] = rungs
-    last["substep"] = rungs[-1]["substep"]
-    last["converged"] = converged
-    last["change"] = change
-    last["moved"] = moved
-    return last
-
-
-def not_converged(summary: dict, figure: str, name: str) -> str | None:
-    """Why `figure` (a key of :data:`LADDER_FIGURES`) of a ladder's run had not converged (None: it had, or the
-    run is not a ladder's): "MTJ of fig4: peak moved 47.5 % from 0.0625 to 0.03125 ms"."""
-    if "ladder" not in summary or summary.get("converged") or summary.get("partial"):
-        return None
-    moved = summary.get("moved")
-    done = [g for g in summary["ladder"] if g["completed"]]
-    if moved is None:
-        return f"{name}: no two completed substeps to compare (the finest {summary['substep'] * 1e3:g} ms)"
-    if figure not in moved:
-        return None
-    change = (summary.get("change") or {}).get(figure)
-    by = "" if change is None else f" {change * 100:.1f} %"
-    return (f"{name}: {figure.replace('rms_error_', 'RMS ').replace('_m', '').replace('_J', '')} moved{by} from "
-            f"{done[-2]['substep'] * 1e3:g} to {done[-1]['substep'] * 1e3:g} ms")
+ladder = lad.ladder
 
 
 def case_sets(fig: str, law: str, extra: Iterable[str] = ()) -> tuple[str, ...]:

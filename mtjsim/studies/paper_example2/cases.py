@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from mtjsim import scenarios
 from mtjsim.engine.plan import load_scenario
+from mtjsim.studies.kit.ladder import continuous_sets
 
 SCENARIO = scenarios.path("example2")
 TJ_KP = [300.0] * 3 + [200.0] * 9 + [100.0] * 2  # Table III
@@ -32,7 +33,7 @@ EVIDENCE = {
                      ("engine=inproc", f"timing.memory_delay={MEMORY_DELAY}")),
 }
 MEMORY_ONLY = {"1ms_memory10": "1ms"}  # a reading whose laws without a memory are another reading's runs
-CONTINUOUS = ("engine=inproc", "bus.ideal=true", "timing.control=continuous", f"timing.memory_delay={MEMORY_DELAY}")
+CONTINUOUS = continuous_sets(MEMORY_DELAY)
 # The continuous reading's ladder of substeps (s), coarse to fine, each dividing the 10 ms memory delay.
 CONTINUOUS_STEPS = (5e-4, 2.5e-4, 1.25e-4)
 THRUSTERS, TORQUES, JOINTS = slice(0, 3), slice(3, 6), slice(6, 14)

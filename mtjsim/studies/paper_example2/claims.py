@@ -4,6 +4,7 @@ not (its figures, and what the other readings show), and what shapes each readin
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from mtjsim.engine.report import mm
 from mtjsim.studies.kit import Alternative, Claim, ClaimsMatrix, at_one_limit, judge
@@ -17,6 +18,20 @@ CLAIM_CASES: dict[str, tuple[str, ...]] = {
     "fig7_peaks": ("tj", "mb"), "fig7_mtj_saturates": ALL, "fig7_tj_mb_within": ("tj", "mb"),
     "fig7_torque": ALL, "mtj_k": ("mtj",),
 }
+# The figure of a run each claim is taken from (a continuous reading's ladders compare them: a claim on a figure
+# that had not converged is not measurable).
+CLAIM_FIGURES: dict[str, str] = {
+    "fig6_ratio": "ee1_rms_m", "fig6_tj_start": "ee1_max_accelerating_m",
+    "switch_transient": "ee1_peak_switch_window_m", "errors_vanish": "ee1_final_m",
+    "fig7_peaks": "thrust_peak_applied_N", "fig7_mtj_saturates": "thrust_fraction",
+    "fig7_tj_mb_within": "thrust_fraction", "fig7_torque": "tau4_first_s", "mtj_k": "k_base_first_10s",
+}
+# How far into the manoeuvre the runs must go for a claim to be measured (s after the switch t_s, or absolute):
+# Figs. 6 and 7 span the whole manoeuvre — the capture seen (t_s + reach + 5 s) —, the start's claim the time
+# before the switch, the switch's the reach's first half, the regulating factor's its two 10 s windows.
+NEEDS_AFTER_SWITCH = {"fig6_ratio": 15.0, "errors_vanish": 15.0, "fig7_peaks": 15.0, "fig7_mtj_saturates": 15.0,
+                      "fig7_tj_mb_within": 15.0, "fig7_torque": 10.0, "switch_transient": 5.0, "fig6_tj_start": 0.0}
+NEEDS_S = {"mtj_k": 20.0}
 
 
 # The base-torque claim needs a plan whose arms' reaction loads the first wheel: one that needs less than this
@@ -29,14 +44,16 @@ def _ratio(a: float | None, b: float | None) -> float | None:
 
 
 def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, need: list | None = None,
-           unconverged: dict[str, str] | None = None, not_measurable: dict[str, str] | None = None) -> list[Claim]:
+           unconverged: Callable[[str, str], dict[str, str]] | None = None,
+           not_measurable: dict[str, str] | None = None) -> list[Claim]:
     """The paper's statements about Example 2 against one reading's runs (`m`: law → metrics of the runs
     that completed; `incomplete`: law → why its run did not). A claim that needs a law without metrics is
     not measurable (kit.judge), "for every law" included. `limits`: the actuators' limits (the thrust
     comparison is not measurable where the compared laws all sit at them); `need`: what the planned
     manoeuvre needs of each actuator after the switch (the reference run's peaks: the base-torque claim is
-    not measurable on a geometry that needs next to nothing of that wheel); `unconverged`: law → why its run had
-    not converged in its substep (the continuous reading: a claim that needs it is not measurable);
+    not measurable on a geometry that needs next to nothing of that wheel); `unconverged(claim id, figure)`: law →
+    why that figure of its run had not converged in its substep (the continuous reading's ladders: the claim is
+    then not measurable); a claim whose window the runs do not reach is not measurable;
     `not_measurable`: claim id → why the reading cannot measure it (e.g. a design whose MTJ has a constant k)."""
     missing = {law: f"{LABELS[law]}: {(incomplete or {}).get(law, 'did not complete')}" for law in CASES
                if law not in m}
@@ -46,14 +63,17 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
 
     reading_cannot = dict(not_measurable or {})
     end = min((get(law, "duration") or math.inf for law in m), default=math.inf)
-    if end < 20.0:
-        reading_cannot.setdefault("mtj_k", f"the runs last {end:g} s: less than the claim's two 10 s windows")
+    t_s = next((get(law, "t_switch") for law in m), math.nan)
+    for cid, until in (*((c, t_s + a) for c, a in NEEDS_AFTER_SWITCH.items()), *NEEDS_S.items()):
+        if end < until - 1e-9:
+            reading_cannot.setdefault(cid, f"the runs end at {end:g} s; the claim needs them to t = {until:.4g} s")
 
     def claim(cid: str, statement: str, measured, unit: str, holds, criterion: str, not_measurable: str = "",
               rests_on: str = "", alternatives: tuple = (), **extra) -> Claim:
         return judge(cid, statement, criterion=criterion, unit=unit, measured=measured,
                      holds=None if holds is None else bool(holds), cases=CLAIM_CASES[cid], incomplete=missing,
-                     unconverged=unconverged, not_measurable=not_measurable or reading_cannot.get(cid, ""),
+                     unconverged=unconverged(cid, CLAIM_FIGURES[cid]) if unconverged else None,
+                     not_measurable=reading_cannot.get(cid, "") or not_measurable,
                      rests_on=rests_on, alternatives=alternatives, **extra)
 
     out = []
@@ -87,8 +107,15 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
     commanded = {law: max(get(law, "thrusters")["peak_cmd"]) for law in m if get(law, "thrusters")}
     r = _ratio(peaks.get("mb"), peaks.get("tj"))
     compared = {law: peaks[law] for law in ("tj", "mb") if law in peaks}
-    pinned = (f"TJ and MB both sit at the thrusters' ±{thrust_limit:g} N limit: the ratio measures the limit"
-              if thrust_limit is not None and len(compared) == 2 and at_one_limit(compared, thrust_limit) else "")
+    pinned = ""
+    if thrust_limit is not None and len(compared) == 2 and r is not None:
+        at = [law for law, v in compared.items() if at_one_limit({law: v}, thrust_limit)]
+        if len(at) == 2:
+            pinned = f"TJ and MB both sit at the thrusters' ±{thrust_limit:g} N limit: the ratio measures the limit"
+        elif at == ["tj"] and r >= 0.5:  # TJ asked for more than it got: the true ratio is at most r
+            pinned = f"TJ sits at the ±{thrust_limit:g} N limit: the ratio is only a bound (≤ {r:.3g})"
+        elif at == ["mb"] and r <= 2.0:  # MB asked for more: the true ratio is at least r
+            pinned = f"MB sits at the ±{thrust_limit:g} N limit: the ratio is only a bound (≥ {r:.3g})"
     out.append(claim("fig7_peaks", "Fig. 7: the peak thruster forces of TJ and MB are about the same", r,
                      "MB/TJ peak applied thrust", None if r is None else 0.5 <= r <= 2.0, "0.5 ≤ ratio ≤ 2",
                      not_measurable=pinned, peaks=peaks, peaks_commanded=commanded))
@@ -110,10 +137,9 @@ def claims(m: dict, incomplete: dict[str, str] | None = None, *, limits=None, ne
         tq = get(law, "torques")
         if tq:
             first[law] = tq["first_t"][0]
-    t_s = next((get(law, "t_switch") for law in m), math.nan)
     ok = len(first) == len(m) and all(v is not None and t_s - 2.0 <= v <= t_s + 10.0 for v in first.values())
     wheel_limit = None if limits is None else float(limits[TORQUES.start])
-    unmeasured = f"the runs end at {end:g} s, before the switch's window" if end < t_s + 10.0 else ""
+    unmeasured = ""
     light = need is not None and wheel_limit is not None and need[TORQUES.start] < NEED_FRACTION * wheel_limit
     if not unmeasured and light:
         wheels = need[TORQUES]
@@ -138,44 +164,72 @@ def _lin_key(dt: float) -> str:
     return f"{dt * 1e3:g}ms"
 
 
-def diagnosis(block: dict, r: dict) -> list[str]:
-    """What shapes a reading's runs: the linear analysis at its dt (the continuous reading: the delayed loop's),
-    and the runs' saturation."""
-    lin, m, out = r["linear"], block["metrics"], []
-    if block["dt"] is None:
-        dl = r.get("delayed_loop")
-        if dl:
-            top = dl["stepped"][-1]
-            out.append(f"MTJ's continuous loop at k = 1 has its rightmost roots on the neutral chain (abscissa "
-                       f"{dl['abscissa']:.2g} s⁻¹: stable without margin); stepped at h with a hold it grows at about "
-                       f"λ_max(M⁻¹Kd)·h/(2Δt) (λ_max = {dl['lambda_max_minv_kd']:.4g} s⁻¹, the wrist's): "
-                       + ", ".join(f"{g['growth_per_s']:.3g} s⁻¹ at {g['substep'] * 1e3:g} ms (predicted "
-                                   f"{g['tilt_predicted_per_s']:.3g})" for g in dl["stepped"])
-                       + f" (the finest, {top['substep'] * 1e3:g} ms, included): it grows from the round-off floor "
-                         "until the limits hold it, so halving h only delays it")
+def _stepped(dl: dict, h: float) -> dict | None:
+    return next((g for g in dl["stepped"] if abs(g["substep"] - h) <= 1e-12), None)
+
+
+def _delayed_lines(block: dict, r: dict) -> list[str]:
+    """The continuous reading (and a sampled one whose MTJ memory is older than its tick): what MTJ's delayed loop
+    says, every sentence from its figures."""
+    dl, out = r.get("delayed_loop"), []
+    if not dl:
+        return out
+    if block["kind"] == "continuous":
+        if dl["abscissa"] is None:
+            out.append("MTJ's continuous delayed loop: no root found")
+        else:
+            where = "on the neutral chain near j2πn/Δt" if dl["roots_on_chain"] else "not all on the chain"
+            verdict = "unstable" if dl["abscissa"] > 0 else "stable, without margin"
+            out.append(f"MTJ's continuous delayed loop at k = 1 has its rightmost roots {where} (abscissa "
+                       f"{dl['abscissa']:.2g} s⁻¹: {verdict})")
+        steps = [g for g in dl["stepped"] if g["substep"] in (block.get("substeps") or ())]
+        grows = [g for g in steps if g["growth_per_s"] > 0]
+        if steps:
+            out.append("stepped at h with a hold, its dominant mode " + ", ".join(
+                f"{'grows' if g['growth_per_s'] > 0 else 'decays'} at {abs(g['growth_per_s']):.3g} s⁻¹ at "
+                f"{g['substep'] * 1e3:g} ms (the hold's tilt λ_max(M⁻¹Kd)·h/(2Δt): {g['tilt_predicted_per_s']:.3g})"
+                for g in steps) + (f"; λ_max(M⁻¹Kd) = {dl['lambda_max_minv_kd']:.4g} s⁻¹" if grows else ""))
+        if grows and len(grows) == len(steps):
+            out.append("every substep of the ladder grows: halving h halves the rate and delays the growth, it does "
+                       "not remove it")
         first = {law: x["first_saturation_s"] for law, x in block["summaries"].items() if x.get("first_saturation_s")}
-        if first:
+        if any(v is not None for x in first.values() for v in x.values()):
             out.append("first command beyond a limit, per substep: " + "; ".join(
                 f"{LABELS[law]} " + ", ".join(f"{h} {'never' if v is None else f'{v:.2f} s'}" for h, v in x.items())
                 for law, x in first.items()))
         out.extend(block.get("unconverged", {}).values())
-    key = _lin_key(block["dt"]) if block["dt"] is not None else None
+    elif block["kind"] == "memory":
+        g = _stepped(dl, block["dt"])
+        if g is not None:
+            out.append(f"MTJ sampled at {block['dt'] * 1e3:g} ms reading F {dl['delay'] * 1e3:g} ms back: its "
+                       f"linearised loop {'grows' if g['growth_per_s'] > 0 else 'decays'} at "
+                       f"{abs(g['growth_per_s']):.3g} s⁻¹ (the hold's tilt: {g['tilt_predicted_per_s']:.3g})")
+    return out
+
+
+def diagnosis(block: dict, r: dict) -> list[str]:
+    """What shapes a reading's runs: the linear analysis at its dt (the continuous reading, and a memory older
+    than the tick: the delayed loop's; the design: its loops along the manoeuvre), and the runs' saturation."""
+    lin, m, kind = r["linear"], block["metrics"], block["kind"]
+    out = _delayed_lines(block, r)
+    key = _lin_key(block["dt"]) if kind in ("sampled", "memory") else None
     unstable = {law: e[key]["spectral_radius"] for law, e in lin.items() if key in e
-                and e[key]["spectral_radius"] >= 1.0 and law != "mtj"} if key and "design" not in block["label"] else {}
+                and e[key]["spectral_radius"] >= 1.0 and law != "mtj"} if key else {}
     if unstable:
         out.append("the sampled loops of " + ", ".join(f"{LABELS[law]} (spectral radius {rho:.4g})"
                                                       for law, rho in unstable.items())
                    + " are unstable at the manoeuvre's start: their commands grow until the actuators' limits "
                      "hold them")
-    if key and "design" in block["label"] and r.get("design"):
-        d = r["design"]
-        out.append("the design's sampled loops are stable at every analysed point of the manoeuvre (largest spectral "
-                   "radius " + ", ".join(f"{k} {v:.6g}" for k, v in d["worst_along"].items()) + ")")
-    if key and "design" not in block["label"] and "mb" in lin and key in lin["mb"] and \
-            lin["mb"][key]["dt_kd_lambda_max"] > 2:
+    if kind == "design" and r.get("design"):
+        worst = r["design"]["worst_along"]
+        stable = all(v < 1 for v in worst.values())
+        out.append(f"the design's sampled loops are {'stable' if stable else 'not all stable'} at every analysed "
+                   "point of the manoeuvre (largest spectral radius " + ", ".join(f"{k} {v:.6g}"
+                                                                                  for k, v in worst.items()) + ")")
+    if key and "mb" in lin and key in lin["mb"] and lin["mb"][key]["dt_kd_lambda_max"] > 2:
         out.append(f"MB's decoupled loop ë = u has Kd·dt = {lin['mb'][key]['dt_kd_lambda_max']:g} > 2: unstable "
                    "whatever the plant and its model")
-    mtj = lin.get("mtj", {}).get(key) if key and "design" not in block["label"] else None
+    mtj = lin.get("mtj", {}).get(key) if kind == "sampled" else None  # (memory: its loop is the delayed one)
     if mtj is not None:
         kb = mtj.get("k_boundary")
         if kb is not None and math.isnan(kb):
@@ -198,12 +252,16 @@ def why(c: Claim, reading: str, r: dict, matrix: ClaimsMatrix) -> str:
     """The reason a claim does not hold in `reading`: its figures, and what the other readings show."""
     block = r["readings"][reading]
     m, cid, parts = block["metrics"], c.id, []
-    if "design" in reading:  # its gains are not Table III's: the Table III readings' explanations do not apply
+    if block["kind"] == "design":  # not Table III's gains: the Table III readings' explanations do not apply
         return f"measured {figure_text(c.measured, LABELS)} (see the 10 ms design's section)"
-    if block["dt"] is None:  # the continuous reading: its figures, and what shapes it (the delayed loop)
-        return (f"measured {figure_text(c.measured, LABELS)}; see what shapes this reading: MTJ's stepped delayed "
-                "loop grows from the round-off floor until the limits hold it" if "mtj" in c.cases else
-                f"measured {figure_text(c.measured, LABELS)}")
+    if block["kind"] == "continuous":  # its figures, and what shapes it (the delayed loop) where MTJ saturated
+        sat = [v for v in (block["summaries"].get("mtj", {}).get("first_saturation_s") or {}).values() if v]
+        if "mtj" in c.cases and sat:
+            return (f"measured {figure_text(c.measured, LABELS)}; MTJ's stepped delayed loop grows until the limits "
+                    "hold it (see what shapes this reading)")
+        return f"measured {figure_text(c.measured, LABELS)}"
+    if block["kind"] == "memory" and "mtj" in c.cases:
+        return f"measured {figure_text(c.measured, LABELS)}; see what shapes this reading (MTJ's delayed loop)"
 
     def other(name: str) -> Claim | None:  # the same claim under another reading (None: this one, or not run)
         return None if name == reading else matrix.cell(cid, name)

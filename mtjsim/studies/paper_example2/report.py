@@ -54,24 +54,26 @@ def continuous_lines(r: dict) -> list[str]:
         return []
     out = ["", "## The continuous reading: convergence of each law", "",
            "In process on an ideal channel, the laws evaluated every substep h with MTJ's memory F(t − 10 ms) and the "
-           "paper's thresholds; h halved until two successive runs agree (energy and largest peak within 1 %, RMS "
-           "errors within 2 % or 0.1 mm). A claim that needs a law that had not converged is not measurable.", ""]
+           "paper's thresholds; h halved until two successive runs agree on the energy (1 %) and on every figure a "
+           "claim is taken from (errors 2 % or 1 µm, thrust 1 %, fractions of the run 0.01, τ₄'s first time 0.1 s, "
+           "k 1 %). A claim whose figure had not converged is not measurable.", ""]
     rows = []
     for law, x in block["summaries"].items():
         for g in x.get("ladder") or []:
             first = (x.get("first_saturation_s") or {}).get(f"{g['substep'] * 1e3:g}ms")
-            rows.append([LABELS[law], f"{g['substep'] * 1e3:g}", fmt_value(g["energy_J"]),
-                         mm(g["rms_error_tracking_m"]), fmt_value(max(g["peak_tau"]) if g.get("peak_tau") else None),
+            rows.append([LABELS[law], f"{g['substep'] * 1e3:g}", fmt_value(g.get("energy_J")), mm(g.get("ee1_rms_m")),
+                         fmt_value(g.get("thrust_peak_applied_N")), fmt_value(g.get("thrust_fraction")),
                          "–" if first is None else f"{first:.2f}",
                          fmt_value(x.get("converged")) if g["substep"] == x.get("substep") else ""])
-    out += md_table(["law", "substep / ms", "energy / J", "RMS |e| t ≥ 5 s / mm", "largest peak",
-                     "first beyond a limit / s", "converged"], rows)
+    out += md_table(["law", "substep / ms", "energy / J", "RMS |e₁| / mm", "peak thrust / N",
+                     "fraction beyond a thruster limit", "first beyond a limit / s", "converged"], rows)
     dl = r.get("delayed_loop")
     if dl:
-        roots = ", ".join(f"{z[0]:.3g} + {z[1]:.5g}j" for z in dl["roots"][:4])
+        roots = ", ".join(f"{z[0]:.3g} + {z[1]:.5g}j" for z in dl["roots"][:4]) or "none found"
+        where = " (all on the chain near j2πn/Δt)" if dl.get("roots_on_chain") else ""
         out += ["", "MTJ's delayed loop at the manoeuvre's start, k = 1 (`controller/delay_analysis.py`): rightmost "
-                f"roots of det((I − K e^(−sΔt)) M s² + Kd s + Kp) {roots} s⁻¹ (all on the chain near j2πn/Δt); "
-                "stepped at h with a hold:", ""]
+                f"roots of det((I − K e^(−sΔt)) M s² + Kd s + Kp) {roots} s⁻¹{where}; stepped at h with a hold "
+                "(h = the tick: the sampled controller reading F 10 ms back):", ""]
         out += md_table(["h / ms", "growth of the stepped loop / s⁻¹", "its frequency / Hz",
                          "hold's tilt λ_max(M⁻¹Kd)·h/(2Δt) / s⁻¹"],
                         ([f"{g['substep'] * 1e3:g}", f"{g['growth_per_s']:.4g}", f"{g['frequency_hz']:.4g}",
@@ -91,7 +93,7 @@ def design_lines(r: dict) -> list[str]:
            f"{c['KD_DT_LAMBDA']:g} with Table III's Kp/Kd; MTJ with a constant k = {d['k']:g} (its boundary "
            f"{d['k_boundary']:.6g}: 1 − k = {c['K_MARGIN']:g}·(1 − k_b)); MB with Kd·dt = {c['MB_KD_DT']:g} "
            f"(Kp {d['mb_kp']:g}, Kd {d['mb_kd']:g}); TJ with the same gains (the claims' column), and TJ at MTJ's "
-           "low-frequency stiffness Kp/(1 − k) (equal peaks, or lower).", ""]
+           "low-frequency stiffness Kp/(1 − k) (its peaks measured beside MTJ's).", ""]
     out += md_table(["block", "λ_max(M⁻¹)", "Kp / Kd", "TJ at MTJ's stiffness: Kp / Kd"],
                     ([name, f"{b['lambda_max']:.4g}", f"{b['kp']:g} / {b['kd']:g}", f"{b['tj_kp']:g} / {b['tj_kd']:g}"]
                      for name, b in d["blocks"].items()))
@@ -109,10 +111,10 @@ def design_lines(r: dict) -> list[str]:
             continue
         rows.append([names[key], mm(x["ee1_rms_m"]), fmt_value(max(x["thrusters"]["peak_applied"])),
                      fmt_value(max(x["torques"]["peak_applied"])), fmt_value(max(x["joints"]["peak_applied"])),
-                     f"{100 * x['thrusters']['fraction']:.2g} % / {100 * x['torques']['fraction']:.2g} %",
+                     f"{100 * x['thrusters']['fraction']:.3g} % / {100 * x['torques']['fraction']:.3g} %",
                      fmt_value(x["ee1_peak_switch_window_m"] * 1e3 if x.get("ee1_peak_switch_window_m") else None)])
     out += md_table(["run", "RMS |e₁| / mm", "peak thrust / N", "peak wheel / N·m", "peak joint / N·m",
-                     "time beyond a thruster / wheel limit", "peak |e₁| after the switch / mm"], rows)
+                     "time beyond a thruster / wheel limit", "peak |e₁| in the reach's first half / mm"], rows)
     return out
 
 

@@ -19,9 +19,10 @@ position, the two arm angles), linearised at the manoeuvre's start (:func:`desig
   :func:`accel_radius` gives its spectral radius (> 4 at every k).
 - **MB** (computed torque, the model 5 % off): Kd·dt = :data:`MB_KD_DT` < 2 on every axis, Kp for a
   damping ratio :data:`MB_ZETA` of the decoupled loop ë + Kd ė + Kp e = 0.
-- **TJ at equal peaks**: TJ with MTJ's low-frequency stiffness, Kp/(1 − k) per block, and Kd at the sampled
-  cap (Kd = :data:`KD_DT_LAMBDA`/(dt·λ_max), Table III's own Kd where that is larger and stable), i.e. the
-  stiffest TJ the analysis allows; its measured peaks are reported beside MTJ's.
+- **TJ at MTJ's stiffness** (the comparison at comparable peaks): TJ with MTJ's low-frequency stiffness,
+  Kp/(1 − k) per block, and the design's Kd (Table III's where that is stable, else the sampled cap
+  :data:`KD_DT_LAMBDA`/(dt·λ_max): the smaller of the two); its measured peaks are reported beside MTJ's (not
+  tuned to equal them: at or below them in the runs measured).
 
 ``mtjsim/scenarios/example2-10ms.toml`` holds :func:`design`'s MTJ gains (a test checks they agree);
 :func:`sets` gives each law's ``--set`` lines on it.
@@ -106,7 +107,7 @@ def design(dt: float = DT) -> Design:
     """The gains, from the sampled linear analysis at the manoeuvre's start (module docstring)."""
     s, minv, m_hat = _start()
     kp0, kd0 = np.array(s.controller.kp, dtype=float), np.array(s.controller.kd, dtype=float)
-    kp, kd, tj_kd = kp0.copy(), kd0.copy(), kd0.copy()
+    kp, kd = kp0.copy(), kd0.copy()
     lam = {}
     for name, b in blocks(s):
         lmax = float(np.linalg.eigvalsh(0.5 * (minv[b, b] + minv[b, b].T)).max())
@@ -114,7 +115,6 @@ def design(dt: float = DT) -> Design:
         cap = KD_DT_LAMBDA / (dt * lmax)
         kd[b] = np.minimum(kd0[b], cap)
         kp[b] = kd[b] * kp0[b] / kd0[b]
-        tj_kd[b] = np.minimum(kd0[b], cap)  # the stiffest stable TJ damping: Table III's, else the cap
     kp, kd = _round(kp), _round(kd)
     law = linear_law(load_scenario(BASE, ["engine=inproc", *_mtj_sets(kp, kd, 1.0)]), m_hat)
     kb = an.k_boundary(minv, law, dt)
@@ -123,7 +123,7 @@ def design(dt: float = DT) -> Design:
     mb_kp = (mb_kd / (2 * MB_ZETA)) ** 2
     tj_kp = _round(kp / (1 - k))
     return Design(kp=kp, kd=kd, k=k, k_boundary=kb, mb_kp=float(_round(mb_kp)[0]), mb_kd=float(_round(mb_kd)[0]),
-                  tj_kp=tj_kp, tj_kd=_round(tj_kd), lambda_max=lam)
+                  tj_kp=tj_kp, tj_kd=kd, lambda_max=lam)
 
 
 def _mtj_sets(kp, kd, k: float) -> tuple[str, ...]:

@@ -38,7 +38,7 @@ from mtjsim.studies.kit import (
     study_folder,
     transport,
 )
-from mtjsim.studies.paper_example1 import readings as rd
+from mtjsim.studies.kit import ladder as lad
 from mtjsim.studies.paper_example2 import continuous
 from mtjsim.studies.paper_example2 import sampled_design as sd
 from mtjsim.studies.paper_example2.along import along_laws, states_from
@@ -70,7 +70,7 @@ class Options:
     evidence: bool = True  # the dt = 1 ms runs (EVIDENCE), the continuous reading, the 10 ms design
     fine_dt: float = 0.001
     steps: tuple[float, ...] = CONTINUOUS_STEPS  # the continuous reading's ladder
-    workers: int = field(default_factory=rd.workers_default)  # processes for the continuous reading's ladders
+    workers: int = field(default_factory=lad.workers_default)  # processes for the continuous reading's ladders
 
 
 EVIDENCE_TEXT = ", the dt = 1 ms evidence and the continuous reading in-process, the 10 ms design"
@@ -78,8 +78,10 @@ CONTINUOUS_LABEL = f"continuous, memory F(t − {MEMORY_DELAY * 1e3:g} ms)"
 DESIGN_LABEL = "10 ms design (sampled_design), over the bus"
 
 
-def _block(label: str, dt: float | None) -> dict:
-    return {"label": label, "dt": dt, "summaries": {}, "metrics": {}, "ticks": {}}
+def _block(label: str, dt: float | None, kind: str) -> dict:
+    """A reading's results. `kind`: ``sampled`` (the law once a tick, MTJ's memory the last tick's), ``memory``
+    (sampled, MTJ's memory older than the tick), ``continuous``, ``design`` (the 10 ms design's gains)."""
+    return {"label": label, "dt": dt, "kind": kind, "summaries": {}, "metrics": {}, "ticks": {}}
 
 
 def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = None) -> dict:
@@ -96,14 +98,15 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     where = "in-process" if opts.interface == "inproc" else "over the bus"
     bus = (transport(opts.interface),)
     readings: dict = {"10ms": (f"dt = {base.timing.dt * 1e3:g} ms, {where} (MTJ memory 10 ms)", base.timing.dt, bus,
-                               CASES)}
+                               CASES, "sampled")}
     if opts.evidence:
         for name, (label, sets) in EVIDENCE.items():
+            kind = "memory" if name in MEMORY_ONLY else "sampled"
             readings[name] = (label.replace("1 ms", f"{opts.fine_dt * 1e3:g} ms"), opts.fine_dt,
-                              (*sets, f"timing.dt={opts.fine_dt}"), CASES)
+                              (*sets, f"timing.dt={opts.fine_dt}"), CASES, kind)
         d = sd.design(base.timing.dt)
         readings["10ms_design"] = (DESIGN_LABEL.replace("over the bus", where), base.timing.dt, bus,
-                                   {law: d.sets("tj_same" if law == "tj" else law) for law in CASES})
+                                   {law: d.sets("tj_same" if law == "tj" else law) for law in CASES}, "design")
     results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
                      "quick": not opts.evidence, "limits": limits.tolist(), "readings": {}, "incomplete": []}
     matrix = ClaimsMatrix(labels=LABELS)
@@ -121,9 +124,9 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
                                         **common)
 
     runner.phase("runs", sum(len(cases) - (name in MEMORY_ONLY) * (len(cases) - 1)
-                             for name, (_, _, _, cases) in readings.items()))
-    for reading, (label, dt, sets, cases) in readings.items():
-        block, failures = _block(label, dt), {}
+                             for name, (_, _, _, cases, _) in readings.items()))
+    for reading, (label, dt, sets, cases, kind) in readings.items():
+        block, failures = _block(label, dt, kind), {}
         for law, law_sets in cases.items():
             if reading in MEMORY_ONLY and law != "mtj":  # no memory: the same run as the reading's it names
                 other = results["readings"][MEMORY_ONLY[reading]]
@@ -142,7 +145,8 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
         matrix.add(reading, claims(block["metrics"], failures, limits=limits, need=need, not_measurable=cannot), label)
         results["readings"][reading] = block
     if opts.evidence:
-        block, failures = _block(CONTINUOUS_LABEL, None), {}
+        block, failures = _block(CONTINUOUS_LABEL, None, "continuous"), {}
+        block["substeps"] = list(opts.steps)
         ladders = continuous.ladders(out / "runs" / "continuous", duration, opts.steps, opts.workers, runner)
         for law, summary in ladders.items():
             full = (*CONTINUOUS, *CASES[law], f"timing.duration={duration}")
@@ -154,10 +158,10 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
                                                "ticks.csv", limits) for g in summary.get("ladder", [])})
         block["unconverged"] = continuous.unconverged(ladders)
         matrix.add("continuous", claims(block["metrics"], failures, limits=limits, need=need,
-                                        unconverged=block["unconverged"]), CONTINUOUS_LABEL)
+                                        unconverged=continuous.unconverged_claims(ladders)), CONTINUOUS_LABEL)
         results["readings"]["continuous"] = block
-        results["delayed_loop"] = continuous.delayed_loop(opts.steps)
-        folder = out / "runs" / "10ms_design" / "tj_stiff"  # TJ at MTJ's low-frequency stiffness: equal peaks
+        results["delayed_loop"] = continuous.delayed_loop((*opts.steps, opts.fine_dt))
+        folder = out / "runs" / "10ms_design" / "tj_stiff"  # TJ at MTJ's low-frequency stiffness (peaks measured)
         full = (*bus, *d.sets("tj"), f"timing.duration={duration}")
         stiff = runner.run("10ms_design/tj_stiff", make_plan(scenario(full)), folder).summary
         results["design_tj_stiff"] = (metrics(read_ticks(folder / "ticks.csv"), **common) if completed(stiff)
@@ -188,7 +192,7 @@ def main(args) -> Outcome:
     """``mtjsim paper example2``."""
     out = Path(args.out)
     jobs = getattr(args, "jobs", None)
-    jobs = rd.workers_default() if jobs is None else jobs
+    jobs = lad.workers_default() if jobs is None else jobs
     if jobs < 1:
         raise BadInput(f"--jobs: needs at least 1 process, got {jobs}")
     opts = Options(duration=args.duration, interface=args.interface, evidence=not args.quick, workers=jobs)
