@@ -15,7 +15,7 @@ import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-KINDS = ("float", "int", "str", "bool", "floats", "ints", "table")
+KINDS = ("float", "int", "str", "bool", "floats", "ints", "table", "strs")
 SIZES = ("", "nq", "nv", "ntask")
 
 

@@ -95,10 +95,20 @@ def _compiler_version(cc: str) -> str:
     return out.stdout.splitlines()[0] if out.stdout else cc
 
 
-def content_hash(name: str) -> str:
-    """Hash of everything that determines the FMU's bytes."""
+def _model_file(name: str, xml: Path | None) -> Path:
+    """The MJCF an FMU of `name` is built from: `xml` (a variant, e.g. plant_fmu.edits'), else the shipped one."""
+    if xml is None:
+        return model_xml(name)
+    if not xml.is_file():
+        raise BuildError(f"no such MJCF file {str(xml)!r} for model {name!r}")
+    return xml
+
+
+def content_hash(name: str, xml: Path | None = None) -> str:
+    """Hash of everything that determines the FMU's bytes (the model: `xml` if given, else the shipped one)."""
     h = hashlib.sha256()
-    for path in [*(C_DIR / f for f in C_SOURCES), model_xml(name), Path(__file__), Path(model_description.__file__)]:
+    for path in [*(C_DIR / f for f in C_SOURCES), _model_file(name, xml), Path(__file__),
+                 Path(model_description.__file__)]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
     cc = _compiler()
@@ -143,14 +153,15 @@ def config_header(name: str, guid: str, iface: model_description.ModelInterface)
     )
 
 
-def build_fmu(name: str, out_dir: Path) -> Path:
-    """Compiles and packs ``out_dir/NAME.fmu``; returns its path."""
-    xml = model_xml(name)
+def build_fmu(name: str, out_dir: Path, xml: Path | None = None) -> Path:
+    """Compiles and packs ``out_dir/NAME.fmu`` from model `xml` (default: the shipped ``NAME.xml``); returns its
+    path. The model goes into the FMU as ``resources/NAME.xml`` whatever its file is called."""
+    xml = _model_file(name, xml)
     try:
         iface = model_description.read_interface(name, xml)
     except ValueError as exc:
         raise BuildError(str(exc)) from exc
-    digest = content_hash(name)
+    digest = content_hash(name, xml)
     guid = "{" + str(uuid.UUID(digest[:32])) + "}"
     dist = MujocoDist.find()
     cc = _compiler()
@@ -182,7 +193,7 @@ def build_fmu(name: str, out_dir: Path) -> Path:
             "the value references of the variable groups (the source checks them against its layout).\n"
         )
         (root / "resources").mkdir()
-        shutil.copy2(xml, root / "resources" / xml.name)
+        shutil.copy2(xml, root / "resources" / f"{name}.xml")
         shutil.copy2(MODELS_DIR / "README.md", root / "resources" / "README.md")
         doc = root / "documentation"
         doc.mkdir()
@@ -220,11 +231,12 @@ def cache_dir() -> Path:
     return Path(base).expanduser() / "fmu"
 
 
-def fmu_path(name: str) -> Path:
-    """The FMU for model `name`, built on first use and cached by content hash."""
-    folder = cache_dir() / content_hash(name)[:20]
+def fmu_path(name: str, xml: Path | None = None) -> Path:
+    """The FMU for model `name` (built from `xml` if given: a variant of it), built on first use and cached by
+    content hash."""
+    folder = cache_dir() / content_hash(name, xml)[:20]
     target = folder / f"{name}.fmu"
     if not target.is_file():
-        build_fmu(name, folder)
+        build_fmu(name, folder, xml)
     unpacked.unpack_beside(target)  # once: every instance then shares it (plant_fmu.unpacked)
     return target

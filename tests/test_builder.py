@@ -42,7 +42,8 @@ def test_cache_builds_once_per_content(tmp_path, monkeypatch):
     monkeypatch.setenv("MTJSIM_CACHE", str(tmp_path))
     calls = []
     real_build = build.build_fmu
-    monkeypatch.setattr(build, "build_fmu", lambda name, out: calls.append(name) or real_build(name, out))
+    monkeypatch.setattr(build, "build_fmu",
+                        lambda name, out, xml=None: calls.append(name) or real_build(name, out, xml))
     first = fmu_path("two_link")
     second = fmu_path("two_link")
     assert first == second and first.is_file() and first.is_relative_to(tmp_path)
@@ -60,6 +61,22 @@ def test_cache_key_follows_the_model(tmp_path, monkeypatch):
     before = build.content_hash("two_link")
     (models / "two_link.xml").write_text(xml.replace('mass="3.0"', 'mass="3.1"'))
     assert build.content_hash("two_link") != before
+
+
+def test_a_variant_is_cached_by_its_own_content(tmp_path, monkeypatch):
+    """An FMU built from another MJCF of the model (a variant) is keyed by that file's content, holds it as
+    resources/NAME.xml, and the shipped model's FMU is unchanged."""
+    monkeypatch.setenv("MTJSIM_CACHE", str(tmp_path / "cache"))
+    xml = (build.MODELS_DIR / "two_link.xml").read_text()
+    variant = tmp_path / "v" / "two_link.xml"
+    variant.parent.mkdir()
+    variant.write_text(xml.replace('mass="3.0"', 'mass="3.1"'))
+    assert build.content_hash("two_link", variant) != build.content_hash("two_link")
+    assert build.content_hash("two_link", build.MODELS_DIR / "two_link.xml") == build.content_hash("two_link")
+    path = fmu_path("two_link", variant)
+    assert path.parent.name == build.content_hash("two_link", variant)[:20] and path.name == "two_link.fmu"
+    assert zipfile.ZipFile(path).read("resources/two_link.xml") == variant.read_bytes()
+    assert fmu_path("two_link").parent.name == build.content_hash("two_link")[:20]
 
 
 def test_unknown_model_names_the_choices():

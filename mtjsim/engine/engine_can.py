@@ -181,7 +181,7 @@ def node_scenario(plan: RunPlan, config: busmod.BusConfig) -> dict:
     """The resolved scenario the nodes run from: this run's bus, the FMU already built."""
     d = plan.scenario.to_dict()
     d["bus"].update(interface=config.interface, channel=config.channel, port=config.port)
-    d["plant"].update(fmu=str(plan.spec.fmu), model=str(plan.spec.mjcf))
+    d["plant"].update(fmu=str(plan.spec.fmu), model=str(plan.spec.mjcf), edits=[])  # both are the edited ones
     return d
 
 

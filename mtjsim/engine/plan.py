@@ -36,7 +36,8 @@ from controller.task import task_size
 from controller.trajectory import TRAJECTORIES, Trajectory, make_trajectory
 from mtjsim import scenarios
 from mtjsim.engine import scenario as scn
-from plant_fmu.build import available_models, fmu_path, model_xml
+from plant_fmu.build import available_models, cache_dir, fmu_path, model_xml
+from plant_fmu.edits import EditError, write_edited
 from plant_fmu.model_description import read_interface
 from plant_fmu.node import PlantNodeConfig
 
@@ -90,13 +91,19 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
         if not s.plant.model:
             raise scenario_error(s, "plant.model",
                                  "needed when plant.fmu is an FMU file (the MJCF, for task positions)")
+        if s.plant.edits:
+            raise scenario_error(s, "plant.edits", "needs plant.fmu to be a model name (the FMU is built from the "
+                                                   f"edited model), not the FMU file {name!r}")
         mjcf = Path(s.plant.model)
     else:
         if name not in available_models():
             raise scenario_error(s, "plant.fmu", f"unknown model {name!r}; valid: {', '.join(available_models())} "
                                          "or a path to an .fmu file")
         mjcf = Path(s.plant.model) if s.plant.model else model_xml(name)
-        fmu = fmu_path(name) if build else Path()
+        variant = None
+        if s.plant.edits:
+            variant = mjcf = _variant(s, mjcf)
+        fmu = fmu_path(name, variant) if build else Path()
         nq = nv = -1
     if not mjcf.is_file():
         raise scenario_error(s, "plant.model", f"no such MJCF file {str(mjcf)!r}")
@@ -109,6 +116,16 @@ def plant_spec(s: scn.Scenario, *, build: bool = True) -> PlantSpec:
         units = (tuple(c.unit for c in iface.positions), tuple(c.unit for c in iface.velocities),
                  tuple(c.force_unit for c in iface.velocities))
     return PlantSpec(fmu, mjcf, nq, nv, *units, *_joint_layout(mjcf))
+
+
+def _variant(s: scn.Scenario, mjcf: Path) -> Path:
+    """The model with plant.edits applied, written once per content beside the FMU cache."""
+    if not mjcf.is_file():
+        raise scenario_error(s, "plant.model", f"no such MJCF file {str(mjcf)!r}")
+    try:
+        return write_edited(mjcf, list(s.plant.edits), cache_dir() / "models")
+    except EditError as exc:
+        raise scenario_error(s, "plant.edits", str(exc)) from None
 
 
 def _joint_layout(mjcf: Path) -> tuple[tuple[int, ...], tuple[tuple[int, int], ...]]:

@@ -64,6 +64,10 @@ class Plant:
     q0: list = _key([], "floats", size="nq", doc="initial q (default: the FMU's, the paper's state)")
     qd0: list = _key([], "floats", size="nv", doc="initial q̇ (default: the FMU's)")
     h: float = _key(DEFAULT_H, "float", low=0.0, low_open=True, unit="s", doc="the FMU's internal RK4 step")
+    edits: list = _key([], "strs", doc="a variant of the model: edits 'BODY [inertial|geom|site] ATTR=VALUE ...' "
+                                       "(e.g. 'arm1_link4 inertial mass=8', 'arm1_link4 length=0.7'; see "
+                                       "plant_fmu/edits.py); the plant's FMU and MJCF, and the controller's "
+                                       "default model, are the edited one")
 
 
 @dataclass
@@ -560,6 +564,11 @@ def _coerce(source: str, key: str, meta: Mapping, value: Any) -> Any:
         return value
     if kind in ("float", "int"):
         return number(value, kind == "int")
+    if kind == "strs":
+        items = value if isinstance(value, list) else [value]  # a single string: a list of one
+        if not all(isinstance(v, str) for v in items):
+            raise bad(f"expected a list of strings, got {value!r}")
+        return list(items)
     if kind == "table":
         if not isinstance(value, dict):
             raise bad(f"expected a table (e.g. {{ key = value }}), got {value!r}")

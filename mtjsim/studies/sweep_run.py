@@ -149,12 +149,20 @@ def _no_sigint():
 
 
 def _prebuild(todo: list[Point]) -> None:
-    """Builds each shipped plant's FMU once here, before local workers all start building it."""
-    from plant_fmu.build import available_models, fmu_path
+    """Builds each shipped plant's FMU (and each variant's, plant.edits) once here, before local workers all
+    start building it."""
+    from mtjsim.engine.plan import plant_spec
+    from plant_fmu.build import available_models
 
-    for name in sorted({p.scenario.plant.fmu for p in todo if p.scenario is not None}):
-        if name in available_models():
-            fmu_path(name)
+    seen: set[tuple[str, str, tuple[str, ...]]] = set()
+    for p in todo:
+        s = p.scenario
+        if s is None or s.plant.fmu not in available_models():
+            continue
+        key = (s.plant.fmu, s.plant.model, tuple(s.plant.edits))
+        if key not in seen:
+            seen.add(key)
+            plant_spec(s)  # builds and caches the FMU
 
 
 def run_sweep(sweep: Sweep, out: Path, *, scheduler: str | None = None, workers: int | None = None,
