@@ -141,7 +141,7 @@ def _analyze_arguments(analyze: argparse.ArgumentParser) -> None:
 
 def _sweep_arguments(sweep: argparse.ArgumentParser) -> None:
     sweep.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML), or the name of a shipped one "
-                                                      "(mtjsim/scenarios/sweeps/: mtj_stability, mc_laws)")
+                                                      "(mtjsim/scenarios/sweeps/: mtj_stability, mc_laws, stand_in)")
     sweep.add_argument("--out", metavar="DIR", help="output directory (default: out/<sweep name>); a re-run into "
                                                     "the same directory skips the finished points")
     sweep.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster, e.g. tcp://host:8786 (its "
@@ -166,6 +166,21 @@ def _paper_arguments(paper: argparse.ArgumentParser) -> None:
     paper.add_argument("--jobs", type=int, default=None, metavar="N",
                        help="processes for the in-process runs (example2: the continuous reading's ladders; "
                        "default: up to 2)")
+
+
+def _stand_in_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="out/stand-in", metavar="DIR", help="output directory (default out/stand-in)")
+    p.add_argument("--quick", action="store_true", help="the quick grid: wrist inertia ×1, ×64 and length 0.5, 0.7 m "
+                   "at the nominal mounts (4 variants; the full grid: ×1, ×4, ×16, ×64 × 0.3, 0.5, 0.7 m × y ±0.25, "
+                   "±0.35 m, 24 variants)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 5; the "
+                   "manoeuvre is 80, the switch at 58: the later claims need --duration 80)")
+    p.add_argument("--linear-only", action="store_true", help="the linear analysis of every variant only, no runs")
+    p.add_argument("--scheduler", metavar="ADDR", help="an existing dask cluster for the runs, e.g. tcp://host:8786; "
+                   "default: a LocalCluster")
+    p.add_argument("--workers", type=int, metavar="N", help="worker processes of the LocalCluster "
+                   "(default: one per core)")
+    p.add_argument("--serial", action="store_true", help="no cluster: the runs one after the other in this process")
 
 
 def _faults_arguments(faults: argparse.ArgumentParser) -> None:
@@ -196,6 +211,11 @@ register(Study("example1", "paper", "mtjsim.studies.paper_example1.study",
                "the paper's Example 1, the 2-link arm: Figs. 2-4, Table II's energies (the default job)"))
 register(Study("example2", "paper", "mtjsim.studies.paper_example2.study",
                "the paper's Example 2, the 14-DOF free-flyer: Figs. 6 and 7"))
+register(Study("stand-in", "stand-in", "mtjsim.studies.stand_in",
+               "how much the stand-in free-flyer's assumed parts (wrist, mounts) decide Example 2's verdicts"),
+         Command("stand-in", "Example 2's verdicts (linear analysis and claims) across variants of the stand-in "
+                 "free-flyer's assumed wrist and mounts, each law at 10 ms and 1 ms; the runs on dask",
+                 _stand_in_arguments))
 register(Study("faults", "faults", "mtjsim.studies.faults", "the fault matrix of a scenario"),
          Command("faults", "the fault matrix: each fault at several rates against the fault-free run",
                  _faults_arguments))

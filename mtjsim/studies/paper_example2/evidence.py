@@ -15,13 +15,14 @@ from mtjsim.studies.kit import CaseRunner
 from mtjsim.studies.paper_example2.cases import CASES, scenario
 
 
-def linear_analysis(dts: tuple[float, ...]) -> dict:
+def linear_analysis(dts: tuple[float, ...], sets: tuple[str, ...] = (), *, k_boundary: bool = True) -> dict:
     """Each law at the manoeuvre's start (the initial configuration, at rest): the sampled loop's
-    spectral radius at each dt, MTJ's k boundary, and dt·λ_max(Kd M⁻¹) (≥ about 2: a PD loop sampled
-    at dt is unstable)."""
+    spectral radius at each dt, MTJ's k boundary (unless not `k_boundary`: a bisection of closed loops, the
+    analysis' costly part), and dt·λ_max(Kd M⁻¹) (≥ about 2: a PD loop sampled at dt is unstable). `sets`:
+    overrides of every law's scenario (e.g. a plant variant's plant.edits)."""
     out: dict = {}
-    for law, sets in CASES.items():
-        s = scenario(("engine=inproc", *sets))
+    for law, law_sets in CASES.items():
+        s = scenario(("engine=inproc", *sets, *law_sets))
         spec = plant_spec(s, build=False)
         minv, m_hat, jac, _ = linearise(s, spec, operating_point(s, spec))
         lin = linear_law(s, m_hat)
@@ -32,7 +33,7 @@ def linear_analysis(dts: tuple[float, ...]) -> dict:
             model = an.closed_loop(minv, lin, dt)
             gain = (kd * np.ones(len(kd))) if law == "mb" else np.linalg.eigvals(minv @ np.diag(kd)).real
             entry[key] = {"spectral_radius": an.spectral_radius(model), "dt_kd_lambda_max": float(dt * np.max(gain))}
-            if lin.k is not None:
+            if lin.k is not None and k_boundary:
                 entry[key]["k_boundary"] = an.k_boundary(minv, lin, dt)
         out[law] = entry
     return out
