@@ -163,6 +163,7 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
         results["delayed_loop"] = continuous.delayed_loop((*opts.steps, opts.fine_dt))
         folder = out / "runs" / "10ms_design" / "tj_stiff"  # TJ at MTJ's low-frequency stiffness (peaks measured)
         full = (*bus, *d.sets("tj"), f"timing.duration={duration}")
+        runner.phase("10 ms design: TJ at MTJ's stiffness", 1)
         stiff = runner.run("10ms_design/tj_stiff", make_plan(scenario(full)), folder).summary
         results["design_tj_stiff"] = (metrics(read_ticks(folder / "ticks.csv"), **common) if completed(stiff)
                                       else {"failure": did_not_complete(stiff)})
