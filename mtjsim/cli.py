@@ -92,8 +92,10 @@ def cmd_scenarios(args: argparse.Namespace) -> None:
 
         sys.stdout.write(keys_markdown())
         return
-    for name, path in scenarios.shipped().items():
-        print(f"{name:12} {scenarios.description(path)}")
+    shipped = scenarios.shipped()
+    width = max(map(len, shipped), default=0) + 1
+    for name, path in shipped.items():
+        print(f"{name:{width}} {scenarios.description(path)}")
 
 
 def _node(args: argparse.Namespace, role: str) -> int:
