@@ -168,7 +168,11 @@ def run_claims(records: Mapping[str, dict], variant: Variant, duration: float) -
             failures[law] = rec.get("error") or rec["status"]
             continue
         m[law] = metrics(read_ticks(ticks), **common)
-    return claims(m, failures, limits=limits)
+    # the base-torque claim is judged beside what the plan needs of the first wheel (mtjsim paper example2: a
+    # reference run); this study makes none per variant, so it does not judge that claim
+    cannot = {"fig7_torque": "needs what each variant's plan needs of the wheels (a reference run), which this study "
+                             "does not make: see mtjsim paper example2 for the nominal stand-in"}
+    return claims(m, failures, limits=limits, not_measurable=cannot)
 
 
 def depends_on(row: Mapping[str, Claim], vs: Sequence[Variant]) -> list[str]:
