@@ -131,8 +131,13 @@ LAWS: dict[str, type[ControlLaw]] = {}
 
 
 def register(cls: type[ControlLaw]) -> type[ControlLaw]:
-    """Adds a law to the registry under its name (a class decorator)."""
+    """Adds a law to the registry under its name (a class decorator). The registry lists its laws by name, so
+    that what it says (the valid names of an error, the keys' documentation) does not depend on which module
+    was imported first."""
     if cls.name in LAWS and LAWS[cls.name] is not cls:
         raise ValueError(f"two control laws named {cls.name!r}")
     LAWS[cls.name] = cls
+    ordered = sorted(LAWS.items())
+    LAWS.clear()
+    LAWS.update(ordered)
     return cls
