@@ -29,10 +29,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from mtjsim.engine.errors import BadInput
-from mtjsim.engine.plan import load_scenario, make_reference
+from mtjsim.engine.plan import load_scenario
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.kit import (
     UNMEASURABLE,
@@ -153,13 +151,9 @@ def linear_claims(linear: dict, reading: str) -> list[Claim]:
 def run_claims(records: Mapping[str, dict], variant: Variant, duration: float) -> list[Claim]:
     """Example 2's claims on one variant's runs of one reading (law → the sweep's point record)."""
     from mtjsim.studies.paper_example2.claims import claims
+    from mtjsim.studies.paper_example2.metrics import manoeuvre, metrics
 
-    s = load_scenario(SCENARIO, [variant.edits_set()])
-    ref = make_reference(s)
-    limits = np.array(s.actuators.tau_max)
-    common = {"t_switch": ref.t_switch, "reach_time": s.trajectory.reach_time,
-              "accel_end": 0.5 * s.trajectory.base_move_time, "limits": limits, "duration": duration}
-    from mtjsim.studies.paper_example2.metrics import metrics
+    common = manoeuvre(load_scenario(SCENARIO, [variant.edits_set()]), duration)
 
     m, failures = {}, {}
     for law, rec in records.items():
@@ -172,7 +166,7 @@ def run_claims(records: Mapping[str, dict], variant: Variant, duration: float) -
     # reference run); this study makes none per variant, so it does not judge that claim
     cannot = {"fig7_torque": "needs what each variant's plan needs of the wheels (a reference run), which this study "
                              "does not make: see mtjsim paper example2 for the nominal stand-in"}
-    return claims(m, failures, limits=limits, not_measurable=cannot)
+    return claims(m, failures, limits=common["limits"], not_measurable=cannot)
 
 
 def depends_on(row: Mapping[str, Claim], vs: Sequence[Variant]) -> list[str]:

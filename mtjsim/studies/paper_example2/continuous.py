@@ -22,13 +22,13 @@ import numpy as np
 from controller import delay_analysis as da
 from mtjsim.engine import convergence as cv
 from mtjsim.engine.convergence import TOL_ERR_REL, TOL_REL
-from mtjsim.engine.plan import make_reference, plant_spec
+from mtjsim.engine.plan import plant_spec
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.analyze import linearise, operating_point
 from mtjsim.studies.kit import CaseRunner
 from mtjsim.studies.kit import ladder as lad
 from mtjsim.studies.paper_example2.cases import CASES, CONTINUOUS, LABELS, MEMORY_DELAY, SCENARIO, scenario
-from mtjsim.studies.paper_example2.metrics import metrics
+from mtjsim.studies.paper_example2.metrics import manoeuvre, metrics
 
 # What a ladder compares: the energy and each figure a claim is taken from (claims.CLAIM_FIGURES); the errors
 # within 2 % or 1 µm (e₁ is tens of µm on a stable loop), the thrust within 1 %, a fraction of the run within
@@ -45,9 +45,7 @@ def claim_figures(folder: Path) -> dict:
     base = scenario()
     t = read_ticks(folder / "ticks.csv")
     dt = float(t["t"][1] - t["t"][0]) if len(t["t"]) > 1 else base.timing.dt
-    m = metrics(t, t_switch=make_reference(base).t_switch, reach_time=base.trajectory.reach_time,
-                accel_end=0.5 * base.trajectory.base_move_time, limits=np.array(base.actuators.tau_max),
-                duration=float(t["t"][-1]) + dt)
+    m = metrics(t, **manoeuvre(base, float(t["t"][-1]) + dt))
     return {"ee1_rms_m": m["ee1_rms_m"], "ee1_max_accelerating_m": m["ee1_max_accelerating_m"],
             "ee1_peak_switch_window_m": m["ee1_peak_switch_window_m"], "ee1_final_m": m["ee1_final_m"],
             "thrust_peak_applied_N": max(m["thrusters"]["peak_applied"]), "thrust_fraction": m["thrusters"]["fraction"],

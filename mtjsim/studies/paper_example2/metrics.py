@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.capture import EE1
-from mtjsim.engine.plan import plant_spec, truth_model
+from mtjsim.engine.plan import make_reference, plant_spec, truth_model
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.paper_example2.cases import COND_EVERY, JOINTS, THRUSTERS, TORQUES
 
@@ -50,6 +50,14 @@ def saturation(cmd: np.ndarray, applied: np.ndarray, limit: np.ndarray, t: np.nd
             "peak_cmd": np.abs(cmd).max(axis=0).tolist(), "peak_applied": np.abs(applied).max(axis=0).tolist(),
             "peak_cmd_after_switch": np.abs(cmd[after]).max(axis=0).tolist() if after.any() else None,
             "fraction": float(over.any(axis=1).mean())}
+
+
+def manoeuvre(s, duration: float) -> dict:
+    """The keyword arguments of :func:`metrics` for scenario `s`'s manoeuvre read over `duration` s: the switch
+    (its reference's t_s), the reach's length, the end of the base's acceleration (half its move), the limits."""
+    return {"t_switch": make_reference(s).t_switch, "reach_time": s.trajectory.reach_time,
+            "accel_end": 0.5 * s.trajectory.base_move_time, "limits": np.array(s.actuators.tau_max),
+            "duration": duration}
 
 
 def metrics(ticks: dict, *, t_switch: float, reach_time: float, accel_end: float, limits: np.ndarray,

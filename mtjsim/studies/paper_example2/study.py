@@ -21,11 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from mtjsim.engine.convergence import step_label
 from mtjsim.engine.errors import BadInput
-from mtjsim.engine.plan import make_plan, make_reference
+from mtjsim.engine.plan import make_plan
 from mtjsim.engine.results import read_ticks
 from mtjsim.studies.kit import (
     FAILS,
@@ -56,7 +54,7 @@ from mtjsim.studies.paper_example2.cases import (
 from mtjsim.studies.paper_example2.claims import claims, diagnosis, why
 from mtjsim.studies.paper_example2.evidence import linear_analysis, plan_needs
 from mtjsim.studies.paper_example2.figures import figures
-from mtjsim.studies.paper_example2.metrics import cond_along, metrics
+from mtjsim.studies.paper_example2.metrics import cond_along, manoeuvre, metrics
 from mtjsim.studies.paper_example2.report import write
 
 SHORT = ("ticks", "sim_s", "wall_s", "real_time_factor", "rms_error_m", "max_error_m", "partial", "failure",
@@ -91,10 +89,8 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     runner = runner or CaseRunner("mtjsim paper example2")
     base = scenario()
     duration = opts.duration or base.timing.duration
-    ref = make_reference(base)
-    limits = np.array(base.actuators.tau_max)
-    common = {"t_switch": ref.t_switch, "reach_time": base.trajectory.reach_time,
-              "accel_end": 0.5 * base.trajectory.base_move_time, "limits": limits, "duration": duration}
+    common = manoeuvre(base, duration)
+    limits, t_switch = common["limits"], common["t_switch"]
     where = "in-process" if opts.interface == "inproc" else "over the bus"
     bus = (transport(opts.interface),)
     readings: dict = {"10ms": (f"dt = {base.timing.dt * 1e3:g} ms, {where} (MTJ memory 10 ms)", base.timing.dt, bus,
@@ -107,7 +103,7 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
         d = sd.design(base.timing.dt)
         readings["10ms_design"] = (DESIGN_LABEL.replace("over the bus", where), base.timing.dt, bus,
                                    {law: d.sets("tj_same" if law == "tj" else law) for law in CASES}, "design")
-    results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": ref.t_switch,
+    results: dict = {"duration_s": duration, "interface_requested": opts.interface, "t_switch": t_switch,
                      "quick": not opts.evidence, "limits": limits.tolist(), "readings": {}, "incomplete": []}
     matrix = ClaimsMatrix(labels=LABELS)
     results["plan_needs"] = plan_needs(out / "runs" / "plan_needs", duration, runner)
@@ -173,7 +169,7 @@ def reproduce(out: Path, opts: Options = Options(), runner: CaseRunner | None = 
     if opts.evidence:
         results["design"] = sd.summary(d, times, qs, base.timing.dt)
     results["along"] = along_laws(CASES, dts, times, qs)
-    results["along_summary"] = {key: {law: along_summary(rows, ref.t_switch) for law, rows in laws.items()}
+    results["along_summary"] = {key: {law: along_summary(rows, t_switch) for law, rows in laws.items()}
                                 for key, laws in results["along"].items()}
     for reading, block in results["readings"].items():
         block["diagnosis"] = diagnosis(block, results)
