@@ -14,8 +14,10 @@ from bridge.bus import fresh_multicast
 from controller.node import LawStep, coordinates_of_dofs
 from controller.robot_model import RobotModel
 from mtjsim.engine.plan import initial_q, load_scenario, make_plan, plant_spec
+from mtjsim.engine.results import read_ticks
 from mtjsim.studies.paper_example2 import sampled_design as sd
 from mtjsim.studies.paper_example2.along import reference_states
+from mtjsim.studies.paper_example2.metrics import manoeuvre, metrics
 
 BUS_SECONDS = 3.0
 E1_BOUND_M = 1e-3  # the design tracks to ≈ 0.03 mm; Table III's gains at 10 ms leave it metres away
@@ -112,7 +114,8 @@ def test_a_bus_run_of_the_shipped_scenario(tmp_path):
     assert summary["engine"] == "can" and summary["interface"].startswith("udp_multicast")
     assert not summary["partial"] and summary["ticks"] == round(BUS_SECONDS / sd.DT)
     assert summary["cmd_clipped_ticks"] == 0 and summary["no_command_ticks"] == 0
-    m = sd.measure(out)
-    assert m["ee1_max_m"] < E1_BOUND_M and m["base_max_m"] < E1_BOUND_M
-    limits = np.array(load_scenario(sd.SCENARIO).actuators.tau_max)
-    assert m["peak_thrust_N"] < limits[0] and m["peak_joint_Nm"] < limits[6]
+    s = load_scenario(sd.SCENARIO)
+    m = metrics(read_ticks(out / "ticks.csv"), **manoeuvre(s, BUS_SECONDS))
+    assert m["ee1_max_m"] < E1_BOUND_M and m["base_err_max_m"] < E1_BOUND_M
+    limits = np.array(s.actuators.tau_max)
+    assert max(m["thrusters"]["peak_cmd"]) < limits[0] and max(m["joints"]["peak_cmd"]) < limits[6]

@@ -89,6 +89,7 @@ def metrics(ticks: dict, *, t_switch: float, reach_time: float, accel_end: float
         "k_base_last_10s": _segment_mean(k_base, t, duration - 10.0, duration + 1.0),
         "base_err_first_10s_m": _segment_mean(base_err, t, 0.0, 10.0),
         "base_err_last_10s_m": _segment_mean(base_err, t, duration - 10.0, duration + 1.0),
+        "base_err_max_m": float(base_err.max()),
         "t_switch": t_switch,
         "duration": duration,
     }

@@ -181,33 +181,3 @@ def summary(d: Design, times, qs, dt: float = DT) -> dict:
             "start": start_radii(d, dt), "worst_along": {law: max(r["spectral_radius"] for r in rows)
                                                           for law, rows in along.items()},
             "constants": {"KD_DT_LAMBDA": KD_DT_LAMBDA, "K_MARGIN": K_MARGIN, "MB_KD_DT": MB_KD_DT, "MB_ZETA": MB_ZETA}}
-
-
-def measure(folder, limits=None) -> dict:
-    """A run's figures (its ``ticks.csv``, ``summary.json``): RMS |e₁| of the first end effector and of the
-    base position error, the peak thruster force, wheel torque and joint torque (commanded), the fraction of
-    ticks each actuator spends at its limit (its command beyond it) and the commands at the frames' encoding
-    ceiling (``cmd_clipped_ticks``)."""
-    import json
-    from pathlib import Path
-
-    from controller.capture import EE1
-    from mtjsim.engine.results import read_ticks
-    from mtjsim.studies.paper_example2.cases import JOINTS, THRUSTERS, TORQUES
-
-    folder = Path(folder)
-    t = read_ticks(folder / "ticks.csv")
-    summary = json.loads((folder / "summary.json").read_text())
-    lim = np.array(limits if limits is not None else load_scenario(BASE).actuators.tau_max, dtype=float)
-    e1 = np.linalg.norm(np.column_stack([t[f"e[{i}]"] for i in range(EE1.start + 1, EE1.stop + 1)]), axis=1)
-    eb = np.linalg.norm(np.column_stack([t[f"e[{i}]"] for i in (1, 2, 3)]), axis=1)
-    cmd = np.abs(np.column_stack([t[f"tau_cmd[{i}]"] for i in range(1, len(lim) + 1)]))
-    at_limit = (cmd >= lim * (1 - 1e-9)).mean(axis=0)
-    return {"ticks": len(t["t"]), "partial": bool(summary.get("partial")),
-            "ee1_rms_m": float(np.sqrt(np.mean(e1 ** 2))), "ee1_max_m": float(e1.max()),
-            "base_rms_m": float(np.sqrt(np.mean(eb ** 2))), "base_max_m": float(eb.max()),
-            "peak_thrust_N": float(cmd[:, THRUSTERS].max()), "peak_wheel_Nm": float(cmd[:, TORQUES].max()),
-            "peak_joint_Nm": float(cmd[:, JOINTS].max()),
-            "fraction_at_limit": {"thrusters": at_limit[THRUSTERS].tolist(), "wheels": at_limit[TORQUES].tolist(),
-                                  "joints": at_limit[JOINTS].tolist()},
-            "cmd_clipped_ticks": int(summary.get("cmd_clipped_ticks", 0))}
