@@ -149,18 +149,23 @@ def test_a_bad_value_in_a_file_names_the_file(tmp_path, capsys):
     assert f"{path}: timing.substep_check: expected true or false, got 'yes'" in err
 
 
-def test_compare_uses_the_finer_figure_and_the_absolute_floor():
+def compare(a: dict, b: dict, tol: dict) -> tuple[bool, dict]:
+    each = cv.agreement(a, b, tol)
+    return all(ok for ok, _ in each.values()), {k: c for k, (_, c) in each.items()}
+
+
+def test_agreement_uses_the_finer_figure_and_the_absolute_floor():
     tol = {"energy_J": (0.01, 0.0), "rms_error_m": (0.02, 1e-4), "peak": (0.01, 0.0)}
     a = {"energy_J": 101.0, "rms_error_m": 0.001, "peak_tau": [3.0, 9.0]}
     b = {"energy_J": 100.0, "rms_error_m": 0.00105, "peak_tau": [9.05, 1.0]}
-    ok, change = cv.compare(a, b, tol)
+    ok, change = compare(a, b, tol)
     assert ok and change["energy_J"] == pytest.approx(0.01) and change["peak"] == pytest.approx(0.05 / 9.05)
     assert change["rms_error_m"] == pytest.approx(0.05 / 1.05)  # 4.8 %, within the 0.1 mm floor
-    ok, _ = cv.compare({**a, "energy_J": 101.5}, b, tol)
+    ok, _ = compare({**a, "energy_J": 101.5}, b, tol)
     assert not ok
-    ok, change = cv.compare({**a, "rms_error_m": None}, {**b, "rms_error_m": None}, tol)
+    ok, change = compare({**a, "rms_error_m": None}, {**b, "rms_error_m": None}, tol)
     assert ok and change["rms_error_m"] is None  # neither measured it: skipped
-    ok, _ = cv.compare({**a, "rms_error_m": None}, b, tol)
+    ok, _ = compare({**a, "rms_error_m": None}, b, tol)
     assert not ok  # only one did
 
 

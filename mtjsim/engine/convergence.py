@@ -3,12 +3,12 @@
 ``timing.control = "continuous"`` evaluates the law every ``timing.substep`` h; its figures are those of the
 continuous-time law only if they no longer move as h shrinks. After such a run completes, the engine runs the
 same plan once more at h/2 (in process, no plots, into ``convergence/h<h/2>ms/`` inside the run's folder) and
-compares the energy, the RMS errors and the largest peak torque (:data:`RUN_FIGURES`) with :func:`compare`;
+compares the energy, the RMS errors and the largest peak torque (:data:`RUN_FIGURES`) with :func:`agreement`;
 summary.json gets the ``convergence`` block (:func:`check_substep`), and a run that has not converged is
 degraded (:func:`reason`; ``--strict``: exit 1). ``timing.substep_check = false`` skips it (a caller that runs
 its own ladder of substeps: the paper studies).
 
-The tolerance is the one the studies' ladders use (:mod:`mtjsim.studies.paper_example1.readings`): two
+The tolerance is the one the studies' ladders use (:mod:`mtjsim.studies.kit.ladder`): two
 substeps agree when the energy and the largest peak torque change by ≤ :data:`TOL_REL` and each RMS error by
 ≤ :data:`TOL_ERR_REL` or ≤ :data:`TOL_ERR_ABS` (the errors are millimetres).
 """
@@ -62,12 +62,6 @@ def agreement(a: Mapping, b: Mapping, tolerances: Tolerances) -> dict[str, tuple
             continue
         out[key] = (abs(y - x) <= max(rel * abs(y), absolute), abs(y - x) / abs(y) if y else abs(y - x))
     return out
-
-
-def compare(a: Mapping, b: Mapping, tolerances: Tolerances) -> tuple[bool, dict[str, float | None]]:
-    """Whether `a` and `b` agree on every figure of `tolerances` (:func:`agreement`), and the changes."""
-    each = agreement(a, b, tolerances)
-    return all(ok for ok, _ in each.values()), {k: c for k, (_, c) in each.items()}
 
 
 def halved_scenario(s: Scenario) -> Scenario:
